@@ -1,0 +1,14 @@
+//! xembody: turn human demonstrations into motion for a robot with a different body.
+//!
+//! A CycleVAE aligns human and robot motion in latent space without paired data, and a
+//! causal human behavior transformer generates new demonstrations. The numerical core is
+//! a small tensor library ([`Tensor`]) with WGSL compute kernels run through wgpu and a
+//! CPU backend that is the reference for every kernel. A rapier simulation of a Franka
+//! Panda with a two-synergy hand executes and scores what the models produce.
+
+pub mod data;
+pub mod error;
+pub mod fsutil;
+pub mod sim;
+
+pub use error::{Error, Result};

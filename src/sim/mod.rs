@@ -1,0 +1,1 @@
+//! Simulation: the Panda arm with a two-synergy hand in rapier, and the toss-and-catch task.
