@@ -9,6 +9,7 @@
 pub mod data;
 pub mod error;
 pub mod fsutil;
+pub mod rng;
 pub mod sim;
 
 pub use error::{Error, Result};
