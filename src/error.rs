@@ -17,11 +17,19 @@ pub enum Error {
 
     /// An axis index out of range for the tensor's rank.
     #[error("{op}: axis {axis} is out of range for a tensor of shape {shape:?}")]
-    Axis { op: &'static str, axis: usize, shape: Vec<usize> },
+    Axis {
+        op: &'static str,
+        axis: usize,
+        shape: Vec<usize>,
+    },
 
     /// Operands live on different devices.
     #[error("{op}: operands are on different devices ({lhs} and {rhs}); move one with to_device")]
-    DeviceMismatch { op: &'static str, lhs: String, rhs: String },
+    DeviceMismatch {
+        op: &'static str,
+        lhs: String,
+        rhs: String,
+    },
 
     /// The requested device cannot be opened (no adapter, bad `XEMBODY_DEVICE`, ...).
     #[error("device unavailable: {0}")]
@@ -63,21 +71,33 @@ pub enum Error {
 impl Error {
     /// Shorthand for [`Error::Shape`].
     pub fn shape(op: &'static str, detail: impl Into<String>) -> Self {
-        Error::Shape { op, detail: detail.into() }
+        Error::Shape {
+            op,
+            detail: detail.into(),
+        }
     }
 
     /// Shorthand for [`Error::InvalidArgument`].
     pub fn invalid(what: impl Into<String>, reason: impl Into<String>) -> Self {
-        Error::InvalidArgument { what: what.into(), reason: reason.into() }
+        Error::InvalidArgument {
+            what: what.into(),
+            reason: reason.into(),
+        }
     }
 
     /// Shorthand for [`Error::Io`].
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io { path: path.into(), source }
+        Error::Io {
+            path: path.into(),
+            source,
+        }
     }
 
     /// Shorthand for [`Error::Format`].
     pub fn format(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {
-        Error::Format { path: path.into(), reason: reason.into() }
+        Error::Format {
+            path: path.into(),
+            reason: reason.into(),
+        }
     }
 }

@@ -6,10 +6,13 @@
 //! CPU backend that is the reference for every kernel. A rapier simulation of a Franka
 //! Panda with a two-synergy hand executes and scores what the models produce.
 
+pub mod backend;
 pub mod data;
 pub mod error;
 pub mod fsutil;
 pub mod rng;
 pub mod sim;
+pub mod tensor;
 
 pub use error::{Error, Result};
+pub use tensor::Device;

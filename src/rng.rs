@@ -14,7 +14,9 @@ pub struct Rng {
 impl Rng {
     /// A stream determined by `seed`.
     pub fn new(seed: u64) -> Self {
-        Self { state: seed ^ 0x9E37_79B9_7F4A_7C15 }
+        Self {
+            state: seed ^ 0x9E37_79B9_7F4A_7C15,
+        }
     }
 
     /// An independent stream for item `index` of a run seeded with `seed`
@@ -87,6 +89,9 @@ mod tests {
         let mut a = Rng::for_item(3, 10);
         let mut b = Rng::for_item(3, 10);
         assert_eq!(a.next_u64(), b.next_u64());
-        assert_ne!(Rng::for_item(3, 11).next_u64(), Rng::for_item(3, 10).next_u64());
+        assert_ne!(
+            Rng::for_item(3, 11).next_u64(),
+            Rng::for_item(3, 10).next_u64()
+        );
     }
 }

@@ -30,7 +30,10 @@ impl Trajectory {
             ));
         }
         if !(dt.is_finite() && dt > 0.0) {
-            return Err(Error::invalid("Trajectory::new", format!("dt must be > 0, got {dt}")));
+            return Err(Error::invalid(
+                "Trajectory::new",
+                format!("dt must be > 0, got {dt}"),
+            ));
         }
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
             return Err(Error::NonFinite(format!(
@@ -40,7 +43,11 @@ impl Trajectory {
                 embodiment.channels()[i % dim]
             )));
         }
-        Ok(Self { embodiment, dt, values })
+        Ok(Self {
+            embodiment,
+            dt,
+            values,
+        })
     }
 
     /// Number of frames.
@@ -80,10 +87,12 @@ mod tests {
         assert!(Trajectory::new(Embodiment::Robot, 0.02, vec![0.0; 13]).is_err());
         let mut v = vec![0.0; 24];
         v[12 + 11] = f32::NAN;
-        let err = Trajectory::new(Embodiment::Robot, 0.02, v).unwrap_err().to_string();
+        let err = Trajectory::new(Embodiment::Robot, 0.02, v)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("frame 1") && err.contains("ball_z"), "{err}");
-        let t = Trajectory::new(Embodiment::Robot, 0.02, (0..24).map(|i| i as f32).collect())
-            .unwrap();
+        let t =
+            Trajectory::new(Embodiment::Robot, 0.02, (0..24).map(|i| i as f32).collect()).unwrap();
         assert_eq!(t.steps(), 2);
         assert_eq!(t.frame(1)[0], 12.0);
         assert_eq!(t.channel(2), vec![2.0, 14.0]);

@@ -1,0 +1,132 @@
+//! The CPU backend: the reference implementation of every op and the CI fallback.
+//!
+//! Element-wise ops and reductions split across rayon threads once a tensor is large
+//! enough to amortise the fork; matmul calls the `gemm` crate (AVX-512 kernels with
+//! rayon), chosen over matrixmultiply by the measurements in DESIGN.md and benches/.
+
+mod elementwise;
+mod matmul;
+mod rows;
+
+use super::ops::StridedLayout;
+
+/// Below this many elements an op runs on the calling thread (a rayon fork costs ~µs).
+pub(crate) const PARALLEL_THRESHOLD: usize = 1 << 15;
+
+/// Dense f32 values in host memory.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CpuStorage {
+    data: Vec<f32>,
+}
+
+impl CpuStorage {
+    /// Wraps host values.
+    pub fn from_vec(data: Vec<f32>) -> Self {
+        Self { data }
+    }
+
+    /// `len` copies of `value`.
+    pub fn full(len: usize, value: f32) -> Self {
+        Self {
+            data: vec![value; len],
+        }
+    }
+
+    /// Number of values.
+    pub fn len(&self) -> usize {
+        self.data.len()
+    }
+
+    /// Whether empty.
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+
+    /// The values.
+    pub fn as_slice(&self) -> &[f32] {
+        &self.data
+    }
+
+    /// Takes the values out.
+    pub fn into_vec(self) -> Vec<f32> {
+        self.data
+    }
+
+    /// Gathers a strided view into a contiguous buffer.
+    pub fn copy_strided(&self, layout: &StridedLayout) -> CpuStorage {
+        let len: usize = layout.shape.iter().product();
+        let mut out = vec![0.0f32; len];
+        if len == 0 {
+            return CpuStorage::from_vec(out);
+        }
+        let rank = layout.shape.len();
+        if rank == 0 {
+            out[0] = self.data[layout.offset];
+            return CpuStorage::from_vec(out);
+        }
+        let inner = layout.shape[rank - 1];
+        let inner_stride = layout.strides[rank - 1];
+        let src = &self.data;
+        let fill_row = |row: usize, dst: &mut [f32]| {
+            // Offset of this row's first element: decompose the row index over the outer axes.
+            let mut rem = row;
+            let mut base = layout.offset;
+            for axis in (0..rank - 1).rev() {
+                let dim = layout.shape[axis];
+                base += (rem % dim) * layout.strides[axis];
+                rem /= dim;
+            }
+            if inner_stride == 1 {
+                dst.copy_from_slice(&src[base..base + inner]);
+            } else {
+                for (j, d) in dst.iter_mut().enumerate() {
+                    *d = src[base + j * inner_stride];
+                }
+            }
+        };
+        if len >= PARALLEL_THRESHOLD {
+            use rayon::prelude::*;
+            out.par_chunks_mut(inner)
+                .enumerate()
+                .for_each(|(row, dst)| fill_row(row, dst));
+        } else {
+            for (row, dst) in out.chunks_mut(inner).enumerate() {
+                fill_row(row, dst);
+            }
+        }
+        CpuStorage::from_vec(out)
+    }
+
+    /// Places `[rows, cols_i]` blocks side by side.
+    pub fn cat_columns(parts: &[(&CpuStorage, usize)], rows: usize) -> CpuStorage {
+        let total: usize = parts.iter().map(|(_, c)| c).sum();
+        let mut out = Vec::with_capacity(rows * total);
+        for r in 0..rows {
+            for (part, cols) in parts {
+                out.extend_from_slice(&part.data[r * cols..(r + 1) * cols]);
+            }
+        }
+        CpuStorage::from_vec(out)
+    }
+}
+
+/// Strides of a contiguous row-major array of `shape`.
+pub(crate) fn contiguous_strides(shape: &[usize]) -> Vec<usize> {
+    let mut strides = vec![1; shape.len()];
+    for i in (0..shape.len().saturating_sub(1)).rev() {
+        strides[i] = strides[i + 1] * shape[i + 1];
+    }
+    strides
+}
+
+/// Whether a broadcast operand reads its buffer in plain order (no repetition, no gaps).
+pub(crate) fn is_dense(layout_shape: &[usize], strides: &[usize]) -> bool {
+    let mut expected = 1;
+    for (&dim, &stride) in layout_shape.iter().zip(strides).rev() {
+        if dim != 1 && stride != expected {
+            return false;
+        }
+        expected *= dim;
+    }
+    true
+}
