@@ -1,1 +1,5 @@
-//! placeholder
+//! Kernel tests: every op's gradient against finite differences on the CPU, and every
+//! WGSL kernel against the CPU backend on shapes that are not multiples of the tile size.
+
+mod common;
+mod gradcheck;

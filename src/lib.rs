@@ -15,4 +15,4 @@ pub mod sim;
 pub mod tensor;
 
 pub use error::{Error, Result};
-pub use tensor::Device;
+pub use tensor::{no_grad, Device, Grads, Tensor};

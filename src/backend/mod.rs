@@ -9,6 +9,7 @@ pub mod cpu;
 pub mod ops;
 
 use crate::error::{Error, Result};
+use crate::tensor::Device;
 pub use ops::{
     BinaryOp, BroadcastLayout, MatmulSpec, ReduceDims, ReduceOp, StridedLayout, UnaryOp,
 };
@@ -21,6 +22,20 @@ pub enum Storage {
 }
 
 impl Storage {
+    /// Moves host values onto `device`.
+    pub fn from_vec(values: Vec<f32>, device: &Device) -> Result<Storage> {
+        match device {
+            Device::Cpu => Ok(Storage::Cpu(cpu::CpuStorage::from_vec(values))),
+        }
+    }
+
+    /// `len` copies of `value` on `device`.
+    pub fn full(len: usize, value: f32, device: &Device) -> Result<Storage> {
+        match device {
+            Device::Cpu => Ok(Storage::Cpu(cpu::CpuStorage::full(len, value))),
+        }
+    }
+
     /// Number of f32 values held.
     pub fn len(&self) -> usize {
         match self {

@@ -110,15 +110,6 @@ impl CpuStorage {
     }
 }
 
-/// Strides of a contiguous row-major array of `shape`.
-pub(crate) fn contiguous_strides(shape: &[usize]) -> Vec<usize> {
-    let mut strides = vec![1; shape.len()];
-    for i in (0..shape.len().saturating_sub(1)).rev() {
-        strides[i] = strides[i + 1] * shape[i + 1];
-    }
-    strides
-}
-
 /// Whether a broadcast operand reads its buffer in plain order (no repetition, no gaps).
 pub(crate) fn is_dense(layout_shape: &[usize], strides: &[usize]) -> bool {
     let mut expected = 1;

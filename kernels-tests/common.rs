@@ -1,0 +1,106 @@
+//! Shared helpers: random inputs, closeness checks, finite-difference gradients.
+#![allow(dead_code)] // each helper is used by some, not all, test modules
+
+use xembody::rng::Rng;
+use xembody::{Device, Result, Tensor};
+
+/// Uniform values in [lo, hi) from a seeded stream.
+pub fn random_vec(n: usize, lo: f32, hi: f32, seed: u64) -> Vec<f32> {
+    let mut rng = Rng::new(seed);
+    (0..n)
+        .map(|_| rng.range(lo as f64, hi as f64) as f32)
+        .collect()
+}
+
+/// Largest |a - b| / (atol + rtol |b|) over the elements; <= 1 means close.
+pub fn closeness(a: &[f32], b: &[f32], atol: f32, rtol: f32) -> f32 {
+    assert_eq!(a.len(), b.len(), "length mismatch");
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| {
+            if x.is_nan() && y.is_nan() {
+                0.0
+            } else {
+                (x - y).abs() / (atol + rtol * y.abs())
+            }
+        })
+        .fold(0.0f32, f32::max)
+}
+
+/// Panics with context unless `a` and `b` agree within tolerances.
+pub fn assert_close(what: &str, a: &[f32], b: &[f32], atol: f32, rtol: f32) {
+    let c = closeness(a, b, atol, rtol);
+    assert!(
+        c <= 1.0,
+        "{what}: closeness {c} > 1 (atol {atol}, rtol {rtol})\n got  {:?}\n want {:?}",
+        &a[..a.len().min(8)],
+        &b[..b.len().min(8)]
+    );
+    assert!(c.is_finite(), "{what}: non-finite difference");
+}
+
+/// Largest absolute difference.
+pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+/// Checks the autograd gradient of `f` against central finite differences on the CPU.
+///
+/// The scalar checked is `sum(f(inputs) * w)` for a fixed random `w`, so every output
+/// element contributes with a different weight.
+pub fn check_gradients(
+    name: &str,
+    inputs: &[(Vec<f32>, Vec<usize>)],
+    f: impl Fn(&[Tensor]) -> Result<Tensor>,
+    h: f32,
+    tol: f32,
+) {
+    let dev = Device::cpu();
+    let vars: Vec<Tensor> = inputs
+        .iter()
+        .map(|(v, s)| Tensor::var(v.clone(), s, &dev).unwrap())
+        .collect();
+    let out = f(&vars).unwrap();
+    let w = Tensor::from_vec(random_vec(out.numel(), -1.0, 1.0, 99), out.shape(), &dev).unwrap();
+    let loss = out.mul(&w).unwrap().sum_all().unwrap();
+    let grads = loss.backward().unwrap();
+    let eval = |vals: &[Vec<f32>]| -> f64 {
+        let ts: Vec<Tensor> = vals
+            .iter()
+            .zip(inputs)
+            .map(|(v, (_, s))| Tensor::from_vec(v.clone(), s, &dev).unwrap())
+            .collect();
+        let o = f(&ts).unwrap().to_vec().unwrap();
+        let wv = w.to_vec().unwrap();
+        o.iter().zip(&wv).map(|(a, b)| *a as f64 * *b as f64).sum()
+    };
+    for (i, (v, _)) in inputs.iter().enumerate() {
+        let analytic = grads
+            .get(&vars[i])
+            .unwrap_or_else(|| panic!("{name}: no gradient for input {i}"))
+            .to_vec()
+            .unwrap();
+        assert_eq!(
+            analytic.len(),
+            v.len(),
+            "{name}: gradient shape of input {i}"
+        );
+        for j in 0..v.len() {
+            let mut vals: Vec<Vec<f32>> = inputs.iter().map(|(v, _)| v.clone()).collect();
+            vals[i][j] = v[j] + h;
+            let plus = eval(&vals);
+            vals[i][j] = v[j] - h;
+            let minus = eval(&vals);
+            let numeric = ((plus - minus) / (2.0 * h as f64)) as f32;
+            let err = (analytic[j] - numeric).abs() / (1.0 + numeric.abs());
+            assert!(
+                err <= tol,
+                "{name}: d/d input{i}[{j}]: autograd {} vs finite difference {numeric} (err {err})",
+                analytic[j]
+            );
+        }
+    }
+}

@@ -1,0 +1,315 @@
+//! Autograd against central finite differences, on the CPU backend, for every op.
+
+use crate::common::{check_gradients, random_vec};
+use xembody::{Device, Result, Tensor};
+
+type BinaryFn = fn(&Tensor, &Tensor) -> Result<Tensor>;
+type UnaryFn = fn(&Tensor) -> Result<Tensor>;
+
+const H: f32 = 1e-2;
+const TOL: f32 = 5e-3;
+
+fn input(shape: &[usize], lo: f32, hi: f32, seed: u64) -> (Vec<f32>, Vec<usize>) {
+    (
+        random_vec(shape.iter().product(), lo, hi, seed),
+        shape.to_vec(),
+    )
+}
+
+/// `n` distinct values 0.05 apart in a seeded random order.
+fn distinct(n: usize, seed: u64) -> Vec<f32> {
+    let mut rng = xembody::rng::Rng::new(seed);
+    let mut v: Vec<f32> = (0..n).map(|i| i as f32 * 0.05 - 1.0).collect();
+    for i in (1..n).rev() {
+        v.swap(i, rng.below(i + 1));
+    }
+    v
+}
+
+#[test]
+fn grad_binary_ops_with_broadcasting() {
+    let cases: [(&str, BinaryFn); 4] = [
+        ("add", |a, b| a.add(b)),
+        ("sub", |a, b| a.sub(b)),
+        ("mul", |a, b| a.mul(b)),
+        ("div", |a, b| a.div(b)),
+    ];
+    for (name, op) in cases {
+        for (sa, sb) in [
+            (vec![3, 4], vec![3, 4]),
+            (vec![2, 3, 4], vec![4]),
+            (vec![3, 1], vec![1, 5]),
+            (vec![], vec![2, 3]),
+        ] {
+            check_gradients(
+                &format!("{name} {sa:?} {sb:?}"),
+                &[input(&sa, -1.0, 1.0, 1), input(&sb, 0.5, 2.0, 2)],
+                |x| op(&x[0], &x[1]),
+                H,
+                TOL,
+            );
+        }
+    }
+    // Values well apart so the finite difference never crosses a tie.
+    let a = (vec![0.0, 1.0, -2.0, 3.0, 0.5, -1.0], vec![2, 3]);
+    let b = (vec![0.5, -0.5, 1.0], vec![3]);
+    check_gradients(
+        "maximum",
+        &[a.clone(), b.clone()],
+        |x| x[0].maximum(&x[1]),
+        H,
+        TOL,
+    );
+    check_gradients("minimum", &[a, b], |x| x[0].minimum(&x[1]), H, TOL);
+}
+
+#[test]
+fn grad_unary_ops() {
+    let cases: [(&str, f32, f32, UnaryFn); 13] = [
+        ("neg", -2.0, 2.0, |x| x.neg()),
+        ("exp", -2.0, 2.0, |x| x.exp()),
+        ("log", 0.5, 3.0, |x| x.log()),
+        ("sqrt", 0.5, 3.0, |x| x.sqrt()),
+        ("tanh", -2.0, 2.0, |x| x.tanh()),
+        ("sigmoid", -4.0, 4.0, |x| x.sigmoid()),
+        ("gelu", -3.0, 3.0, |x| x.gelu()),
+        ("powf", 0.5, 2.0, |x| x.powf(2.5)),
+        ("square", -2.0, 2.0, |x| x.square()),
+        ("recip", 0.5, 2.0, |x| x.recip()),
+        ("add_scalar", -1.0, 1.0, |x| x.add_scalar(3.0)),
+        ("mul_scalar", -1.0, 1.0, |x| x.mul_scalar(-1.5)),
+        ("div_scalar", -1.0, 1.0, |x| x.div_scalar(4.0)),
+    ];
+    for (name, lo, hi, op) in cases {
+        check_gradients(name, &[input(&[2, 7], lo, hi, 3)], |x| op(&x[0]), H, TOL);
+    }
+    // relu and abs: inputs kept away from the kink at 0.
+    let away = (vec![-1.5, -0.5, 0.3, 0.8, 2.0, -0.2], vec![6]);
+    check_gradients("relu", std::slice::from_ref(&away), |x| x[0].relu(), H, TOL);
+    check_gradients("abs", &[away], |x| x[0].abs(), H, TOL);
+}
+
+#[test]
+fn grad_reductions() {
+    for axis in 0..3 {
+        for keep in [false, true] {
+            let x = input(&[3, 4, 5], -1.0, 1.0, 4 + axis as u64);
+            check_gradients(
+                &format!("sum {axis} {keep}"),
+                std::slice::from_ref(&x),
+                |t| t[0].sum(axis, keep),
+                H,
+                TOL,
+            );
+            check_gradients(
+                &format!("mean {axis} {keep}"),
+                std::slice::from_ref(&x),
+                |t| t[0].mean(axis, keep),
+                H,
+                TOL,
+            );
+            // max/min: distinct values 0.05 apart, so a finite difference never crosses a tie.
+            let spread = (distinct(60, 5 + axis as u64), vec![3, 4, 5]);
+            check_gradients(
+                &format!("max {axis} {keep}"),
+                std::slice::from_ref(&spread),
+                |t| t[0].max(axis, keep),
+                H,
+                TOL,
+            );
+            check_gradients(
+                &format!("min {axis} {keep}"),
+                &[spread],
+                |t| t[0].min(axis, keep),
+                H,
+                TOL,
+            );
+        }
+    }
+    let x = input(&[4, 3], -1.0, 1.0, 9);
+    check_gradients(
+        "sum_all",
+        std::slice::from_ref(&x),
+        |t| t[0].sum_all(),
+        H,
+        TOL,
+    );
+    check_gradients(
+        "mean_all",
+        std::slice::from_ref(&x),
+        |t| t[0].mean_all(),
+        H,
+        TOL,
+    );
+    check_gradients(
+        "max_all",
+        &[(distinct(12, 8), vec![4, 3])],
+        |t| t[0].max_all(),
+        H,
+        TOL,
+    );
+}
+
+#[test]
+fn grad_shape_ops() {
+    let x = input(&[2, 3, 4], -1.0, 1.0, 10);
+    check_gradients(
+        "reshape",
+        std::slice::from_ref(&x),
+        |t| t[0].reshape(&[6, 4])?.exp(),
+        H,
+        TOL,
+    );
+    check_gradients(
+        "transpose",
+        std::slice::from_ref(&x),
+        |t| t[0].transpose(0, 2),
+        H,
+        TOL,
+    );
+    check_gradients(
+        "narrow",
+        std::slice::from_ref(&x),
+        |t| t[0].narrow(2, 1, 2),
+        H,
+        TOL,
+    );
+    check_gradients(
+        "broadcast_to",
+        &[input(&[3, 1], -1.0, 1.0, 11)],
+        |t| t[0].broadcast_to(&[2, 3, 4]),
+        H,
+        TOL,
+    );
+    check_gradients(
+        "cat",
+        &[
+            x,
+            input(&[2, 1, 4], -1.0, 1.0, 12),
+            input(&[2, 2, 4], -1.0, 1.0, 13),
+        ],
+        |t| Tensor::cat(&[&t[0], &t[1], &t[2]], 1),
+        H,
+        TOL,
+    );
+}
+
+#[test]
+fn grad_matmul_plain_batched_and_transposed() {
+    check_gradients(
+        "matmul 2d",
+        &[input(&[3, 5], -1.0, 1.0, 14), input(&[5, 2], -1.0, 1.0, 15)],
+        |t| t[0].matmul(&t[1]),
+        H,
+        TOL,
+    );
+    check_gradients(
+        "matmul batch broadcast",
+        &[
+            input(&[2, 1, 3, 4], -1.0, 1.0, 16),
+            input(&[3, 4, 2], -1.0, 1.0, 17),
+        ],
+        |t| t[0].matmul(&t[1]),
+        H,
+        TOL,
+    );
+    check_gradients(
+        "matmul shared rhs",
+        &[
+            input(&[4, 3, 5], -1.0, 1.0, 18),
+            input(&[5, 2], -1.0, 1.0, 19),
+        ],
+        |t| t[0].matmul(&t[1]),
+        H,
+        TOL,
+    );
+    for (ta, tb) in [(true, false), (false, true), (true, true)] {
+        let a = if ta {
+            input(&[2, 5, 3], -1.0, 1.0, 20)
+        } else {
+            input(&[2, 3, 5], -1.0, 1.0, 20)
+        };
+        let b = if tb {
+            input(&[2, 4, 5], -1.0, 1.0, 21)
+        } else {
+            input(&[2, 5, 4], -1.0, 1.0, 21)
+        };
+        check_gradients(
+            &format!("matmul_ex {ta} {tb}"),
+            &[a, b],
+            |t| t[0].matmul_ex(&t[1], ta, tb),
+            H,
+            TOL,
+        );
+    }
+}
+
+#[test]
+fn grad_softmax_layer_norm_mse() {
+    let x = input(&[3, 7], -2.0, 2.0, 22);
+    check_gradients(
+        "softmax",
+        std::slice::from_ref(&x),
+        |t| t[0].softmax(),
+        H,
+        TOL,
+    );
+    check_gradients(
+        "log_softmax",
+        std::slice::from_ref(&x),
+        |t| t[0].log_softmax(),
+        H,
+        TOL,
+    );
+    check_gradients(
+        "layer_norm",
+        &[
+            x.clone(),
+            input(&[7], 0.5, 1.5, 23),
+            input(&[7], -0.5, 0.5, 24),
+        ],
+        |t| t[0].layer_norm(&t[1], &t[2], 1e-5),
+        H,
+        1e-2,
+    );
+    check_gradients(
+        "mse_loss",
+        &[x, input(&[3, 7], -1.0, 1.0, 25)],
+        |t| t[0].mse_loss(&t[1]),
+        H,
+        TOL,
+    );
+}
+
+#[test]
+fn gradients_accumulate_over_reuse_and_skip_constants() {
+    let dev = Device::cpu();
+    let x = Tensor::var(vec![1.0, 2.0, -3.0], &[3], &dev).unwrap();
+    let c = Tensor::from_vec(vec![4.0, 5.0, 6.0], &[3], &dev).unwrap();
+    // y = x*x + x*c + x  =>  dy/dx = 2x + c + 1
+    let y = x
+        .mul(&x)
+        .unwrap()
+        .add(&x.mul(&c).unwrap())
+        .unwrap()
+        .add(&x)
+        .unwrap()
+        .sum_all()
+        .unwrap();
+    let grads = y.backward().unwrap();
+    assert_eq!(
+        grads.get(&x).unwrap().to_vec().unwrap(),
+        vec![7.0, 10.0, 1.0]
+    );
+    assert!(grads.get(&c).is_none(), "a constant gets no gradient");
+    assert!(
+        !c.mul(&c).unwrap().tracks_grad(),
+        "no graph is recorded without vars"
+    );
+    let d = x.detach();
+    assert!(!d.mul(&d).unwrap().tracks_grad(), "detach cuts the graph");
+    assert!(
+        c.sum_all().unwrap().backward().is_err(),
+        "backward without vars is an error"
+    );
+}

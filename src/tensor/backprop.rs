@@ -1,0 +1,329 @@
+//! Reverse-mode autograd: the recorded ops and every backward rule, in one place.
+//!
+//! Backward rules are written in tensor ops, so they run on the device of the forward
+//! pass. They run under [`no_grad`]: gradients are values, not graphs.
+
+use super::{no_grad, Tensor, TensorId};
+use crate::backend::ops::{BinaryOp, ReduceOp, UnaryOp};
+use crate::error::{Error, Result};
+use std::collections::{HashMap, HashSet};
+
+/// How a tensor was computed: the op and the inputs its backward needs.
+#[derive(Clone)]
+pub(crate) enum Op {
+    Unary(Tensor, UnaryOp),
+    Binary(Tensor, Tensor, BinaryOp),
+    /// Reduction of `axis`, kept as size 1.
+    Reduce {
+        input: Tensor,
+        op: ReduceOp,
+        axis: usize,
+    },
+    Matmul {
+        lhs: Tensor,
+        rhs: Tensor,
+        lhs_transposed: bool,
+        rhs_transposed: bool,
+    },
+    Reshape(Tensor),
+    Transpose(Tensor, usize, usize),
+    Narrow {
+        input: Tensor,
+        axis: usize,
+        start: usize,
+    },
+    Cat {
+        inputs: Vec<Tensor>,
+        axis: usize,
+    },
+    BroadcastTo(Tensor),
+    Softmax(Tensor),
+    LogSoftmax(Tensor),
+    LayerNorm {
+        input: Tensor,
+        weight: Tensor,
+        bias: Tensor,
+        eps: f32,
+    },
+}
+
+impl Op {
+    fn inputs(&self) -> Vec<&Tensor> {
+        match self {
+            Op::Unary(x, _)
+            | Op::Reshape(x)
+            | Op::Transpose(x, _, _)
+            | Op::BroadcastTo(x)
+            | Op::Softmax(x)
+            | Op::LogSoftmax(x) => vec![x],
+            Op::Reduce { input, .. } | Op::Narrow { input, .. } => vec![input],
+            Op::Binary(a, b, _) => vec![a, b],
+            Op::Matmul { lhs, rhs, .. } => vec![lhs, rhs],
+            Op::Cat { inputs, .. } => inputs.iter().collect(),
+            Op::LayerNorm {
+                input,
+                weight,
+                bias,
+                ..
+            } => vec![input, weight, bias],
+        }
+    }
+}
+
+/// Gradients of one backward pass, by tensor.
+#[derive(Default)]
+pub struct Grads {
+    map: HashMap<TensorId, Tensor>,
+}
+
+impl Grads {
+    /// The gradient of the loss with respect to `t`, if `t` is a var the loss depends on.
+    pub fn get(&self, t: &Tensor) -> Option<&Tensor> {
+        self.map.get(&t.id())
+    }
+
+    /// Removes and returns the gradient of `t`.
+    pub fn remove(&mut self, t: &Tensor) -> Option<Tensor> {
+        self.map.remove(&t.id())
+    }
+
+    /// Number of gradients held.
+    pub fn len(&self) -> usize {
+        self.map.len()
+    }
+
+    /// Whether no gradient is held.
+    pub fn is_empty(&self) -> bool {
+        self.map.is_empty()
+    }
+}
+
+impl Tensor {
+    /// Back-propagates from this tensor (seeded with ones) to every var it depends on.
+    pub fn backward(&self) -> Result<Grads> {
+        if !self.tracks_grad() {
+            return Err(Error::invalid(
+                "backward",
+                format!(
+                    "tensor {:?} does not depend on any var (made with Tensor::var)",
+                    self.shape()
+                ),
+            ));
+        }
+        no_grad(|| {
+            let order = topological_order(self);
+            let mut pending: HashMap<TensorId, Tensor> = HashMap::new();
+            pending.insert(self.id(), self.ones_like()?);
+            let mut grads = Grads::default();
+            for node in order.iter().rev() {
+                let Some(g) = pending.remove(&node.id()) else {
+                    continue;
+                };
+                match node.op() {
+                    None => {
+                        if node.is_var() {
+                            grads.map.insert(node.id(), g);
+                        }
+                    }
+                    Some(op) => {
+                        for (input, grad) in input_grads(node, op, &g)? {
+                            if !input.tracks_grad() {
+                                continue;
+                            }
+                            let sum = match pending.remove(&input.id()) {
+                                Some(prev) => prev.add(&grad)?,
+                                None => grad,
+                            };
+                            pending.insert(input.id(), sum);
+                        }
+                    }
+                }
+            }
+            Ok(grads)
+        })
+    }
+}
+
+/// Nodes reachable from `root` through grad-tracking inputs, inputs before users.
+fn topological_order(root: &Tensor) -> Vec<Tensor> {
+    // Iterative DFS: recorded graphs of long sequence models are deep enough to overflow
+    // the stack with recursion.
+    let mut order = Vec::new();
+    let mut seen: HashSet<TensorId> = HashSet::new();
+    let mut stack: Vec<(Tensor, bool)> = vec![(root.clone(), false)];
+    while let Some((node, expanded)) = stack.pop() {
+        if expanded {
+            order.push(node);
+            continue;
+        }
+        if !seen.insert(node.id()) {
+            continue;
+        }
+        stack.push((node.clone(), true));
+        if let Some(op) = node.op() {
+            for input in op.inputs() {
+                if input.tracks_grad() && !seen.contains(&input.id()) {
+                    stack.push((input.clone(), false));
+                }
+            }
+        }
+    }
+    order
+}
+
+/// The gradient flowing to each input of `node` = op(inputs), given d loss / d node = `g`.
+fn input_grads(node: &Tensor, op: &Op, g: &Tensor) -> Result<Vec<(Tensor, Tensor)>> {
+    Ok(match op {
+        Op::Unary(x, u) => {
+            let dx = match *u {
+                UnaryOp::Neg => g.neg()?,
+                UnaryOp::Exp => g.mul(node)?,
+                UnaryOp::Log => g.div(x)?,
+                UnaryOp::Sqrt => g.div(node)?.mul_scalar(0.5)?,
+                UnaryOp::Tanh => g.mul(&node.square()?.neg()?.add_scalar(1.0)?)?,
+                UnaryOp::Sigmoid => g.mul(&node.mul(&node.neg()?.add_scalar(1.0)?)?)?,
+                UnaryOp::Relu => g.mul(&x.unary_op(UnaryOp::Step)?)?,
+                UnaryOp::Gelu => g.mul(&x.unary_op(UnaryOp::GeluGrad)?)?,
+                UnaryOp::Recip => g.mul(&node.square()?)?.neg()?,
+                UnaryOp::Square => g.mul(x)?.mul_scalar(2.0)?,
+                UnaryOp::Abs => g.mul(&x.sign()?)?,
+                UnaryOp::Powf(p) => g.mul(&x.powf(p - 1.0)?)?.mul_scalar(p)?,
+                UnaryOp::AddScalar(_) => g.clone(),
+                UnaryOp::MulScalar(c) => g.mul_scalar(c)?,
+                // Piecewise-constant ops: zero gradient almost everywhere.
+                UnaryOp::Step | UnaryOp::Sign | UnaryOp::GeluGrad => g.zeros_like()?,
+            };
+            vec![(x.clone(), dx)]
+        }
+        Op::Binary(a, b, bop) => {
+            let (da, db) = match bop {
+                BinaryOp::Add => (g.clone(), g.clone()),
+                BinaryOp::Sub => (g.clone(), g.neg()?),
+                BinaryOp::Mul => (g.mul(b)?, g.mul(a)?),
+                BinaryOp::Div => {
+                    let da = g.div(b)?;
+                    let db = da.mul(node)?.neg()?;
+                    (da, db)
+                }
+                BinaryOp::Maximum | BinaryOp::Minimum => {
+                    // Ties go to `a`: mask_a = (out == a), mask_b = 1 - mask_a.
+                    let mask_a = node.eq_mask(a)?;
+                    let mask_b = mask_a.neg()?.add_scalar(1.0)?;
+                    (g.mul(&mask_a)?, g.mul(&mask_b)?)
+                }
+                BinaryOp::Eq => (g.mul_scalar(0.0)?, g.mul_scalar(0.0)?),
+            };
+            vec![
+                (a.clone(), da.sum_to_shape(a.shape())?),
+                (b.clone(), db.sum_to_shape(b.shape())?),
+            ]
+        }
+        Op::Reduce {
+            input,
+            op: rop,
+            axis,
+        } => {
+            let dx = match rop {
+                ReduceOp::Sum => g.broadcast_to(input.shape())?,
+                ReduceOp::Max | ReduceOp::Min => {
+                    let mask = input.eq_mask(node)?;
+                    let count = mask.sum(*axis, true)?;
+                    mask.mul(&g.div(&count)?)?
+                }
+            };
+            vec![(input.clone(), dx)]
+        }
+        Op::Matmul {
+            lhs,
+            rhs,
+            lhs_transposed: ta,
+            rhs_transposed: tb,
+        } => {
+            let (ta, tb) = (*ta, *tb);
+            // C = op_a(A) op_b(B): d op_a(A) = dC op_b(B)^T, d op_b(B) = op_a(A)^T dC.
+            let da = if ta {
+                rhs.matmul_ex(g, tb, true)?
+            } else {
+                g.matmul_ex(rhs, false, !tb)?
+            };
+            let db = if tb {
+                g.matmul_ex(lhs, true, ta)?
+            } else {
+                lhs.matmul_ex(g, !ta, false)?
+            };
+            vec![
+                (lhs.clone(), da.sum_to_shape(lhs.shape())?),
+                (rhs.clone(), db.sum_to_shape(rhs.shape())?),
+            ]
+        }
+        Op::Reshape(x) => vec![(x.clone(), g.reshape(x.shape())?)],
+        Op::Transpose(x, a, b) => vec![(x.clone(), g.transpose(*a, *b)?)],
+        Op::Narrow { input, axis, start } => {
+            let (axis, start) = (*axis, *start);
+            let len = g.shape()[axis];
+            let full = input.shape()[axis];
+            let mut parts = Vec::new();
+            let pad = |n: usize| -> Result<Tensor> {
+                let mut s = input.shape().to_vec();
+                s[axis] = n;
+                Tensor::zeros(&s, g.device())
+            };
+            if start > 0 {
+                parts.push(pad(start)?);
+            }
+            parts.push(g.clone());
+            if start + len < full {
+                parts.push(pad(full - start - len)?);
+            }
+            let refs: Vec<&Tensor> = parts.iter().collect();
+            vec![(input.clone(), Tensor::cat(&refs, axis)?)]
+        }
+        Op::Cat { inputs, axis } => {
+            let mut start = 0;
+            let mut out = Vec::with_capacity(inputs.len());
+            for x in inputs {
+                let len = x.shape()[*axis];
+                out.push((x.clone(), g.narrow(*axis, start, len)?));
+                start += len;
+            }
+            out
+        }
+        Op::BroadcastTo(x) => vec![(x.clone(), g.sum_to_shape(x.shape())?)],
+        Op::Softmax(x) => {
+            // dx = y * (g - sum(g * y))
+            let last = node.rank() - 1;
+            let dot = g.mul(node)?.sum(last, true)?;
+            vec![(x.clone(), node.mul(&g.sub(&dot)?)?)]
+        }
+        Op::LogSoftmax(x) => {
+            // dx = g - softmax(x) * sum(g)
+            let last = node.rank() - 1;
+            let total = g.sum(last, true)?;
+            vec![(x.clone(), g.sub(&node.exp()?.mul(&total)?)?)]
+        }
+        Op::LayerNorm {
+            input,
+            weight,
+            bias,
+            eps,
+        } => {
+            let last = input.rank() - 1;
+            let mean = input.mean(last, true)?;
+            let centred = input.sub(&mean)?;
+            let var = centred.square()?.mean(last, true)?;
+            let rstd = var.add_scalar(*eps)?.powf(-0.5)?;
+            let xhat = centred.mul(&rstd)?;
+            let dw = g.mul(&xhat)?.sum_to_shape(weight.shape())?;
+            let db = g.sum_to_shape(bias.shape())?;
+            let dxhat = g.mul(weight)?;
+            let term1 = dxhat.mean(last, true)?;
+            let term2 = xhat.mul(&dxhat.mul(&xhat)?.mean(last, true)?)?;
+            let dx = dxhat.sub(&term1)?.sub(&term2)?.mul(&rstd)?;
+            vec![
+                (input.clone(), dx),
+                (weight.clone(), dw),
+                (bias.clone(), db),
+            ]
+        }
+    })
+}

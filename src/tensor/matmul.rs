@@ -1,0 +1,105 @@
+//! Matrix products: 2-D and batched N-D with broadcast batch axes.
+
+use super::backprop::Op;
+use super::shape::{broadcast_shapes, numel};
+use super::Tensor;
+use crate::backend::ops::MatmulSpec;
+use crate::error::{Error, Result};
+
+impl Tensor {
+    /// `self @ rhs` over the last two axes; leading (batch) axes broadcast.
+    pub fn matmul(&self, rhs: &Tensor) -> Result<Tensor> {
+        self.matmul_ex(rhs, false, false)
+    }
+
+    /// `op(self) @ op(rhs)` where `op` transposes the last two axes when its flag is set,
+    /// without materialising the transpose.
+    pub fn matmul_ex(
+        &self,
+        rhs: &Tensor,
+        lhs_transposed: bool,
+        rhs_transposed: bool,
+    ) -> Result<Tensor> {
+        const OP: &str = "matmul";
+        self.same_device(OP, rhs)?;
+        if self.rank() < 2 || rhs.rank() < 2 {
+            return Err(Error::shape(
+                OP,
+                format!(
+                    "operands need at least 2 axes, got {:?} @ {:?}",
+                    self.shape(),
+                    rhs.shape()
+                ),
+            ));
+        }
+        let (ls, rs) = (self.shape(), rhs.shape());
+        let (lr, rr) = (ls.len(), rs.len());
+        let (m, k) = if lhs_transposed {
+            (ls[lr - 1], ls[lr - 2])
+        } else {
+            (ls[lr - 2], ls[lr - 1])
+        };
+        let (k2, n) = if rhs_transposed {
+            (rs[rr - 1], rs[rr - 2])
+        } else {
+            (rs[rr - 2], rs[rr - 1])
+        };
+        if k != k2 {
+            return Err(Error::shape(
+                OP,
+                format!(
+                    "inner sizes differ: {:?}{} @ {:?}{} ({k} vs {k2})",
+                    ls,
+                    if lhs_transposed { "^T" } else { "" },
+                    rs,
+                    if rhs_transposed { "^T" } else { "" }
+                ),
+            ));
+        }
+        let batch_shape = broadcast_shapes(OP, &ls[..lr - 2], &rs[..rr - 2])?;
+        let batch = numel(&batch_shape);
+        // Each operand either covers the whole batch, is one matrix reused (stride 0), or
+        // is materialised to the full batch (a recorded broadcast, so gradients still sum).
+        let expand = |t: &Tensor| -> Result<(Tensor, usize)> {
+            let tr = t.rank();
+            let own_batch = numel(&t.shape()[..tr - 2]);
+            let mat = t.shape()[tr - 2] * t.shape()[tr - 1];
+            if own_batch == 1 {
+                Ok((t.clone(), 0))
+            } else if t.shape()[..tr - 2] == batch_shape[..] {
+                Ok((t.clone(), mat))
+            } else {
+                let mut full = batch_shape.clone();
+                full.extend_from_slice(&t.shape()[tr - 2..]);
+                Ok((t.broadcast_to(&full)?, mat))
+            }
+        };
+        let (lhs, lhs_batch_stride) = expand(self)?;
+        let (rhs_e, rhs_batch_stride) = expand(rhs)?;
+        let spec = MatmulSpec {
+            batch,
+            m,
+            n,
+            k,
+            lhs_batch_stride,
+            rhs_batch_stride,
+            lhs_transposed,
+            rhs_transposed,
+        };
+        let storage = lhs.storage().matmul(rhs_e.storage(), &spec)?;
+        let mut shape = batch_shape;
+        shape.extend_from_slice(&[m, n]);
+        Ok(Tensor::derived(
+            storage,
+            shape,
+            self.device(),
+            &[&lhs, &rhs_e],
+            || Op::Matmul {
+                lhs: lhs.clone(),
+                rhs: rhs_e.clone(),
+                lhs_transposed,
+                rhs_transposed,
+            },
+        ))
+    }
+}
