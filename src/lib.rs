@@ -10,6 +10,7 @@ pub mod backend;
 pub mod data;
 pub mod error;
 pub mod fsutil;
+pub mod nn;
 pub mod rng;
 pub mod sim;
 pub mod tensor;

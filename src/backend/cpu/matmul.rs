@@ -38,6 +38,20 @@ impl CpuStorage {
     }
 }
 
+/// Transposes a row-major `[rows, cols]` block into `dst` (`[cols, rows]`), in cache tiles.
+fn transpose_into(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
+    const TILE: usize = 32;
+    for r0 in (0..rows).step_by(TILE) {
+        for c0 in (0..cols).step_by(TILE) {
+            for r in r0..(r0 + TILE).min(rows) {
+                for c in c0..(c0 + TILE).min(cols) {
+                    dst[c * rows + r] = src[r * cols + c];
+                }
+            }
+        }
+    }
+}
+
 /// One product of the batch into `dst` (`[m, n]`, row-major).
 fn product(
     spec: &MatmulSpec,
@@ -57,6 +71,39 @@ fn product(
     // Row and column strides of op(lhs) [m, k] and op(rhs) [k, n] in their buffers.
     let (lhs_rs, lhs_cs) = if spec.lhs_transposed { (1, m) } else { (k, 1) };
     let (rhs_rs, rhs_cs) = if spec.rhs_transposed { (1, k) } else { (n, 1) };
+    if spec.rhs_transposed && m > 1 && n > 1 {
+        // gemm runs a transposed rhs at half speed into a row-major dst but at full speed
+        // into a column-major one (measured: 49 vs 102 GFLOP/s for 128x1024 @ (3968x1024)^T),
+        // so compute C column-major and transpose the m*n result, which is cheap next to
+        // the m*n*k product.
+        let mut col_major = vec![0.0f32; m * n];
+        // SAFETY: as below; col_major holds the m*n elements addressed by rs = 1, cs = m.
+        unsafe {
+            gemm::gemm(
+                m,
+                n,
+                k,
+                col_major.as_mut_ptr(),
+                m as isize,
+                1,
+                false,
+                lhs.as_ptr(),
+                lhs_cs as isize,
+                lhs_rs as isize,
+                rhs.as_ptr(),
+                rhs_cs as isize,
+                rhs_rs as isize,
+                0.0,
+                1.0,
+                false,
+                false,
+                false,
+                par,
+            );
+        }
+        transpose_into(&col_major, n, m, dst);
+        return;
+    }
     // SAFETY: the slices above hold exactly the m*k, k*n and m*n elements that these
     // strides address (checked by the slicing), dst does not alias lhs or rhs, and
     // read_dst = false so dst's initial contents are never read.

@@ -1,0 +1,60 @@
+//! Plain stochastic gradient descent (with optional momentum).
+
+use super::param::Param;
+use crate::error::{Error, Result};
+use crate::tensor::{no_grad, Grads, Tensor};
+use std::collections::HashMap;
+
+/// `p <- p - lr * (g + momentum * velocity)`, velocity kept per parameter name.
+#[derive(Debug)]
+pub struct Sgd {
+    /// Learning rate.
+    pub lr: f32,
+    /// Momentum coefficient (0 disables it).
+    pub momentum: f32,
+    velocity: HashMap<String, Tensor>,
+}
+
+impl Sgd {
+    /// SGD with learning rate `lr` and `momentum`.
+    pub fn new(lr: f32, momentum: f32) -> Sgd {
+        Sgd {
+            lr,
+            momentum,
+            velocity: HashMap::new(),
+        }
+    }
+
+    /// Updates every parameter that has a gradient in `grads`.
+    pub fn step(&mut self, params: &[Param], grads: &Grads) -> Result<()> {
+        no_grad(|| {
+            for p in params {
+                let value = p.get();
+                let Some(g) = grads.get(&value) else { continue };
+                if g.shape() != value.shape() {
+                    return Err(Error::shape(
+                        "Sgd::step",
+                        format!(
+                            "{}: gradient {:?} vs {:?}",
+                            p.name(),
+                            g.shape(),
+                            value.shape()
+                        ),
+                    ));
+                }
+                let update = if self.momentum > 0.0 {
+                    let v = match self.velocity.get(p.name()) {
+                        Some(v) => v.mul_scalar(self.momentum)?.add(g)?,
+                        None => g.clone(),
+                    };
+                    self.velocity.insert(p.name().to_string(), v.clone());
+                    v
+                } else {
+                    g.clone()
+                };
+                p.set(value.sub(&update.mul_scalar(self.lr)?)?)?;
+            }
+            Ok(())
+        })
+    }
+}
