@@ -7,6 +7,7 @@
 //! Panda with a two-synergy hand executes and scores what the models produce.
 
 pub mod backend;
+pub mod checkpoint;
 pub mod data;
 pub mod error;
 pub mod fsutil;

@@ -1,0 +1,165 @@
+//! Checkpoints in the safetensors format, written atomically.
+//!
+//! A checkpoint is a set of named f32 tensors plus string metadata (configs as JSON,
+//! training counters). safetensors stores little-endian F32 with the shape, so PyTorch
+//! reads them with `safetensors.torch.load_file(path)`.
+
+use crate::error::{Error, Result};
+use crate::fsutil::write_atomic;
+use crate::nn::Param;
+use crate::tensor::{Device, Tensor};
+use safetensors::tensor::{Dtype, TensorView};
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+/// Named tensors (host copies) and metadata, ready to save or just loaded.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Checkpoint {
+    tensors: BTreeMap<String, (Vec<usize>, Vec<f32>)>,
+    metadata: BTreeMap<String, String>,
+}
+
+impl Checkpoint {
+    /// An empty checkpoint.
+    pub fn new() -> Checkpoint {
+        Checkpoint::default()
+    }
+
+    /// Stores a copy of `tensor` under `name`.
+    pub fn put(&mut self, name: impl Into<String>, tensor: &Tensor) -> Result<()> {
+        self.tensors.insert(name.into(), (tensor.shape().to_vec(), tensor.to_vec()?));
+        Ok(())
+    }
+
+    /// Stores host values under `name`.
+    pub fn put_values(&mut self, name: impl Into<String>, shape: &[usize], values: Vec<f32>) -> Result<()> {
+        let name = name.into();
+        if shape.iter().product::<usize>() != values.len() {
+            return Err(Error::shape("Checkpoint::put_values", format!("{name}: {} values for shape {shape:?}", values.len())));
+        }
+        self.tensors.insert(name, (shape.to_vec(), values));
+        Ok(())
+    }
+
+    /// Stores the current value of every parameter under its name.
+    pub fn put_params(&mut self, params: &[Param]) -> Result<()> {
+        for p in params {
+            self.put(p.name(), &p.get())?;
+        }
+        Ok(())
+    }
+
+    /// Sets a metadata entry.
+    pub fn set_meta(&mut self, key: impl Into<String>, value: impl Into<String>) {
+        self.metadata.insert(key.into(), value.into());
+    }
+
+    /// A metadata entry, if present.
+    pub fn meta(&self, key: &str) -> Option<&str> {
+        self.metadata.get(key).map(String::as_str)
+    }
+
+    /// The shape and values stored under `name`.
+    pub fn values(&self, name: &str) -> Result<(&[usize], &[f32])> {
+        self.tensors
+            .get(name)
+            .map(|(s, v)| (s.as_slice(), v.as_slice()))
+            .ok_or_else(|| Error::invalid("checkpoint", format!("no tensor named {name:?}")))
+    }
+
+    /// The tensor stored under `name`, on `device`.
+    pub fn tensor(&self, name: &str, device: &Device) -> Result<Tensor> {
+        let (shape, values) = self.values(name)?;
+        Tensor::from_vec(values.to_vec(), shape, device)
+    }
+
+    /// Sets every parameter from the tensor of the same name (shapes must match).
+    pub fn load_params(&self, params: &[Param], device: &Device) -> Result<()> {
+        for p in params {
+            let t = self.tensor(p.name(), device)?;
+            p.set(t)?;
+        }
+        Ok(())
+    }
+
+    /// Names of the stored tensors, sorted.
+    pub fn names(&self) -> impl Iterator<Item = &str> {
+        self.tensors.keys().map(String::as_str)
+    }
+
+    /// Writes the checkpoint to `path` atomically (temp file + rename).
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = self
+            .tensors
+            .iter()
+            .map(|(name, (shape, values))| {
+                let raw: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+                (name.clone(), raw, shape.clone())
+            })
+            .collect();
+        let views = bytes
+            .iter()
+            .map(|(name, raw, shape)| {
+                TensorView::new(Dtype::F32, shape.clone(), raw)
+                    .map(|v| (name.as_str(), v))
+                    .map_err(|e| Error::format(path, format!("tensor {name}: {e}")))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let metadata: HashMap<String, String> = self.metadata.clone().into_iter().collect();
+        let buffer = safetensors::serialize(views, Some(metadata)).map_err(|e| Error::format(path, e.to_string()))?;
+        write_atomic(path, &buffer)
+    }
+
+    /// Reads a checkpoint written by [`Checkpoint::save`] (or any F32 safetensors file).
+    pub fn load(path: &Path) -> Result<Checkpoint> {
+        let buffer = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let st = safetensors::SafeTensors::deserialize(&buffer)
+            .map_err(|e| Error::format(path, format!("not a safetensors file: {e}")))?;
+        let (_, header) = safetensors::SafeTensors::read_metadata(&buffer)
+            .map_err(|e| Error::format(path, format!("bad safetensors header: {e}")))?;
+        let mut ck = Checkpoint::new();
+        if let Some(meta) = header.metadata() {
+            ck.metadata = meta.clone().into_iter().collect();
+        }
+        for (name, view) in st.tensors() {
+            if view.dtype() != Dtype::F32 {
+                return Err(Error::format(path, format!("tensor {name} has dtype {:?}; only F32 is supported", view.dtype())));
+            }
+            let values = view
+                .data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect();
+            ck.tensors.insert(name, (view.shape().to_vec(), values));
+        }
+        Ok(ck)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn save_load_round_trip_is_bit_exact_and_bad_files_are_named() {
+        let dir = std::env::temp_dir().join(format!("xembody-ck-{}", std::process::id()));
+        let path = dir.join("a.safetensors");
+        let dev = Device::cpu();
+        let mut ck = Checkpoint::new();
+        let t = Tensor::from_vec(vec![1.5, -0.0, f32::MIN_POSITIVE, 3.25e-7, 7.0, 1e30], &[2, 3], &dev).unwrap();
+        ck.put("layer.weight", &t).unwrap();
+        ck.put_values("step", &[1], vec![42.0]).unwrap();
+        ck.set_meta("config", "{\"latent\":32}");
+        ck.save(&path).unwrap();
+        let back = Checkpoint::load(&path).unwrap();
+        assert_eq!(back, ck);
+        let bits: Vec<u32> = back.tensor("layer.weight", &dev).unwrap().to_vec().unwrap().iter().map(|v| v.to_bits()).collect();
+        let want: Vec<u32> = t.to_vec().unwrap().iter().map(|v| v.to_bits()).collect();
+        assert_eq!(bits, want);
+        assert!(back.tensor("missing", &dev).unwrap_err().to_string().contains("missing"));
+        std::fs::write(&path, b"not a checkpoint").unwrap();
+        let err = Checkpoint::load(&path).unwrap_err().to_string();
+        assert!(err.contains("a.safetensors"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
