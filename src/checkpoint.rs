@@ -27,15 +27,24 @@ impl Checkpoint {
 
     /// Stores a copy of `tensor` under `name`.
     pub fn put(&mut self, name: impl Into<String>, tensor: &Tensor) -> Result<()> {
-        self.tensors.insert(name.into(), (tensor.shape().to_vec(), tensor.to_vec()?));
+        self.tensors
+            .insert(name.into(), (tensor.shape().to_vec(), tensor.to_vec()?));
         Ok(())
     }
 
     /// Stores host values under `name`.
-    pub fn put_values(&mut self, name: impl Into<String>, shape: &[usize], values: Vec<f32>) -> Result<()> {
+    pub fn put_values(
+        &mut self,
+        name: impl Into<String>,
+        shape: &[usize],
+        values: Vec<f32>,
+    ) -> Result<()> {
         let name = name.into();
         if shape.iter().product::<usize>() != values.len() {
-            return Err(Error::shape("Checkpoint::put_values", format!("{name}: {} values for shape {shape:?}", values.len())));
+            return Err(Error::shape(
+                "Checkpoint::put_values",
+                format!("{name}: {} values for shape {shape:?}", values.len()),
+            ));
         }
         self.tensors.insert(name, (shape.to_vec(), values));
         Ok(())
@@ -106,7 +115,8 @@ impl Checkpoint {
             })
             .collect::<Result<Vec<_>>>()?;
         let metadata: HashMap<String, String> = self.metadata.clone().into_iter().collect();
-        let buffer = safetensors::serialize(views, Some(metadata)).map_err(|e| Error::format(path, e.to_string()))?;
+        let buffer = safetensors::serialize(views, Some(metadata))
+            .map_err(|e| Error::format(path, e.to_string()))?;
         write_atomic(path, &buffer)
     }
 
@@ -123,7 +133,13 @@ impl Checkpoint {
         }
         for (name, view) in st.tensors() {
             if view.dtype() != Dtype::F32 {
-                return Err(Error::format(path, format!("tensor {name} has dtype {:?}; only F32 is supported", view.dtype())));
+                return Err(Error::format(
+                    path,
+                    format!(
+                        "tensor {name} has dtype {:?}; only F32 is supported",
+                        view.dtype()
+                    ),
+                ));
             }
             let values = view
                 .data()
@@ -146,17 +162,33 @@ mod tests {
         let path = dir.join("a.safetensors");
         let dev = Device::cpu();
         let mut ck = Checkpoint::new();
-        let t = Tensor::from_vec(vec![1.5, -0.0, f32::MIN_POSITIVE, 3.25e-7, 7.0, 1e30], &[2, 3], &dev).unwrap();
+        let t = Tensor::from_vec(
+            vec![1.5, -0.0, f32::MIN_POSITIVE, 3.25e-7, 7.0, 1e30],
+            &[2, 3],
+            &dev,
+        )
+        .unwrap();
         ck.put("layer.weight", &t).unwrap();
         ck.put_values("step", &[1], vec![42.0]).unwrap();
         ck.set_meta("config", "{\"latent\":32}");
         ck.save(&path).unwrap();
         let back = Checkpoint::load(&path).unwrap();
         assert_eq!(back, ck);
-        let bits: Vec<u32> = back.tensor("layer.weight", &dev).unwrap().to_vec().unwrap().iter().map(|v| v.to_bits()).collect();
+        let bits: Vec<u32> = back
+            .tensor("layer.weight", &dev)
+            .unwrap()
+            .to_vec()
+            .unwrap()
+            .iter()
+            .map(|v| v.to_bits())
+            .collect();
         let want: Vec<u32> = t.to_vec().unwrap().iter().map(|v| v.to_bits()).collect();
         assert_eq!(bits, want);
-        assert!(back.tensor("missing", &dev).unwrap_err().to_string().contains("missing"));
+        assert!(back
+            .tensor("missing", &dev)
+            .unwrap_err()
+            .to_string()
+            .contains("missing"));
         std::fs::write(&path, b"not a checkpoint").unwrap();
         let err = Checkpoint::load(&path).unwrap_err().to_string();
         assert!(err.contains("a.safetensors"), "{err}");

@@ -12,6 +12,7 @@ pub mod data;
 pub mod error;
 pub mod fsutil;
 pub mod nn;
+pub mod plot;
 pub mod rng;
 pub mod sim;
 pub mod tensor;

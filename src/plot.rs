@@ -1,0 +1,242 @@
+//! Line charts written to PNG (plotters' bitmap backend), atomically.
+//!
+//! Text needs a TrueType font: the first of a few common system fonts found (DejaVu,
+//! Liberation) is registered once. Without one, charts are still drawn, without labels.
+
+use crate::error::{Error, Result};
+use plotters::coord::ranged1d::ValueFormatter;
+use plotters::coord::types::RangedCoordf64;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+/// Font family name the charts use once a font is registered.
+const FAMILY: &str = "sans-serif";
+
+const FONT_CANDIDATES: [&str; 4] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+];
+
+/// Registers a system font with plotters once; whether text can be drawn.
+pub fn text_available() -> bool {
+    static REGISTERED: OnceLock<bool> = OnceLock::new();
+    *REGISTERED.get_or_init(|| {
+        for path in FONT_CANDIDATES {
+            if let Ok(bytes) = std::fs::read(path) {
+                // Leaked once per process: plotters keeps fonts for the program's life.
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font(FAMILY, FontStyle::Normal, bytes).is_ok() {
+                    return true;
+                }
+            }
+        }
+        false
+    })
+}
+
+/// One named line of (x, y) points.
+#[derive(Clone, Debug)]
+pub struct Series {
+    /// Legend text.
+    pub name: String,
+    /// Points in drawing order.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// Axis labels and scale of a chart.
+#[derive(Clone, Debug)]
+pub struct ChartSpec<'a> {
+    /// Title above the plot.
+    pub title: &'a str,
+    /// X axis label (with unit).
+    pub x_label: &'a str,
+    /// Y axis label (with unit).
+    pub y_label: &'a str,
+    /// Logarithmic y axis (non-positive values are dropped).
+    pub log_y: bool,
+}
+
+/// The colour of series `i`.
+pub fn palette(i: usize) -> RGBColor {
+    const COLOURS: [RGBColor; 8] = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+    ];
+    COLOURS[i % COLOURS.len()]
+}
+
+/// Renders to a temporary file beside `path`, then renames it into place.
+pub fn render_atomic(path: &Path, draw: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."));
+    std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+    let name = path.file_name().ok_or_else(|| {
+        Error::invalid("plot path", format!("{} has no file name", path.display()))
+    })?;
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}.png",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let result =
+        draw(&tmp).and_then(|_| std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e)));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+fn plot_err(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::format(path, format!("drawing chart: {e}"))
+}
+
+/// Draws the mesh, the lines and the legend on a built chart (linear or log y).
+fn finish_chart<'a, Y>(
+    mut chart: ChartContext<'a, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
+    path: &Path,
+    spec: &ChartSpec<'_>,
+    series: &[Series],
+    text: bool,
+    keep: &dyn Fn(f64) -> bool,
+) -> Result<()>
+where
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    let mut mesh = chart.configure_mesh();
+    if text {
+        mesh.x_desc(spec.x_label)
+            .y_desc(spec.y_label)
+            .label_style((FAMILY, 14));
+    } else {
+        mesh.disable_x_mesh()
+            .disable_y_mesh()
+            .x_labels(0)
+            .y_labels(0);
+    }
+    mesh.draw().map_err(|e| plot_err(path, e))?;
+    for (i, s) in series.iter().enumerate() {
+        let colour = palette(i);
+        let line: Vec<(f64, f64)> = s
+            .points
+            .iter()
+            .copied()
+            .filter(|&(x, y)| x.is_finite() && keep(y))
+            .collect();
+        let drawn = chart
+            .draw_series(LineSeries::new(line, colour.stroke_width(2)))
+            .map_err(|e| plot_err(path, e))?;
+        if text {
+            drawn.label(s.name.clone()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
+        }
+    }
+    if text {
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font((FAMILY, 14))
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+    }
+    Ok(())
+}
+
+/// Draws `series` as lines on one chart and writes it to `path` as PNG.
+pub fn line_chart(path: &Path, spec: &ChartSpec<'_>, series: &[Series]) -> Result<()> {
+    let keep = |y: f64| y.is_finite() && (!spec.log_y || y > 0.0);
+    let pts: Vec<(f64, f64)> = series
+        .iter()
+        .flat_map(|s| s.points.iter().copied())
+        .filter(|&(x, y)| x.is_finite() && keep(y))
+        .collect();
+    if pts.is_empty() {
+        return Err(Error::invalid(
+            "line_chart",
+            format!("{}: no finite points to draw", path.display()),
+        ));
+    }
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for &(x, y) in &pts {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if x1 <= x0 {
+        x1 = x0 + 1.0;
+    }
+    if y1 <= y0 {
+        y1 = y0 + y0.abs().max(1.0) * 0.1;
+    }
+    let text = text_available();
+    let size = (900, 540);
+    render_atomic(path, |tmp| {
+        let root = BitMapBackend::new(tmp, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+        let mut builder = ChartBuilder::on(&root);
+        builder
+            .margin(16)
+            .x_label_area_size(if text { 40 } else { 8 })
+            .y_label_area_size(if text { 70 } else { 8 });
+        if text {
+            builder.caption(spec.title, (FAMILY, 22));
+        }
+        if spec.log_y {
+            let chart = builder
+                .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
+                .map_err(|e| plot_err(path, e))?;
+            finish_chart(chart, path, spec, series, text, &keep)?;
+        } else {
+            let chart = builder
+                .build_cartesian_2d(x0..x1, y0..y1)
+                .map_err(|e| plot_err(path, e))?;
+            finish_chart(chart, path, spec, series, text, &keep)?;
+        }
+        root.present().map_err(|e| plot_err(path, e))?;
+        Ok(())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn line_chart_writes_a_png_and_rejects_empty_input() {
+        let dir = std::env::temp_dir().join(format!("xembody-plot-{}", std::process::id()));
+        let path = dir.join("curve.png");
+        let s = Series {
+            name: "loss".into(),
+            points: (1..50).map(|i| (i as f64, 1.0 / i as f64)).collect(),
+        };
+        let spec = ChartSpec {
+            title: "t",
+            x_label: "step",
+            y_label: "loss",
+            log_y: true,
+        };
+        line_chart(&path, &spec, &[s]).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+        let empty = Series {
+            name: "nan".into(),
+            points: vec![(0.0, f64::NAN)],
+        };
+        assert!(line_chart(&path, &spec, &[empty]).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
