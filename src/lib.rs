@@ -16,6 +16,7 @@ pub mod plot;
 pub mod rng;
 pub mod sim;
 pub mod tensor;
+pub mod train;
 
 pub use error::{Error, Result};
 pub use tensor::{no_grad, Device, Grads, Tensor};

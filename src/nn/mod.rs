@@ -3,10 +3,12 @@
 pub mod init;
 pub mod linear;
 pub mod mlp;
+pub mod optimizer;
 pub mod param;
 pub mod sgd;
 
 pub use linear::Linear;
 pub use mlp::{Activation, Mlp};
+pub use optimizer::Optimizer;
 pub use param::Param;
 pub use sgd::Sgd;

@@ -1,7 +1,10 @@
 //! Plain stochastic gradient descent (with optional momentum).
 
+use super::optimizer::Optimizer;
 use super::param::Param;
+use crate::checkpoint::Checkpoint;
 use crate::error::{Error, Result};
+use crate::tensor::Device;
 use crate::tensor::{no_grad, Grads, Tensor};
 use std::collections::HashMap;
 
@@ -25,8 +28,13 @@ impl Sgd {
         }
     }
 
-    /// Updates every parameter that has a gradient in `grads`.
+    /// Updates every parameter that has a gradient in `grads`, at the configured rate.
     pub fn step(&mut self, params: &[Param], grads: &Grads) -> Result<()> {
+        let lr = self.lr;
+        self.step_with_lr(params, grads, lr)
+    }
+
+    fn step_with_lr(&mut self, params: &[Param], grads: &Grads, lr: f32) -> Result<()> {
         no_grad(|| {
             for p in params {
                 let value = p.get();
@@ -52,9 +60,40 @@ impl Sgd {
                 } else {
                     g.clone()
                 };
-                p.set(value.sub(&update.mul_scalar(self.lr)?)?)?;
+                p.set(value.sub(&update.mul_scalar(lr)?)?)?;
             }
             Ok(())
         })
+    }
+}
+
+impl Optimizer for Sgd {
+    fn step(&mut self, params: &[Param], grads: &Grads, lr: f32) -> Result<()> {
+        self.step_with_lr(params, grads, lr)
+    }
+
+    fn save_state(&self, ck: &mut Checkpoint, prefix: &str) -> Result<()> {
+        for (name, v) in &self.velocity {
+            ck.put(format!("{prefix}velocity.{name}"), v)?;
+        }
+        Ok(())
+    }
+
+    fn load_state(
+        &mut self,
+        ck: &Checkpoint,
+        prefix: &str,
+        params: &[Param],
+        device: &Device,
+    ) -> Result<()> {
+        self.velocity.clear();
+        for p in params {
+            let key = format!("{prefix}velocity.{}", p.name());
+            if ck.values(&key).is_ok() {
+                self.velocity
+                    .insert(p.name().to_string(), ck.tensor(&key, device)?);
+            }
+        }
+        Ok(())
     }
 }

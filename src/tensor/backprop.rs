@@ -87,6 +87,11 @@ impl Grads {
         self.map.remove(&t.id())
     }
 
+    /// Sets (or replaces) the gradient of `t` (used by gradient clipping).
+    pub fn insert(&mut self, t: &Tensor, grad: Tensor) {
+        self.map.insert(t.id(), grad);
+    }
+
     /// Number of gradients held.
     pub fn len(&self) -> usize {
         self.map.len()

@@ -71,8 +71,10 @@ impl CpuStorage {
             if outer > 1 && outer * len >= PARALLEL_THRESHOLD {
                 out.par_iter_mut().enumerate().for_each(one);
             } else if outer == 1 && len >= PARALLEL_THRESHOLD && op == ReduceOp::Sum {
-                // One long sum: split it across threads.
-                out[0] = src.par_chunks(1 << 14).map(sum_contiguous).sum();
+                // One long sum: partial sums in parallel, combined in a fixed order so the
+                // result does not depend on how rayon scheduled the chunks.
+                let partial: Vec<f32> = src.par_chunks(1 << 14).map(sum_contiguous).collect();
+                out[0] = partial.iter().sum();
             } else {
                 out.iter_mut().enumerate().for_each(one);
             }

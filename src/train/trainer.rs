@@ -1,0 +1,211 @@
+//! The training loop shared by every model: schedule, clipping, NaN guard, curves,
+//! progress, atomic checkpoints and exact resume.
+//!
+//! Exact resume relies on the task drawing each step's batch and noise from
+//! `(seed, step)` alone (never from state carried between steps), so a run resumed
+//! from a checkpoint at step s repeats what an uninterrupted run did after step s.
+
+use super::clip::clip_grad_norm;
+use super::curves::CurveLog;
+use super::schedule::LrSchedule;
+use crate::checkpoint::Checkpoint;
+use crate::error::{Error, Result};
+use crate::nn::{Optimizer, Param};
+use crate::tensor::{Device, Tensor};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Named loss terms of one batch; `total` is what is differentiated.
+pub struct LossTerms {
+    /// The scalar to minimise.
+    pub total: Tensor,
+    /// Scalars reported alongside, in the order of [`TrainTask::term_names`].
+    pub terms: Vec<Tensor>,
+}
+
+/// A model plus its data, as the trainer sees it.
+pub trait TrainTask {
+    /// The trainable parameters.
+    fn params(&self) -> Vec<Param>;
+    /// Names of the reported terms (not including the total).
+    fn term_names(&self) -> Vec<String>;
+    /// Loss of training step `step` (the batch must be a function of the seed and `step`).
+    fn train_loss(&mut self, step: usize) -> Result<LossTerms>;
+    /// Validation values of the terms (total first, then the terms).
+    fn validate(&mut self) -> Result<Vec<f32>>;
+    /// Adds what is needed to rebuild the model (config, normalisation) to a checkpoint.
+    fn save_extra(&self, ck: &mut Checkpoint) -> Result<()>;
+    /// The device the model lives on.
+    fn device(&self) -> &Device;
+}
+
+/// How long and how to train.
+#[derive(Clone, Debug)]
+pub struct TrainConfig {
+    /// Total optimiser steps.
+    pub steps: usize,
+    /// Learning rate per step.
+    pub schedule: LrSchedule,
+    /// Clip the global gradient norm to this value.
+    pub clip_norm: Option<f32>,
+    /// Steps between rows of the training curve.
+    pub log_every: usize,
+    /// Steps between validations (and checkpoints).
+    pub val_every: usize,
+    /// Folder for `checkpoint.safetensors`, `train.csv`, `val.csv` and the PNG curves.
+    pub out_dir: PathBuf,
+    /// Continue from the checkpoint in `out_dir` when one exists.
+    pub resume: bool,
+    /// Show a progress bar.
+    pub progress: bool,
+}
+
+/// What a run did.
+#[derive(Clone, Debug)]
+pub struct TrainReport {
+    /// Step the run started from (non-zero after a resume).
+    pub start_step: usize,
+    /// Steps completed in total.
+    pub steps: usize,
+    /// Last validation values (total first).
+    pub final_validation: Vec<f32>,
+    /// Validation term names (total first).
+    pub names: Vec<String>,
+    /// Wall time of this run, seconds.
+    pub seconds: f64,
+    /// Where the final checkpoint is.
+    pub checkpoint: PathBuf,
+}
+
+/// The checkpoint file inside a run folder.
+pub fn checkpoint_path(out_dir: &Path) -> PathBuf {
+    out_dir.join("checkpoint.safetensors")
+}
+
+/// Trains `task` with `opt` as `cfg` says.
+pub fn train(
+    task: &mut dyn TrainTask,
+    opt: &mut dyn Optimizer,
+    cfg: &TrainConfig,
+) -> Result<TrainReport> {
+    if cfg.log_every == 0 || cfg.val_every == 0 {
+        return Err(Error::invalid(
+            "TrainConfig",
+            "log_every and val_every must be > 0",
+        ));
+    }
+    std::fs::create_dir_all(&cfg.out_dir).map_err(|e| Error::io(&cfg.out_dir, e))?;
+    let ck_path = checkpoint_path(&cfg.out_dir);
+    let params = task.params();
+    let device = task.device().clone();
+    let mut start_step = 0;
+    if cfg.resume && ck_path.exists() {
+        let ck = Checkpoint::load(&ck_path)?;
+        ck.load_params(&params, &device)?;
+        opt.load_state(&ck, "optim.", &params, &device)?;
+        start_step = ck
+            .meta("train.step")
+            .and_then(|s| s.parse().ok())
+            .ok_or_else(|| Error::format(&ck_path, "checkpoint has no train.step"))?;
+    }
+    let mut names = vec!["total".to_string()];
+    names.extend(task.term_names());
+    let mut train_cols: Vec<&str> = names.iter().map(String::as_str).collect();
+    train_cols.extend(["lr", "grad_norm"]);
+    let mut train_log = CurveLog::open(&cfg.out_dir.join("train.csv"), &train_cols, start_step)?;
+    let val_cols: Vec<&str> = names.iter().map(String::as_str).collect();
+    let mut val_log = CurveLog::open(&cfg.out_dir.join("val.csv"), &val_cols, start_step)?;
+
+    let save = |task: &dyn TrainTask, opt: &dyn Optimizer, step: usize| -> Result<()> {
+        let mut ck = Checkpoint::new();
+        ck.put_params(&params)?;
+        opt.save_state(&mut ck, "optim.")?;
+        task.save_extra(&mut ck)?;
+        ck.set_meta("train.step", step.to_string());
+        ck.save(&ck_path)
+    };
+
+    let bar = if cfg.progress {
+        indicatif::ProgressBar::new(cfg.steps as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} steps ({eta} left) {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_position(start_step as u64);
+    let started = Instant::now();
+    let mut last_val = Vec::new();
+    for step in start_step..cfg.steps {
+        let lr = cfg.schedule.at(step);
+        let LossTerms { total, terms } = task.train_loss(step)?;
+        // One read-back for all reported scalars.
+        let mut scalars: Vec<Tensor> = vec![total.reshape(&[1])?];
+        for t in &terms {
+            scalars.push(t.reshape(&[1])?);
+        }
+        let refs: Vec<&Tensor> = scalars.iter().collect();
+        let values = Tensor::cat(&refs, 0)?.to_vec()?;
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            return Err(Error::NonFinite(format!(
+                "step {step}: loss term {} = {}; stopped, last good checkpoint: {}",
+                names[i],
+                values[i],
+                if ck_path.exists() {
+                    ck_path.display().to_string()
+                } else {
+                    "none yet".into()
+                }
+            )));
+        }
+        let mut grads = total.backward()?;
+        let grad_norm = match cfg.clip_norm {
+            Some(max) => clip_grad_norm(&params, &mut grads, max)?,
+            None => super::clip::global_grad_norm(&params, &grads)?,
+        };
+        if !grad_norm.is_finite() {
+            return Err(Error::NonFinite(format!(
+                "step {step}: gradient norm {grad_norm}; stopped before the update"
+            )));
+        }
+        opt.step(&params, &grads, lr)?;
+        if step % cfg.log_every == 0 || step + 1 == cfg.steps {
+            let mut row: Vec<f64> = values.iter().map(|&v| v as f64).collect();
+            row.extend([lr as f64, grad_norm as f64]);
+            train_log.push(step, &row)?;
+            bar.set_message(format!("loss {:.4}", values[0]));
+        }
+        bar.inc(1);
+        let done = step + 1;
+        if done % cfg.val_every == 0 || done == cfg.steps {
+            last_val = task.validate()?;
+            let row: Vec<f64> = last_val.iter().map(|&v| v as f64).collect();
+            val_log.push(done, &row)?;
+            train_log.flush()?;
+            val_log.flush()?;
+            save(task, opt, done)?;
+        }
+    }
+    bar.finish_and_clear();
+    if last_val.is_empty() {
+        last_val = task.validate()?;
+        save(task, opt, cfg.steps)?;
+    }
+    if train_log.rows().len() > 1 {
+        train_log.plot(&cfg.out_dir.join("train.png"), "training loss", &[])?;
+    }
+    if val_log.rows().len() > 1 {
+        val_log.plot(&cfg.out_dir.join("val.png"), "validation loss", &[])?;
+    }
+    Ok(TrainReport {
+        start_step,
+        steps: cfg.steps,
+        final_validation: last_val,
+        names,
+        seconds: started.elapsed().as_secs_f64(),
+        checkpoint: ck_path,
+    })
+}

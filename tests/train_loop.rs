@@ -1,0 +1,168 @@
+//! The shared training loop: it lowers the loss, resumes exactly, and stops on NaN
+//! keeping the last good checkpoint.
+
+use xembody::checkpoint::Checkpoint;
+use xembody::nn::{Activation, Mlp, Param, Sgd};
+use xembody::rng::Rng;
+use xembody::train::{train, LossTerms, LrSchedule, TrainConfig, TrainTask};
+use xembody::{Device, Result, Tensor};
+
+/// Fits y = 2 x0 - x1 with a tiny MLP; batches drawn from (seed, step).
+struct Regression {
+    mlp: Mlp,
+    device: Device,
+    poison_at: Option<usize>,
+}
+
+impl Regression {
+    fn new(device: &Device) -> Regression {
+        let mlp = Mlp::new(
+            "reg",
+            &[2, 8, 1],
+            Activation::Tanh,
+            &mut Rng::new(5),
+            device,
+        )
+        .unwrap();
+        Regression {
+            mlp,
+            device: device.clone(),
+            poison_at: None,
+        }
+    }
+
+    fn batch(&self, seed: u64) -> Result<(Tensor, Tensor)> {
+        let mut rng = Rng::new(seed);
+        let x: Vec<f32> = (0..64).map(|_| rng.range(-1.0, 1.0) as f32).collect();
+        let y: Vec<f32> = x.chunks(2).map(|p| 2.0 * p[0] - p[1]).collect();
+        Ok((
+            Tensor::from_vec(x, &[32, 2], &self.device)?,
+            Tensor::from_vec(y, &[32, 1], &self.device)?,
+        ))
+    }
+}
+
+impl TrainTask for Regression {
+    fn params(&self) -> Vec<Param> {
+        self.mlp.params()
+    }
+    fn term_names(&self) -> Vec<String> {
+        vec!["abs_err".into()]
+    }
+    fn train_loss(&mut self, step: usize) -> Result<LossTerms> {
+        let (x, y) = self.batch(1000 + step as u64)?;
+        let pred = self.mlp.forward(&x)?;
+        let mut total = pred.mse_loss(&y)?;
+        if self.poison_at == Some(step) {
+            total = total.mul_scalar(f32::NAN)?;
+        }
+        let abs_err = pred.sub(&y)?.abs()?.mean_all()?;
+        Ok(LossTerms {
+            total,
+            terms: vec![abs_err],
+        })
+    }
+    fn validate(&mut self) -> Result<Vec<f32>> {
+        let (x, y) = self.batch(7)?;
+        let pred = self.mlp.forward(&x)?;
+        Ok(vec![
+            pred.mse_loss(&y)?.item()?,
+            pred.sub(&y)?.abs()?.mean_all()?.item()?,
+        ])
+    }
+    fn save_extra(&self, ck: &mut Checkpoint) -> Result<()> {
+        ck.set_meta("task", "regression");
+        Ok(())
+    }
+    fn device(&self) -> &Device {
+        &self.device
+    }
+}
+
+fn config(dir: &str, steps: usize) -> TrainConfig {
+    let out_dir = std::env::temp_dir().join(format!("xembody-train-{}-{dir}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out_dir);
+    TrainConfig {
+        steps,
+        schedule: LrSchedule::WarmupCosine {
+            peak: 0.1,
+            warmup: 5,
+            total: 60,
+            floor: 0.1,
+        },
+        clip_norm: Some(5.0),
+        log_every: 1,
+        val_every: 10,
+        out_dir,
+        resume: true,
+        progress: false,
+    }
+}
+
+fn weights(task: &Regression) -> Vec<u32> {
+    task.params()
+        .iter()
+        .flat_map(|p| p.get().to_vec().unwrap())
+        .map(f32::to_bits)
+        .collect()
+}
+
+#[test]
+fn training_lowers_loss_and_resume_matches_an_uninterrupted_run() {
+    let dev = Device::cpu();
+    let mut full = Regression::new(&dev);
+    let initial = full.validate().unwrap();
+    let cfg = config("full", 60);
+    let report = train(&mut full, &mut Sgd::new(0.0, 0.9), &cfg).unwrap();
+    assert!(
+        report.final_validation[0] < 0.2 * initial[0],
+        "{:?} -> {:?}",
+        initial,
+        report.final_validation
+    );
+    for f in [
+        "checkpoint.safetensors",
+        "train.csv",
+        "val.csv",
+        "train.png",
+        "val.png",
+    ] {
+        assert!(cfg.out_dir.join(f).exists(), "missing {f}");
+    }
+
+    // Interrupted at step 30 (a checkpoint is written every 10 steps), then resumed.
+    let mut first = Regression::new(&dev);
+    let mut cfg_a = config("resumed", 30);
+    train(&mut first, &mut Sgd::new(0.0, 0.9), &cfg_a).unwrap();
+    cfg_a.steps = 60;
+    let mut second = Regression::new(&dev); // fresh weights: everything must come from the checkpoint
+    let report = train(&mut second, &mut Sgd::new(0.0, 0.9), &cfg_a).unwrap();
+    assert_eq!(report.start_step, 30);
+    assert_eq!(
+        weights(&second),
+        weights(&full),
+        "resumed run differs from the uninterrupted one"
+    );
+    let rows = std::fs::read_to_string(cfg_a.out_dir.join("train.csv"))
+        .unwrap()
+        .lines()
+        .count();
+    assert_eq!(rows, 61, "one header and one row per step");
+}
+
+#[test]
+fn a_nan_loss_stops_with_a_clear_error_and_keeps_the_last_good_checkpoint() {
+    let dev = Device::cpu();
+    let mut task = Regression::new(&dev);
+    task.poison_at = Some(25);
+    let cfg = config("nan", 60);
+    let err = train(&mut task, &mut Sgd::new(0.0, 0.9), &cfg)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("step 25") && err.contains("total") && err.contains("checkpoint"),
+        "{err}"
+    );
+    let ck = Checkpoint::load(&cfg.out_dir.join("checkpoint.safetensors")).unwrap();
+    assert_eq!(ck.meta("train.step"), Some("20"));
+}
