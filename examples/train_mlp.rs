@@ -60,7 +60,7 @@ fn main() -> Result<()> {
         1e3 * elapsed / steps as f64,
         device.describe()
     );
-    if !(last < initial) {
+    if last.is_nan() || last >= initial {
         eprintln!("training did not lower the validation loss ({initial} -> {last})");
         std::process::exit(1);
     }
