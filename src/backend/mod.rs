@@ -3,12 +3,15 @@
 //! [`Storage`] is the storage trait of the design notes, written as an enum so the tensor
 //! layer matches once per op: every variant implements the same primitive set from
 //! [`ops`]. The CPU backend is the reference; the GPU backend must agree with it within
-//! each op's tolerance (see kernels-tests).
+//! each op's tolerance (see kernels-tests). Operands on different devices give
+//! [`Error::DeviceMismatch`].
 
 pub mod cpu;
+pub mod gpu;
 pub mod ops;
 
 use crate::error::{Error, Result};
+use crate::tensor::Device;
 pub use ops::{
     BinaryOp, BroadcastLayout, MatmulSpec, ReduceDims, ReduceOp, StridedLayout, UnaryOp,
 };
@@ -18,13 +21,65 @@ pub use ops::{
 pub enum Storage {
     /// Host memory.
     Cpu(cpu::CpuStorage),
+    /// A wgpu device buffer.
+    Gpu(gpu::GpuStorage),
+}
+
+/// The error for an op whose operands live on different devices.
+fn mismatch(op: &'static str, lhs: &Storage, rhs: &Storage) -> Error {
+    Error::DeviceMismatch {
+        op,
+        lhs: lhs.device().describe(),
+        rhs: rhs.device().describe(),
+    }
 }
 
 impl Storage {
+    /// Moves host values onto `device`.
+    pub fn from_vec(values: Vec<f32>, device: &Device) -> Result<Storage> {
+        match device {
+            Device::Cpu => Ok(Storage::Cpu(cpu::CpuStorage::from_vec(values))),
+            Device::Gpu(ctx) => Ok(Storage::Gpu(gpu::GpuStorage::from_slice(ctx, &values)?)),
+        }
+    }
+
+    /// `len` copies of `value` on `device` (filled on the device, no transfer).
+    pub fn full(len: usize, value: f32, device: &Device) -> Result<Storage> {
+        match device {
+            Device::Cpu => Ok(Storage::Cpu(cpu::CpuStorage::full(len, value))),
+            Device::Gpu(ctx) => Ok(Storage::Gpu(gpu::GpuStorage::full(ctx, len, value)?)),
+        }
+    }
+
+    /// The device holding the values.
+    pub fn device(&self) -> Device {
+        match self {
+            Storage::Cpu(_) => Device::Cpu,
+            Storage::Gpu(s) => Device::Gpu(s.context().clone()),
+        }
+    }
+
+    /// A copy of the values on `device` (a device-side copy when it is already there).
+    pub fn to_device(&self, device: &Device) -> Result<Storage> {
+        match (self, device) {
+            (Storage::Cpu(s), Device::Cpu) => Ok(Storage::Cpu(s.clone())),
+            (Storage::Gpu(s), Device::Gpu(ctx)) if std::sync::Arc::ptr_eq(s.context(), ctx) => {
+                let layout = StridedLayout {
+                    shape: vec![s.len()],
+                    strides: vec![1],
+                    offset: 0,
+                };
+                Ok(Storage::Gpu(s.copy_strided(&layout)?))
+            }
+            _ => Storage::from_vec(self.to_vec()?, device),
+        }
+    }
+
     /// Number of f32 values held.
     pub fn len(&self) -> usize {
         match self {
             Storage::Cpu(s) => s.len(),
+            Storage::Gpu(s) => s.len(),
         }
     }
 
@@ -37,6 +92,7 @@ impl Storage {
     pub fn to_vec(&self) -> Result<Vec<f32>> {
         match self {
             Storage::Cpu(s) => Ok(s.as_slice().to_vec()),
+            Storage::Gpu(s) => s.to_vec(),
         }
     }
 
@@ -44,6 +100,7 @@ impl Storage {
     pub fn unary(&self, op: UnaryOp) -> Result<Storage> {
         match self {
             Storage::Cpu(s) => Ok(Storage::Cpu(s.unary(op))),
+            Storage::Gpu(s) => Ok(Storage::Gpu(s.unary(op)?)),
         }
     }
 
@@ -51,6 +108,8 @@ impl Storage {
     pub fn binary(&self, rhs: &Storage, op: BinaryOp, layout: &BroadcastLayout) -> Result<Storage> {
         match (self, rhs) {
             (Storage::Cpu(a), Storage::Cpu(b)) => Ok(Storage::Cpu(a.binary(b, op, layout))),
+            (Storage::Gpu(a), Storage::Gpu(b)) => Ok(Storage::Gpu(a.binary(b, op, layout)?)),
+            _ => Err(mismatch("binary op", self, rhs)),
         }
     }
 
@@ -58,6 +117,7 @@ impl Storage {
     pub fn reduce(&self, op: ReduceOp, dims: ReduceDims) -> Result<Storage> {
         match self {
             Storage::Cpu(s) => Ok(Storage::Cpu(s.reduce(op, dims))),
+            Storage::Gpu(s) => Ok(Storage::Gpu(s.reduce(op, dims)?)),
         }
     }
 
@@ -65,6 +125,8 @@ impl Storage {
     pub fn matmul(&self, rhs: &Storage, spec: &MatmulSpec) -> Result<Storage> {
         match (self, rhs) {
             (Storage::Cpu(a), Storage::Cpu(b)) => Ok(Storage::Cpu(a.matmul(b, spec))),
+            (Storage::Gpu(a), Storage::Gpu(b)) => Ok(Storage::Gpu(a.matmul(b, spec)?)),
+            _ => Err(mismatch("matmul", self, rhs)),
         }
     }
 
@@ -72,6 +134,7 @@ impl Storage {
     pub fn copy_strided(&self, layout: &StridedLayout) -> Result<Storage> {
         match self {
             Storage::Cpu(s) => Ok(Storage::Cpu(s.copy_strided(layout))),
+            Storage::Gpu(s) => Ok(Storage::Gpu(s.copy_strided(layout)?)),
         }
     }
 
@@ -82,13 +145,26 @@ impl Storage {
             .ok_or_else(|| Error::invalid("cat", "no tensors to concatenate"))?;
         match first.0 {
             Storage::Cpu(_) => {
-                let cpu_parts: Vec<(&cpu::CpuStorage, usize)> = parts
+                let cpu_parts = parts
                     .iter()
                     .map(|(s, c)| match s {
-                        Storage::Cpu(s) => (s, *c),
+                        Storage::Cpu(s) => Ok((s, *c)),
+                        other => Err(mismatch("cat", first.0, other)),
                     })
-                    .collect();
+                    .collect::<Result<Vec<(&cpu::CpuStorage, usize)>>>()?;
                 Ok(Storage::Cpu(cpu::CpuStorage::cat_columns(&cpu_parts, rows)))
+            }
+            Storage::Gpu(_) => {
+                let gpu_parts = parts
+                    .iter()
+                    .map(|(s, c)| match s {
+                        Storage::Gpu(s) => Ok((s, *c)),
+                        other => Err(mismatch("cat", first.0, other)),
+                    })
+                    .collect::<Result<Vec<(&gpu::GpuStorage, usize)>>>()?;
+                Ok(Storage::Gpu(gpu::GpuStorage::cat_columns(
+                    &gpu_parts, rows,
+                )?))
             }
         }
     }
@@ -97,6 +173,7 @@ impl Storage {
     pub fn softmax(&self, rows: usize, cols: usize, log: bool) -> Result<Storage> {
         match self {
             Storage::Cpu(s) => Ok(Storage::Cpu(s.softmax(rows, cols, log))),
+            Storage::Gpu(s) => Ok(Storage::Gpu(s.softmax(rows, cols, log)?)),
         }
     }
 
@@ -112,6 +189,13 @@ impl Storage {
         match (self, weight, bias) {
             (Storage::Cpu(x), Storage::Cpu(w), Storage::Cpu(b)) => {
                 Ok(Storage::Cpu(x.layer_norm(w, b, rows, cols, eps)))
+            }
+            (Storage::Gpu(x), Storage::Gpu(w), Storage::Gpu(b)) => {
+                Ok(Storage::Gpu(x.layer_norm(w, b, rows, cols, eps)?))
+            }
+            (x, w, b) => {
+                let odd = if !x.device().same(&w.device()) { w } else { b };
+                Err(mismatch("layer_norm", x, odd))
             }
         }
     }

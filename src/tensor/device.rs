@@ -1,18 +1,50 @@
 //! Where tensors live and ops run.
 
+use crate::backend::gpu::GpuContext;
 use crate::error::{Error, Result};
+use std::sync::{Arc, OnceLock};
 
 /// A compute device: the host CPU, or a GPU through wgpu.
 #[derive(Clone, Debug)]
 pub enum Device {
     /// Host memory, rayon threads and the gemm crate.
     Cpu,
+    /// A wgpu adapter with its queue, buffer pool and pipeline cache.
+    Gpu(Arc<GpuContext>),
+}
+
+/// The process-wide hardware context (or why there is none), opened once.
+static HARDWARE: OnceLock<std::result::Result<Arc<GpuContext>, String>> = OnceLock::new();
+/// The process-wide software context, opened only when no hardware adapter exists.
+static SOFTWARE: OnceLock<std::result::Result<Arc<GpuContext>, String>> = OnceLock::new();
+
+fn cached(
+    slot: &'static OnceLock<std::result::Result<Arc<GpuContext>, String>>,
+    allow_software: bool,
+) -> Result<Arc<GpuContext>> {
+    slot.get_or_init(|| GpuContext::new(allow_software).map_err(|e| e.to_string()))
+        .clone()
+        .map_err(Error::DeviceUnavailable)
 }
 
 impl Device {
     /// The host CPU.
     pub fn cpu() -> Device {
         Device::Cpu
+    }
+
+    /// The first hardware GPU adapter (shared by every call); an error saying why when
+    /// there is none. Software adapters such as lavapipe are refused: see [`Device::gpu_soft`].
+    pub fn gpu() -> Result<Device> {
+        cached(&HARDWARE, false).map(Device::Gpu)
+    }
+
+    /// A hardware GPU if present, else a software adapter such as Mesa's lavapipe.
+    pub fn gpu_soft() -> Result<Device> {
+        match cached(&HARDWARE, false) {
+            Ok(ctx) => Ok(Device::Gpu(ctx)),
+            Err(_) => cached(&SOFTWARE, true).map(Device::Gpu),
+        }
     }
 
     /// Reads `XEMBODY_DEVICE` (`cpu` | `gpu` | `gpu-soft` | `auto`, default `auto`).
@@ -23,29 +55,42 @@ impl Device {
         let choice = std::env::var("XEMBODY_DEVICE").unwrap_or_else(|_| "auto".to_string());
         match choice.trim() {
             "cpu" => Ok(Device::cpu()),
-            "auto" | "" => Ok(Device::cpu()),
+            "gpu" => Device::gpu(),
+            "gpu-soft" => Device::gpu_soft(),
+            "auto" | "" => Ok(Device::gpu().unwrap_or(Device::Cpu)),
             other => Err(Error::DeviceUnavailable(format!(
                 "XEMBODY_DEVICE={other:?} is not one of cpu, gpu, gpu-soft, auto"
             ))),
         }
     }
 
-    /// Human-readable name, e.g. "cpu, 2 threads".
+    /// Human-readable name, e.g. "cpu, 2 threads" or "llvmpipe (LLVM 15.0.6, 256 bits), Vulkan".
     pub fn describe(&self) -> String {
         match self {
             Device::Cpu => format!("cpu, {} threads", rayon::current_num_threads()),
+            Device::Gpu(ctx) => ctx.describe(),
         }
     }
 
-    /// Whether two handles name the same device.
+    /// Whether two handles name the same device (for GPUs: the same context).
     pub fn same(&self, other: &Device) -> bool {
         match (self, other) {
             (Device::Cpu, Device::Cpu) => true,
+            (Device::Gpu(a), Device::Gpu(b)) => Arc::ptr_eq(a, b),
+            _ => false,
         }
     }
 
     /// Whether this is the host CPU.
     pub fn is_cpu(&self) -> bool {
         matches!(self, Device::Cpu)
+    }
+
+    /// The GPU context, when this is a GPU.
+    pub fn gpu_context(&self) -> Option<&Arc<GpuContext>> {
+        match self {
+            Device::Gpu(ctx) => Some(ctx),
+            Device::Cpu => None,
+        }
     }
 }

@@ -58,6 +58,10 @@ impl CpuStorage {
         let ReduceDims { outer, len, inner } = dims;
         let src = self.as_slice();
         let mut out = vec![reduce_init(op); outer * inner];
+        if out.is_empty() {
+            // Nothing to reduce into (and chunks of `inner` = 0 elements are invalid).
+            return CpuStorage::from_vec(out);
+        }
         if inner == 1 {
             let one = |(o, dst): (usize, &mut f32)| {
                 let row = &src[o * len..(o + 1) * len];

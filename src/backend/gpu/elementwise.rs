@@ -1,0 +1,175 @@
+//! Launchers of shaders/elementwise.wgsl: unary ops, broadcast binary ops and fill.
+
+use super::context::grid_2d;
+use super::pipelines::KernelKey;
+use super::shader_source::{Shader, Specialisation};
+use super::storage::{max_index, merge_axes, push_axes, GpuStorage, Params, MAX_KERNEL_RANK};
+use crate::backend::ops::{BinaryOp, BroadcastLayout, UnaryOp};
+use crate::error::{Error, Result};
+
+/// Threads per workgroup of every element-wise kernel (`WG` in the shader).
+const WG: usize = 256;
+
+/// The kernel of elementwise.wgsl selected by `flag`.
+fn key(entry: &'static str, flag: &'static str) -> KernelKey {
+    let mut spec = Specialisation::none();
+    for f in ["UNARY", "BINARY_DENSE", "BINARY_BCAST", "FILL"] {
+        spec = spec.flag(f, f == flag);
+    }
+    KernelKey {
+        shader: Shader::Elementwise,
+        entry,
+        spec,
+    }
+}
+
+/// Op code of `op` in the shader's `unary` switch, and its scalar argument.
+fn unary_code(op: UnaryOp) -> (u32, f32) {
+    match op {
+        UnaryOp::Neg => (0, 0.0),
+        UnaryOp::Exp => (1, 0.0),
+        UnaryOp::Log => (2, 0.0),
+        UnaryOp::Sqrt => (3, 0.0),
+        UnaryOp::Tanh => (4, 0.0),
+        UnaryOp::Sigmoid => (5, 0.0),
+        UnaryOp::Relu => (6, 0.0),
+        UnaryOp::Gelu => (7, 0.0),
+        UnaryOp::GeluGrad => (8, 0.0),
+        UnaryOp::Step => (9, 0.0),
+        UnaryOp::Recip => (10, 0.0),
+        UnaryOp::Square => (11, 0.0),
+        UnaryOp::Abs => (12, 0.0),
+        UnaryOp::Sign => (13, 0.0),
+        UnaryOp::Powf(p) => (14, p),
+        UnaryOp::AddScalar(c) => (15, c),
+        UnaryOp::MulScalar(c) => (16, c),
+    }
+}
+
+/// Op code of `op` in the shader's `binary` switch.
+fn binary_code(op: BinaryOp) -> u32 {
+    match op {
+        BinaryOp::Add => 0,
+        BinaryOp::Sub => 1,
+        BinaryOp::Mul => 2,
+        BinaryOp::Div => 3,
+        BinaryOp::Maximum => 4,
+        BinaryOp::Minimum => 5,
+        BinaryOp::Eq => 6,
+    }
+}
+
+impl GpuStorage {
+    /// Applies `op` to every element.
+    pub fn unary(&self, op: UnaryOp) -> Result<GpuStorage> {
+        let out = GpuStorage::uninit(self.context(), self.len())?;
+        let (code, c) = unary_code(op);
+        let params = Params::new()
+            .u32("len", self.len())?
+            .u32("op", code as usize)?
+            .f32(c)
+            .bytes();
+        self.context().dispatch(
+            &key("unary_op", "UNARY"),
+            &params,
+            &[self.buffer(), out.buffer()],
+            grid_2d(self.len().div_ceil(WG))?,
+        )?;
+        Ok(out)
+    }
+
+    /// Applies `op` to `self` and `rhs` broadcast to `layout.out_shape`.
+    pub fn binary(
+        &self,
+        rhs: &GpuStorage,
+        op: BinaryOp,
+        layout: &BroadcastLayout,
+    ) -> Result<GpuStorage> {
+        self.same_context(rhs, "binary op")?;
+        let len = layout.len();
+        let rank = layout.out_shape.len();
+        if layout.lhs_strides.len() != rank || layout.rhs_strides.len() != rank {
+            return Err(Error::invalid(
+                "binary op layout",
+                format!(
+                    "stride ranks {} and {} differ from the output rank {rank}",
+                    layout.lhs_strides.len(),
+                    layout.rhs_strides.len()
+                ),
+            ));
+        }
+        for (name, strides, held) in [
+            ("lhs", &layout.lhs_strides, self.len()),
+            ("rhs", &layout.rhs_strides, rhs.len()),
+        ] {
+            if let Some(top) = max_index(&layout.out_shape, strides, 0) {
+                if top >= held {
+                    return Err(Error::invalid(
+                        "binary op layout",
+                        format!(
+                            "{name} strides {strides:?} over shape {:?} reach element {top} of {held}",
+                            layout.out_shape
+                        ),
+                    ));
+                }
+            }
+        }
+        let out = GpuStorage::uninit(self.context(), len)?;
+        if len == 0 {
+            return Ok(out);
+        }
+        let (shape, strides) = merge_axes(
+            &layout.out_shape,
+            &[&layout.lhs_strides, &layout.rhs_strides],
+        );
+        let code = binary_code(op) as usize;
+        let grid = grid_2d(len.div_ceil(WG))?;
+        let dense = |s: &[usize]| shape.len() <= 1 && s.first().is_none_or(|&x| x == 1);
+        if dense(&strides[0]) && dense(&strides[1]) && self.len() == len && rhs.len() == len {
+            let params = Params::new().u32("len", len)?.u32("op", code)?.bytes();
+            self.context().dispatch(
+                &key("binary_dense", "BINARY_DENSE"),
+                &params,
+                &[self.buffer(), rhs.buffer(), out.buffer()],
+                grid,
+            )?;
+            return Ok(out);
+        }
+        if shape.len() > MAX_KERNEL_RANK {
+            return Err(Error::invalid(
+                "binary op layout",
+                format!(
+                    "{} axes remain after merging (shape {:?}); the GPU kernel takes at most {MAX_KERNEL_RANK}",
+                    shape.len(),
+                    layout.out_shape
+                ),
+            ));
+        }
+        let mut params = Params::new()
+            .u32("len", len)?
+            .u32("op", code)?
+            .u32("rank", shape.len())?
+            .align(4);
+        params = push_axes(params, "shape", &shape)?;
+        params = push_axes(params, "lhs stride", &strides[0])?;
+        params = push_axes(params, "rhs stride", &strides[1])?;
+        self.context().dispatch(
+            &key("binary_bcast", "BINARY_BCAST"),
+            &params.bytes(),
+            &[self.buffer(), rhs.buffer(), out.buffer()],
+            grid,
+        )?;
+        Ok(out)
+    }
+
+    /// Overwrites every element with `value`.
+    pub(crate) fn fill(&self, value: f32) -> Result<()> {
+        let params = Params::new().u32("len", self.len())?.f32(value).bytes();
+        self.context().dispatch(
+            &key("fill", "FILL"),
+            &params,
+            &[self.buffer()],
+            grid_2d(self.len().div_ceil(WG))?,
+        )
+    }
+}

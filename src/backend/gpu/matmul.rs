@@ -1,0 +1,178 @@
+//! Launcher of shaders/matmul.wgsl: batched products tiled in workgroup memory, with the
+//! tile configuration chosen by shape.
+
+use super::context::MAX_GROUPS_PER_DIM;
+use super::pipelines::KernelKey;
+use super::shader_source::{Shader, Specialisation};
+use super::storage::{GpuStorage, Params};
+use crate::backend::ops::MatmulSpec;
+use crate::error::{Error, Result};
+
+/// One tiling of the product: a `bm x bn` output tile per workgroup, stepping `bk` along
+/// the contraction, each thread holding a `tm x tn` register tile.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TileConfig {
+    /// Output rows per workgroup.
+    pub bm: u32,
+    /// Output columns per workgroup.
+    pub bn: u32,
+    /// Contraction step held in workgroup memory.
+    pub bk: u32,
+    /// Output rows per thread.
+    pub tm: u32,
+    /// Output columns per thread.
+    pub tn: u32,
+}
+
+impl TileConfig {
+    /// 32x32 tiles, 2x2 per thread: small or thin products.
+    pub const SMALL: TileConfig = TileConfig {
+        bm: 32,
+        bn: 32,
+        bk: 16,
+        tm: 2,
+        tn: 2,
+    };
+    /// 64x64 tiles, 4x4 per thread.
+    pub const MEDIUM: TileConfig = TileConfig {
+        bm: 64,
+        bn: 64,
+        bk: 16,
+        tm: 4,
+        tn: 4,
+    };
+    /// 128x128 tiles, 8x8 per thread: large products, where arithmetic intensity matters.
+    pub const LARGE: TileConfig = TileConfig {
+        bm: 128,
+        bn: 128,
+        bk: 8,
+        tm: 8,
+        tn: 8,
+    };
+    /// Every configuration (tests run each on ragged shapes).
+    pub const ALL: [TileConfig; 3] = [Self::SMALL, Self::MEDIUM, Self::LARGE];
+
+    /// Threads per workgroup.
+    pub fn threads(&self) -> u32 {
+        (self.bm / self.tm) * (self.bn / self.tn)
+    }
+
+    /// Workgroups needed for `spec`.
+    fn groups(&self, spec: &MatmulSpec) -> usize {
+        spec.m.div_ceil(self.bm as usize) * spec.n.div_ceil(self.bn as usize) * spec.batch
+    }
+
+    /// The configuration used for `spec`: the largest tile that still yields enough
+    /// workgroups to fill a large GPU (thresholds to be tuned on real hardware).
+    pub fn for_spec(spec: &MatmulSpec) -> TileConfig {
+        if Self::LARGE.groups(spec) >= 128 {
+            Self::LARGE
+        } else if Self::MEDIUM.groups(spec) >= 32 {
+            Self::MEDIUM
+        } else {
+            Self::SMALL
+        }
+    }
+}
+
+impl GpuStorage {
+    /// `out[b] = op(self[b]) @ op(rhs[b])` as described by `spec`.
+    pub fn matmul(&self, rhs: &GpuStorage, spec: &MatmulSpec) -> Result<GpuStorage> {
+        self.matmul_with(rhs, spec, TileConfig::for_spec(spec))
+    }
+
+    /// [`GpuStorage::matmul`] with an explicit tile configuration (tests and benches).
+    pub fn matmul_with(
+        &self,
+        rhs: &GpuStorage,
+        spec: &MatmulSpec,
+        tile: TileConfig,
+    ) -> Result<GpuStorage> {
+        self.same_context(rhs, "matmul")?;
+        let &MatmulSpec { batch, m, n, k, .. } = spec;
+        for (name, held, stride, size) in [
+            ("lhs", self.len(), spec.lhs_batch_stride, m * k),
+            ("rhs", rhs.len(), spec.rhs_batch_stride, k * n),
+        ] {
+            let needed = if batch == 0 {
+                0
+            } else {
+                (batch - 1) * stride + size
+            };
+            if needed > held {
+                return Err(Error::invalid(
+                    "matmul",
+                    format!("{name} holds {held} values but {spec:?} reads {needed}"),
+                ));
+            }
+        }
+        let out = GpuStorage::uninit(self.context(), batch * m * n)?;
+        if batch * m * n == 0 {
+            return Ok(out);
+        }
+        let limits = self.context().limits();
+        let shared = (tile.bm + tile.bn) * tile.bk * 4;
+        if tile.threads() > limits.max_compute_invocations_per_workgroup
+            || shared > limits.max_compute_workgroup_storage_size
+        {
+            return Err(Error::Gpu(format!(
+                "matmul tile {tile:?} needs {} threads and {shared} bytes of workgroup memory; the device allows {} and {}",
+                tile.threads(),
+                limits.max_compute_invocations_per_workgroup,
+                limits.max_compute_workgroup_storage_size
+            )));
+        }
+        // vec4 loads when the operand's contiguous extent and batch stride are multiples
+        // of 4 (then every vec4 is aligned and wholly in or out of range).
+        let lhs_contiguous = if spec.lhs_transposed { m } else { k };
+        let rhs_contiguous = if spec.rhs_transposed { k } else { n };
+        let vec_a = lhs_contiguous % 4 == 0 && spec.lhs_batch_stride % 4 == 0;
+        let vec_b = rhs_contiguous % 4 == 0 && spec.rhs_batch_stride % 4 == 0;
+        let key = KernelKey {
+            shader: Shader::Matmul,
+            entry: "matmul",
+            spec: Specialisation::none()
+                .constant("BM", tile.bm)
+                .constant("BN", tile.bn)
+                .constant("BK", tile.bk)
+                .constant("TM", tile.tm)
+                .constant("TN", tile.tn)
+                .flag("TRANS_A", spec.lhs_transposed)
+                .flag("TRANS_B", spec.rhs_transposed)
+                .flag("VEC_A", vec_a)
+                .flag("VEC_B", vec_b),
+        };
+        let gx = n.div_ceil(tile.bn as usize);
+        let gy = m.div_ceil(tile.bm as usize);
+        let max = MAX_GROUPS_PER_DIM as usize;
+        if gx > max || gy > max {
+            return Err(Error::invalid(
+                "matmul",
+                format!(
+                    "{m} x {n} output needs a {gy} x {gx} grid of tiles; at most {max} per axis"
+                ),
+            ));
+        }
+        // Batches beyond one grid's z extent go in further launches.
+        let mut base = 0;
+        while base < batch {
+            let count = (batch - base).min(max);
+            let params = Params::new()
+                .u32("m", m)?
+                .u32("n", n)?
+                .u32("k", k)?
+                .u32("batch base", base)?
+                .u32("lhs batch stride", spec.lhs_batch_stride)?
+                .u32("rhs batch stride", spec.rhs_batch_stride)?
+                .bytes();
+            self.context().dispatch(
+                &key,
+                &params,
+                &[self.buffer(), rhs.buffer(), out.buffer()],
+                [gx as u32, gy as u32, count as u32],
+            )?;
+            base += count;
+        }
+        Ok(out)
+    }
+}

@@ -1,0 +1,23 @@
+//! The wgpu backend: WGSL kernels launched on a GPU (or Mesa's lavapipe).
+//!
+//! [`GpuContext`] owns the device, a size-class buffer pool, the pipeline cache and the
+//! batch of recorded dispatches; [`GpuStorage`] implements the same primitive op set as
+//! the CPU reference, one launcher file per shader family in `shaders/`.
+
+mod context;
+mod copy;
+mod elementwise;
+mod matmul;
+mod pipelines;
+mod pool;
+mod reduce;
+mod rows;
+mod shader_source;
+mod storage;
+
+#[cfg(test)]
+mod tests;
+
+pub use context::GpuContext;
+pub use matmul::TileConfig;
+pub use storage::GpuStorage;
