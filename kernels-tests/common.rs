@@ -104,3 +104,113 @@ pub fn check_gradients(
         }
     }
 }
+
+/// The GPU the kernel cases run on (hardware, else software such as lavapipe), or
+/// `None` after printing one line, unless `XEMBODY_REQUIRE_GPU=1`, which makes a missing
+/// adapter a failure.
+pub fn gpu_or_skip(suite: &str) -> Option<Device> {
+    match Device::gpu_soft() {
+        Ok(d) => Some(d),
+        Err(e) => {
+            if std::env::var("XEMBODY_REQUIRE_GPU").as_deref() == Ok("1") {
+                panic!("{suite}: XEMBODY_REQUIRE_GPU=1 but no GPU adapter: {e}");
+            }
+            println!("{suite}: GPU cases skipped (no adapter: {e})");
+            None
+        }
+    }
+}
+
+/// One op checked on the GPU against the CPU: forward values and input gradients of
+/// `sum(f(inputs) * w)`.
+pub struct GpuCase {
+    /// Name shown on failure.
+    pub name: String,
+    /// Input values and shapes.
+    pub inputs: Vec<(Vec<f32>, Vec<usize>)>,
+    /// The op under test.
+    pub f: Box<dyn Fn(&[Tensor]) -> Result<Tensor>>,
+    /// Absolute and relative tolerance of the forward values.
+    pub tol: (f32, f32),
+    /// Whether to compare gradients too.
+    pub grads: bool,
+}
+
+/// Forward output and input gradients of a case on `dev`.
+fn run_case(case: &GpuCase, dev: &Device) -> Result<(Vec<f32>, Vec<Vec<f32>>)> {
+    let vars: Vec<Tensor> = case
+        .inputs
+        .iter()
+        .map(|(v, s)| {
+            if case.grads {
+                Tensor::var(v.clone(), s, dev)
+            } else {
+                Tensor::from_vec(v.clone(), s, dev)
+            }
+        })
+        .collect::<Result<_>>()?;
+    let out = (case.f)(&vars)?;
+    let values = out.to_vec()?;
+    if !case.grads {
+        return Ok((values, vec![]));
+    }
+    let w = Tensor::from_vec(random_vec(out.numel(), -1.0, 1.0, 77), out.shape(), dev)?;
+    let grads = out.mul(&w)?.sum_all()?.backward()?;
+    let g = vars
+        .iter()
+        .map(|v| {
+            grads
+                .get(v)
+                .map(|g| g.to_vec())
+                .unwrap_or_else(|| Ok(vec![]))
+        })
+        .collect::<Result<_>>()?;
+    Ok((values, g))
+}
+
+/// Runs every case on the CPU and on `gpu`; returns the failures and the largest
+/// relative error seen per case name.
+pub fn compare_on_gpu(cases: &[GpuCase], gpu: &Device) -> (Vec<String>, Vec<(String, f32)>) {
+    let cpu = Device::cpu();
+    let mut failures = Vec::new();
+    let mut worst = Vec::new();
+    for case in cases {
+        let (want, want_g) = match run_case(case, &cpu) {
+            Ok(r) => r,
+            Err(e) => {
+                failures.push(format!("{}: cpu error {e}", case.name));
+                continue;
+            }
+        };
+        let (got, got_g) = match run_case(case, gpu) {
+            Ok(r) => r,
+            Err(e) => {
+                failures.push(format!("{}: gpu error {e}", case.name));
+                continue;
+            }
+        };
+        let (atol, rtol) = case.tol;
+        let mut c = closeness(&got, &want, atol, rtol);
+        // Gradients pass through several kernels: allow 4x the forward tolerance.
+        for (i, (g, w)) in got_g.iter().zip(&want_g).enumerate() {
+            if g.len() != w.len() {
+                failures.push(format!(
+                    "{}: gradient {i} has {} values on gpu, {} on cpu",
+                    case.name,
+                    g.len(),
+                    w.len()
+                ));
+                continue;
+            }
+            c = c.max(closeness(g, w, 4.0 * atol, 4.0 * rtol));
+        }
+        if !(c <= 1.0) {
+            failures.push(format!(
+                "{}: closeness {c} > 1 (atol {atol}, rtol {rtol})",
+                case.name
+            ));
+        }
+        worst.push((case.name.clone(), max_abs_diff(&got, &want)));
+    }
+    (failures, worst)
+}

@@ -2,4 +2,5 @@
 //! WGSL kernel against the CPU backend on shapes that are not multiples of the tile size.
 
 mod common;
+mod gpu_ops;
 mod gradcheck;
