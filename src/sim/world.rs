@@ -1,0 +1,409 @@
+//! The rapier world: the Panda + hand as a fixed-base multibody on a table, a ball, and the
+//! PD joint motors.
+
+use super::ball::Ball;
+use super::hand::capture_center;
+use super::panda::{Panda, DOF, GRAVITY, PALM_LINK};
+use crate::error::{Error, Result};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use rapier3d::prelude::*;
+use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
+use std::path::Path;
+
+/// Joint stiffness of the PD motors, Nm/rad (franka_ros joint impedance example gains).
+pub const KP: [f64; DOF] = [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0];
+/// Joint damping of the PD motors, Nms/rad (franka_ros joint impedance example gains).
+pub const KD: [f64; DOF] = [50.0, 50.0, 50.0, 20.0, 20.0, 20.0, 10.0];
+
+/// Height of the floor below the table top (the robot base stands on the table at z = 0), m.
+pub const FLOOR_DEPTH: f64 = 0.75;
+
+/// nalgebra pose (f64) of a rapier pose (f32).
+pub fn to_isometry(p: &Pose) -> Isometry3<f64> {
+    let t = p.translation;
+    let r = p.rotation;
+    Isometry3::from_parts(
+        Translation3::new(t.x as f64, t.y as f64, t.z as f64),
+        UnitQuaternion::new_normalize(Quaternion::new(
+            r.w as f64, r.x as f64, r.y as f64, r.z as f64,
+        )),
+    )
+}
+
+/// rapier pose (f32) of a nalgebra pose (f64).
+pub fn to_pose(p: &Isometry3<f64>) -> Pose {
+    let t = p.translation.vector;
+    let q = p.rotation.into_inner().coords; // (x, y, z, w)
+    Pose::from_parts(
+        Vector::new(t.x as f32, t.y as f32, t.z as f32),
+        Rotation::from_xyzw(q.x as f32, q.y as f32, q.z as f32, q.w as f32).normalize(),
+    )
+}
+
+/// Everything simulated in one episode.
+pub struct SimWorld {
+    /// The rapier state (public so tests can look inside).
+    pub world: PhysicsWorld,
+    /// Multibody handle of each arm joint (panda_joint1..7).
+    joints: [MultibodyJointHandle; DOF],
+    /// Multibody link id of each arm joint's child link.
+    link_ids: [usize; DOF],
+    /// Rigid body of panda_link0..8 and the palm, in that order.
+    links: Vec<RigidBodyHandle>,
+    /// Colliders of the robot other than the palm.
+    arm_colliders: Vec<ColliderHandle>,
+    palm_body: RigidBodyHandle,
+    palm_collider: ColliderHandle,
+    ball_body: RigidBodyHandle,
+    ball_collider: ColliderHandle,
+    table_collider: ColliderHandle,
+    floor_collider: ColliderHandle,
+    ball: Ball,
+    grasp: Option<ImpulseJointHandle>,
+}
+
+/// What the ball touches in a step, apart from the palm.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BallContacts {
+    /// Touching the palm.
+    pub palm: bool,
+    /// Touching the table top or the floor.
+    pub table_or_floor: bool,
+    /// Touching another robot link.
+    pub arm: bool,
+}
+
+impl SimWorld {
+    /// A world with the arm at `q0` (at rest), the ball of type `ball` resting at the hand's
+    /// cup point, and the control time step `dt` (s).
+    pub fn new(panda: &Panda, ball: Ball, q0: &[f64; DOF], dt: f64) -> Result<SimWorld> {
+        if !panda.within_limits(q0) {
+            return Err(Error::invalid(
+                "initial configuration",
+                format!("{q0:?} is outside the joint limits"),
+            ));
+        }
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -GRAVITY as f32);
+        world.integration_parameters.dt = dt as f32;
+
+        let options = UrdfLoaderOptions {
+            make_roots_fixed: true,
+            ..Default::default()
+        };
+        let (robot, urdf) = UrdfRobot::from_str(panda.urdf_text(), options, Path::new("."))
+            .map_err(|e| Error::Robot(format!("rapier3d-urdf could not load the URDF: {e}")))?;
+        let link_names: Vec<String> = robot
+            .links
+            .iter()
+            .map(|l| urdf.links[l.urdf_link_index].name.clone())
+            .collect();
+        let joint_names: Vec<String> = robot
+            .joints
+            .iter()
+            .map(|j| urdf.joints[j.urdf_joint_index].name.clone())
+            .collect();
+        let handles = robot.insert_using_multibody_joints(
+            &mut world.bodies,
+            &mut world.colliders,
+            &mut world.multibody_joints,
+            // Adjacent capsules overlap by design; the arm's self-collision is not simulated.
+            UrdfMultibodyOptions::DISABLE_SELF_CONTACTS,
+        );
+        let mut joints = Vec::with_capacity(DOF);
+        for i in 0..DOF {
+            let name = format!("panda_joint{}", i + 1);
+            let k = joint_names
+                .iter()
+                .position(|n| *n == name)
+                .ok_or_else(|| Error::Robot(format!("rapier model lacks joint {name}")))?;
+            let h = handles.joints[k].joint.ok_or_else(|| {
+                Error::Robot(format!(
+                    "joint {name} was not inserted as a multibody joint"
+                ))
+            })?;
+            joints.push(h);
+        }
+        let joints: [MultibodyJointHandle; DOF] = joints
+            .try_into()
+            .map_err(|_| Error::Robot("joint count".into()))?;
+        let mut link_ids = [0usize; DOF];
+        for (id, h) in link_ids.iter_mut().zip(&joints) {
+            *id = world
+                .multibody_joints
+                .get(*h)
+                .map(|(_, l)| l)
+                .ok_or_else(|| Error::Robot("multibody joint handle without a multibody".into()))?;
+        }
+        let mut links = Vec::new();
+        let mut want: Vec<String> = (0..=8).map(|i| format!("panda_link{i}")).collect();
+        want.push(PALM_LINK.to_string());
+        for name in &want {
+            let k = link_names
+                .iter()
+                .position(|n| n == name)
+                .ok_or_else(|| Error::Robot(format!("rapier model lacks link {name}")))?;
+            links.push(handles.links[k].body);
+        }
+        let palm_index = link_names.iter().position(|n| n == PALM_LINK).unwrap_or(0);
+        let palm_body = links[9];
+        let palm_collider = *handles.links[palm_index]
+            .colliders
+            .first()
+            .map(|c| &c.handle)
+            .ok_or_else(|| Error::Robot(format!("{PALM_LINK} has no collision shape")))?;
+        let arm_colliders: Vec<ColliderHandle> = handles
+            .links
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| *k != palm_index)
+            .flat_map(|(_, l)| l.colliders.iter().map(|c| c.handle))
+            .collect();
+        // The palm is soft: restitution 0 and the Min rule, so a ball does not bounce off it.
+        if let Some(c) = world.colliders.get_mut(palm_collider) {
+            c.set_restitution(0.0);
+            c.set_restitution_combine_rule(CoefficientCombineRule::Min);
+            c.set_friction(1.0);
+        }
+
+        // Table top (z <= 0, around the base) and floor.
+        let (_, table_collider) = world.insert(
+            RigidBodyBuilder::fixed().translation(Vector::new(0.35, 0.0, -0.02)),
+            ColliderBuilder::cuboid(0.75, 0.8, 0.02)
+                .restitution(0.6)
+                .friction(0.5),
+        );
+        let (_, floor_collider) = world.insert(
+            RigidBodyBuilder::fixed().translation(Vector::new(
+                0.0,
+                0.0,
+                -FLOOR_DEPTH as f32 - 0.05,
+            )),
+            ColliderBuilder::cuboid(5.0, 5.0, 0.05)
+                .restitution(0.5)
+                .friction(0.6),
+        );
+
+        let (ball_body, ball_collider) = world.insert(
+            RigidBodyBuilder::dynamic()
+                .linear_damping(ball.air_damping() as f32)
+                .angular_damping(0.05)
+                .ccd_enabled(true),
+            ColliderBuilder::ball(ball.radius() as f32)
+                .mass(ball.mass() as f32)
+                .restitution(ball.restitution() as f32)
+                .friction(ball.friction() as f32),
+        );
+
+        let mut sim = SimWorld {
+            world,
+            joints,
+            link_ids,
+            links,
+            arm_colliders,
+            palm_body,
+            palm_collider,
+            ball_body,
+            ball_collider,
+            table_collider,
+            floor_collider,
+            ball,
+            grasp: None,
+        };
+        sim.set_configuration(q0)?;
+        for i in 0..DOF {
+            sim.with_joint(i, |data| {
+                data.set_motor_model(JointAxis::AngX, MotorModel::ForceBased);
+                data.set_motor_max_force(JointAxis::AngX, panda.limits()[i].effort as f32);
+            })?;
+        }
+        Ok(sim)
+    }
+
+    fn with_joint(&mut self, i: usize, f: impl FnOnce(&mut GenericJoint)) -> Result<()> {
+        let link_id = self.link_ids[i];
+        let link = self
+            .multibody_mut()?
+            .link_mut(link_id)
+            .ok_or_else(|| Error::Sim(format!("panda_joint{} has no multibody link", i + 1)))?;
+        f(&mut link.joint.data);
+        Ok(())
+    }
+
+    fn multibody(&self) -> Result<&Multibody> {
+        self.world
+            .multibody_joints
+            .get(self.joints[0])
+            .map(|(mb, _)| mb)
+            .ok_or_else(|| Error::Sim("the arm multibody vanished".into()))
+    }
+
+    fn multibody_mut(&mut self) -> Result<&mut Multibody> {
+        self.world
+            .multibody_joints
+            .get_mut(self.joints[0])
+            .map(|(mb, _)| mb)
+            .ok_or_else(|| Error::Sim("the arm multibody vanished".into()))
+    }
+
+    /// Places the arm at `q` at rest and the (ungrasped) ball at the cup point.
+    pub fn set_configuration(&mut self, q: &[f64; DOF]) -> Result<()> {
+        let (current, _) = self.joint_state()?;
+        let link_ids = self.link_ids;
+        let mb = self.multibody_mut()?;
+        let mut disp = vec![0.0 as Real; mb.ndofs()];
+        for i in 0..DOF {
+            let assembly = mb
+                .link(link_ids[i])
+                .map(|l| l.assembly_id())
+                .ok_or_else(|| Error::Sim(format!("panda_joint{} has no multibody link", i + 1)))?;
+            disp[assembly] = (q[i] - current[i]) as Real;
+        }
+        mb.apply_displacements(&disp);
+        mb.generalized_velocity_mut().fill(0.0);
+        // Borrow the sets separately: the multibody lives in `multibody_joints`.
+        let bodies = &mut self.world.bodies;
+        let (mb, _) = self
+            .world
+            .multibody_joints
+            .get_mut(self.joints[0])
+            .ok_or_else(|| Error::Sim("the arm multibody vanished".into()))?;
+        mb.forward_kinematics(bodies, false);
+        mb.update_rigid_bodies(bodies, true);
+        let palm = to_isometry(self.world.bodies[self.palm_body].position());
+        let c = palm * nalgebra::Point3::from(capture_center(self.ball));
+        let ball = &mut self.world.bodies[self.ball_body];
+        ball.set_translation(Vector::new(c.x as f32, c.y as f32, c.z as f32), true);
+        ball.set_linvel(Vector::ZERO, true);
+        ball.set_angvel(Vector::ZERO, true);
+        Ok(())
+    }
+
+    /// Joint angles (rad) and velocities (rad/s) of panda_joint1..7.
+    pub fn joint_state(&self) -> Result<([f64; DOF], [f64; DOF])> {
+        let mb = self.multibody()?;
+        let mut q = [0.0; DOF];
+        let mut qd = [0.0; DOF];
+        for i in 0..DOF {
+            let link = mb
+                .link(self.link_ids[i])
+                .ok_or_else(|| Error::Sim(format!("panda_joint{} has no multibody link", i + 1)))?;
+            // A revolute joint's angle is its angular X coordinate (index 3 of 6).
+            q[i] = link.joint.coords()[3] as f64;
+            qd[i] = mb.joint_velocity(link)[0] as f64;
+        }
+        Ok((q, qd))
+    }
+
+    /// Sets each motor to a PD position target with a torque feedforward `tau_ff` (Nm):
+    /// motor torque = kp (q_ref - q) + kd (qd_ref - qd) + tau_ff, clamped to the torque limit.
+    ///
+    /// rapier's ForceBased motor computes kp (target - q) + kd (vel - qd); the feedforward
+    /// is folded into the target as q_ref + tau_ff / kp so that the clamp applies to the sum.
+    pub fn command(
+        &mut self,
+        q_ref: &[f64; DOF],
+        qd_ref: &[f64; DOF],
+        tau_ff: &[f64; DOF],
+    ) -> Result<()> {
+        for i in 0..DOF {
+            let target = q_ref[i] + tau_ff[i] / KP[i];
+            self.with_joint(i, |data| {
+                data.set_motor(
+                    JointAxis::AngX,
+                    target as Real,
+                    qd_ref[i] as Real,
+                    KP[i] as Real,
+                    KD[i] as Real,
+                );
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Advances the world by one time step.
+    pub fn step(&mut self) {
+        self.world.step();
+    }
+
+    /// Pose of the palm frame in the world (= panda_link0) frame.
+    pub fn palm_pose(&self) -> Isometry3<f64> {
+        to_isometry(self.world.bodies[self.palm_body].position())
+    }
+
+    /// Pose of link `k` (0..=8 panda_link0..8, 9 the palm) in the world frame.
+    pub fn link_pose(&self, k: usize) -> Option<Isometry3<f64>> {
+        self.links
+            .get(k)
+            .map(|h| to_isometry(self.world.bodies[*h].position()))
+    }
+
+    /// Ball centre position, m.
+    pub fn ball_position(&self) -> Vector3<f64> {
+        let t = self.world.bodies[self.ball_body].translation();
+        Vector3::new(t.x as f64, t.y as f64, t.z as f64)
+    }
+
+    /// Ball velocity, m/s.
+    pub fn ball_velocity(&self) -> Vector3<f64> {
+        let v = self.world.bodies[self.ball_body].linvel();
+        Vector3::new(v.x as f64, v.y as f64, v.z as f64)
+    }
+
+    /// Whether the ball is attached to the palm.
+    pub fn grasped(&self) -> bool {
+        self.grasp.is_some()
+    }
+
+    /// Attaches the ball to the palm where it is now (the fingers close around it).
+    pub fn grasp(&mut self) {
+        if self.grasp.is_some() {
+            return;
+        }
+        let palm = *self.world.bodies[self.palm_body].position();
+        let ball = *self.world.bodies[self.ball_body].position();
+        let rel = palm.inv_mul(&ball);
+        let joint = FixedJointBuilder::new()
+            .local_frame1(rel)
+            .local_frame2(Pose::IDENTITY)
+            .contacts_enabled(false);
+        self.grasp = Some(
+            self.world
+                .insert_impulse_joint(self.palm_body, self.ball_body, joint),
+        );
+    }
+
+    /// Lets go of the ball.
+    pub fn release(&mut self) {
+        if let Some(h) = self.grasp.take() {
+            self.world.remove_impulse_joint(h);
+        }
+    }
+
+    /// What the ball touches now.
+    pub fn ball_contacts(&self) -> BallContacts {
+        let mut out = BallContacts::default();
+        for pair in self
+            .world
+            .narrow_phase
+            .contact_pairs_with(self.ball_collider)
+        {
+            if !pair.has_any_active_contact() {
+                continue;
+            }
+            let other = if pair.collider1 == self.ball_collider {
+                pair.collider2
+            } else {
+                pair.collider1
+            };
+            if other == self.palm_collider {
+                out.palm = true;
+            } else if other == self.table_collider || other == self.floor_collider {
+                out.table_or_floor = true;
+            } else if self.arm_colliders.contains(&other) {
+                out.arm = true;
+            }
+        }
+        out
+    }
+}
