@@ -217,7 +217,7 @@
     </collision>
   </link>
   <joint name="softhand_mount" type="fixed">
-    <origin xyz="0.0175 0 0.08" rpy="3.141592653589793 -1.5707963267948966 0"/>
+    <origin xyz="-0.0175 0 0.08" rpy="0 -1.5707963267948966 0"/>
     <parent link="panda_link8"/>
     <child link="softhand_palm"/>
   </joint>

@@ -251,7 +251,7 @@ impl SimWorld {
         let (current, _) = self.joint_state()?;
         let link_ids = self.link_ids;
         let mb = self.multibody_mut()?;
-        let mut disp = vec![0.0 as Real; mb.ndofs()];
+        let mut disp = vec![0.0; mb.ndofs()];
         for i in 0..DOF {
             let assembly = mb
                 .link(link_ids[i])

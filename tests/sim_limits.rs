@@ -1,0 +1,102 @@
+//! The limit check at 1 kHz and the bad-input errors of the episode runner.
+
+use xembody::data::channels::Embodiment;
+use xembody::data::Trajectory;
+use xembody::sim::limits::{check, time_scale, DQ_MAX};
+use xembody::sim::{Ball, Episode, EpisodeOptions, LimitKind};
+
+const HOME: [f32; 7] = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.0];
+
+/// Joint 2 swinging by `amp` rad at `hz` around HOME, 128 frames every `dt` s.
+fn swing(amp: f64, hz: f64, dt: f64) -> Trajectory {
+    let mut v = Vec::new();
+    for i in 0..128 {
+        let t = i as f64 * dt;
+        let mut q = HOME;
+        q[1] += (amp * (std::f64::consts::TAU * hz * t).sin()) as f32;
+        v.extend_from_slice(&q);
+        v.extend_from_slice(&[1.0, 0.0, 0.4, 0.0, 0.3]);
+    }
+    Trajectory::new(Embodiment::Robot, dt, v).unwrap()
+}
+
+#[test]
+fn slow_motion_passes_and_fast_motion_is_reported() {
+    // 0.2 rad at 0.5 Hz: peak speed 0.63 rad/s, acceleration 2.0 rad/s^2, jerk 6.2 rad/s^3.
+    let slow = check(&swing(0.2, 0.5, 0.02)).unwrap();
+    assert!(slow.ok(), "{slow}");
+    assert!((slow.peak_ratio[1] - 0.2 * std::f64::consts::TAU * 0.5 / DQ_MAX[1]).abs() < 0.01);
+    // 0.5 rad at 2 Hz: peak speed 6.28 rad/s > 2.175, acceleration 79 rad/s^2 > 7.5.
+    let fast = check(&swing(0.5, 2.0, 0.02)).unwrap();
+    assert!(!fast.ok());
+    let v = fast
+        .violations
+        .iter()
+        .find(|v| v.kind == LimitKind::Velocity)
+        .unwrap();
+    assert_eq!(v.joint, 1);
+    assert!(
+        (v.value.abs() - 0.5 * std::f64::consts::TAU * 2.0).abs() < 0.1,
+        "{v}"
+    );
+    assert_eq!(v.limit.abs(), DQ_MAX[1]);
+    assert!(fast.count(LimitKind::Acceleration) > 0);
+    assert_eq!(fast.count(LimitKind::Position), 0);
+    // Only joint 2 moves.
+    assert!(fast.violations.iter().all(|v| v.joint == 1));
+    // Time scaling makes it legal.
+    let (scaled, k) = time_scale(&swing(0.5, 2.0, 0.02)).unwrap();
+    assert!(k > 1.0);
+    assert!(check(&scaled).unwrap().ok());
+}
+
+#[test]
+fn position_violation_names_joint_four_bound() {
+    let mut t = swing(0.0, 1.0, 0.02);
+    for f in 60..70 {
+        t.values[f * 12 + 3] = 0.0; // joint 4 above its q_max of -0.0698
+    }
+    let r = check(&t).unwrap();
+    let v = r
+        .violations
+        .iter()
+        .find(|v| v.kind == LimitKind::Position)
+        .unwrap();
+    assert_eq!(v.joint, 3);
+    assert_eq!(v.limit, -0.0698);
+}
+
+#[test]
+fn episode_rejects_bad_input() {
+    let human = Trajectory::new(Embodiment::Human, 0.02, vec![0.0; 31 * 4]).unwrap();
+    let err = Episode::run(&human, Ball::Light, &EpisodeOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("robot"), "{err}");
+    let mut nan = swing(0.1, 1.0, 0.02);
+    nan.values[5 * 12 + 2] = f32::NAN;
+    let err = Episode::run(&nan, Ball::Light, &EpisodeOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("frame 5") && err.contains("panda_joint3"),
+        "{err}"
+    );
+    let mut short = swing(0.1, 1.0, 0.02);
+    short.values.truncate(12 * 5 + 3);
+    assert!(Episode::run(&short, Ball::Light, &EpisodeOptions::default()).is_err());
+}
+
+#[test]
+fn a_robot_that_never_opens_its_hand_fails_as_not_released() {
+    let out = Episode::run(
+        &swing(0.05, 0.5, 0.02),
+        Ball::Tennis,
+        &EpisodeOptions::default(),
+    )
+    .unwrap();
+    assert!(!out.success);
+    assert_eq!(out.failure.map(|f| f.name()), Some("not released"));
+    assert!(out.held_at_end && !out.touched_table_or_floor);
+    assert_eq!(out.executed.steps(), 128);
+}
