@@ -33,9 +33,12 @@
   [0, 1], s2 manipulation in [-1, 1]; see src/sim/hand.rs). Only the palm is a collider; the
   fingers are represented by a capture region above the palm (src/sim/hand.rs). The hand is
   mounted "at 90 degrees" (paper, platform figure): the fingers continue the flange axis
-  (palm x = flange z) and the palm normal is perpendicular to it (palm z = flange x), like a
-  human hand continuing the forearm. With the flange horizontal the palm then faces up, the
-  posture in which a ball can be tossed from and caught in the open hand. The frame of
+  (palm x = flange z) and the palm normal is perpendicular to it (palm z = -flange x), like a
+  human hand continuing the forearm. In the Panda's natural "wrist bent back" postures
+  (q5 = q7 = 0, q6 about 0.5-1.2 rad) the palm then faces up with the fingers pointing back
+  towards the base, over x = 0.35-0.45 m, z = 0.1-0.5 m: a posture from which a ball can be
+  tossed and caught. (Palm normal = +flange x was tried first: palm-up was then only
+  reachable above z = 0.7 m.) The frame of
   softhand_palm sits on the palm surface, z along the palm normal, x towards the fingertips.
   Hand mass 0.5 kg (assumed, the order of qbrobotics' published weight for the SoftHand
   Research) plus a 0.1 kg mounting adapter on the flange (panda_link8).
@@ -204,7 +207,7 @@
     <child link="panda_link8"/>
   </joint>
 
-  <!-- The hand. rpy (pi, -pi/2, 0) maps palm x to flange z and palm z to flange x. -->
+  <!-- The hand. rpy (0, -pi/2, 0) maps palm x to flange z and palm z to -flange x. -->
   <link name="softhand_palm">
     <inertial>
       <origin xyz="0.01 0 -0.0175" rpy="0 0 0"/>
