@@ -5,6 +5,10 @@
 /// Steps per trajectory (paper: T = 128).
 pub const STEPS: usize = 128;
 
+/// Seconds between frames, shared by the human and robot datasets: 128 frames span
+/// 2.54 s (first to last), enough for hold, toss, flight (~0.3-0.5 s) and catch.
+pub const DT: f64 = 0.02;
+
 /// Robot frame: 7 Panda joint angles (rad), 2 hand synergies, ball position (m).
 pub const ROBOT_CHANNELS: [&str; 12] = [
     "panda_joint1",

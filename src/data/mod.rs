@@ -1,9 +1,14 @@
 //! Data: channel layouts, trajectories and datasets, MCAP I/O, synthetic demonstrations.
 
 pub mod channels;
+pub mod dataset;
+pub mod human;
+pub mod normalize;
 pub mod task;
 pub mod trajectory;
 
-pub use channels::{Embodiment, HUMAN_CHANNELS, HUMAN_DIM, ROBOT_CHANNELS, ROBOT_DIM, STEPS};
+pub use channels::{Embodiment, DT, HUMAN_CHANNELS, HUMAN_DIM, ROBOT_CHANNELS, ROBOT_DIM, STEPS};
+pub use dataset::{Dataset, ItemInfo};
+pub use normalize::NormStats;
 pub use task::TaskParams;
 pub use trajectory::Trajectory;
