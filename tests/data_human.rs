@@ -76,6 +76,20 @@ fn bone_lengths_are_constant_without_noise_and_spread_by_the_tracker_noise() {
         }
     }
     let std = (sq / count).sqrt();
+    // Positions are reported on the tracker's 0.1 mm grid, angles on a 1e-4 rad grid.
+    let d = &demos(1, CameraModel::default())[0].1.trajectory;
+    for (i, v) in d.values.iter().enumerate() {
+        let step = if HUMAN_ANGLES.contains(&(i % HUMAN_DIM)) {
+            1e-4
+        } else {
+            CameraModel::default().position_resolution
+        };
+        let units = *v as f64 / step;
+        assert!(
+            (units - units.round()).abs() < 0.02,
+            "value {v} is not on the {step} grid"
+        );
+    }
     let want = sigma * 2f64.sqrt();
     assert!(
         (std - want).abs() < 0.1 * want,

@@ -23,6 +23,11 @@ pub struct CameraModel {
     pub keypoint_noise: f64,
     /// Standard deviation of the Gaussian noise on each ball coordinate, m.
     pub ball_noise: f64,
+    /// Step positions are reported in (trackers report fixed-point millimetres or finer), m;
+    /// 0 reports them unrounded. Short decimals also keep JSON files small.
+    pub position_resolution: f64,
+    /// Step the tracker's joint angles are reported in, rad; 0 reports them unrounded.
+    pub angle_resolution: f64,
 }
 
 impl Default for CameraModel {
@@ -35,17 +40,31 @@ impl Default for CameraModel {
             offset_range: 0.10,
             keypoint_noise: 0.003,
             ball_noise: 0.002,
+            position_resolution: 1e-4,
+            angle_resolution: 1e-4,
         }
     }
 }
 
 impl CameraModel {
-    /// A noise-free camera (for checking the model's geometry and physics exactly).
+    /// A noise-free camera that reports exact values (for checking the model's geometry
+    /// and physics exactly).
     pub fn noiseless(self) -> Self {
         Self {
             keypoint_noise: 0.0,
             ball_noise: 0.0,
+            position_resolution: 0.0,
+            angle_resolution: 0.0,
             ..self
+        }
+    }
+
+    /// Rounds `x` to a multiple of `step` (unchanged for `step` 0).
+    pub fn quantize(x: f64, step: f64) -> f64 {
+        if step > 0.0 {
+            (x / step).round() * step
+        } else {
+            x
         }
     }
 }

@@ -369,16 +369,22 @@ pub fn simulate_demo(task: &TaskParams, camera: &CameraModel, rng: &mut Rng) -> 
         let mut values = Vec::with_capacity(STEPS * HUMAN_DIM);
         for (k, (shoulder, angles)) in poses.iter().enumerate() {
             let (keypoints, _) = arm.keypoints(*shoulder, angles);
+            let res = camera.position_resolution;
             for p in keypoints {
-                let q = frame.apply(p);
-                for c in q.to_array() {
-                    values.push((c + rng.gaussian(0.0, camera.keypoint_noise)) as f32);
+                for c in frame.apply(p).to_array() {
+                    let measured = c + rng.gaussian(0.0, camera.keypoint_noise);
+                    values.push(CameraModel::quantize(measured, res) as f32);
                 }
             }
-            values.extend(angles.channels().iter().map(|&a| a as f32));
-            let ball = frame.apply(plan.ball(k as f64 * DT));
-            for c in ball.to_array() {
-                values.push((c + rng.gaussian(0.0, camera.ball_noise)) as f32);
+            values.extend(
+                angles
+                    .channels()
+                    .iter()
+                    .map(|&a| CameraModel::quantize(a, camera.angle_resolution) as f32),
+            );
+            for c in frame.apply(plan.ball(k as f64 * DT)).to_array() {
+                let measured = c + rng.gaussian(0.0, camera.ball_noise);
+                values.push(CameraModel::quantize(measured, res) as f32);
             }
         }
         return Ok(HumanDemo {
