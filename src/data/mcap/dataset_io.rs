@@ -324,6 +324,13 @@ pub fn read_dataset(path: &Path) -> Result<Dataset> {
         "human" => Embodiment::Human,
         other => return Err(source.error(format!("unknown embodiment `{other}`"))),
     };
+    let channels = field(&source, header, "channels")?;
+    if channels != embodiment.channels().join(",") {
+        return Err(source.error(format!(
+            "channel layout `{channels}` differs from this build's {} channels",
+            embodiment.name()
+        )));
+    }
     let dim = embodiment.dim();
     let dt: f64 = parse(&source, header, "dt_s")?;
     let dt_ns = dt_nanos(dt)
