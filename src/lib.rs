@@ -10,9 +10,11 @@ pub mod backend;
 pub mod data;
 pub mod error;
 pub mod fsutil;
+pub mod nn;
 pub mod rng;
 pub mod sim;
 pub mod tensor;
 
 pub use error::{Error, Result};
+pub use nn::{Adam, AdamConfig};
 pub use tensor::{no_grad, Device, Grads, Tensor};

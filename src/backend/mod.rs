@@ -6,10 +6,13 @@
 //! each op's tolerance (see kernels-tests).
 
 pub mod cpu;
+pub mod fused;
 pub mod ops;
+pub mod philox;
 
 use crate::error::{Error, Result};
 use crate::tensor::Device;
+pub use fused::{AdamStepSpec, AttentionSpec, EighSpec, SampleSpec};
 pub use ops::{
     BinaryOp, BroadcastLayout, MatmulSpec, ReduceDims, ReduceOp, StridedLayout, UnaryOp,
 };

@@ -4,6 +4,7 @@
 //! pass. They run under [`no_grad`]: gradients are values, not graphs.
 
 use super::{no_grad, Tensor, TensorId};
+use crate::backend::fused::{AttentionSpec, SampleSpec};
 use crate::backend::ops::{BinaryOp, ReduceOp, UnaryOp};
 use crate::error::{Error, Result};
 use std::collections::{HashMap, HashSet};
@@ -45,6 +46,30 @@ pub(crate) enum Op {
         bias: Tensor,
         eps: f32,
     },
+    /// Fused causal attention; `lse` is the saved per-row log-sum-exp.
+    Attention {
+        q: Tensor,
+        k: Tensor,
+        v: Tensor,
+        lse: Tensor,
+        spec: AttentionSpec,
+    },
+    /// `mu + exp(0.5 logvar) eps`, eps regenerated from `sample` in backward.
+    Reparameterize {
+        mu: Tensor,
+        logvar: Tensor,
+        sample: SampleSpec,
+    },
+    /// Eigenvalues of `a`; `vectors` are the (unrecorded) eigenvectors.
+    EighValues {
+        a: Tensor,
+        vectors: Tensor,
+    },
+    /// Eigenvectors of `a`; `values` are the (unrecorded) eigenvalues.
+    EighVectors {
+        a: Tensor,
+        values: Tensor,
+    },
 }
 
 impl Op {
@@ -66,6 +91,9 @@ impl Op {
                 bias,
                 ..
             } => vec![input, weight, bias],
+            Op::Attention { q, k, v, .. } => vec![q, k, v],
+            Op::Reparameterize { mu, logvar, .. } => vec![mu, logvar],
+            Op::EighValues { a, .. } | Op::EighVectors { a, .. } => vec![a],
         }
     }
 }
@@ -324,6 +352,43 @@ fn input_grads(node: &Tensor, op: &Op, g: &Tensor) -> Result<Vec<(Tensor, Tensor
                 (weight.clone(), dw),
                 (bias.clone(), db),
             ]
+        }
+        Op::Attention { q, k, v, lse, spec } => {
+            // Its own kernel: probabilities recomputed from the saved log-sum-exp.
+            let (dq, dk, dv) = Tensor::attention_backward(q, k, v, node, lse, g, spec)?;
+            vec![(q.clone(), dq), (k.clone(), dk), (v.clone(), dv)]
+        }
+        Op::Reparameterize { mu, logvar, sample } => {
+            // dz/dmu = 1, dz/dlogvar = 0.5 exp(0.5 logvar) eps, eps regenerated.
+            let eps = Tensor::randn(mu.shape(), sample.seed, sample.offset, mu.device())?;
+            let dlogvar = g
+                .mul(&logvar.mul_scalar(0.5)?.exp()?)?
+                .mul(&eps)?
+                .mul_scalar(0.5)?;
+            vec![(mu.clone(), g.clone()), (logvar.clone(), dlogvar)]
+        }
+        Op::EighValues { a, vectors } => {
+            // A_bar = V diag(l_bar) V^T.
+            let last = vectors.rank() - 1;
+            let scaled = vectors.mul(&g.unsqueeze(last - 1)?)?;
+            vec![(a.clone(), scaled.matmul_ex(vectors, false, true)?)]
+        }
+        Op::EighVectors { a, values } => {
+            // A_bar = V (F o (V^T V_bar)) V^T, symmetrised, F_ij = 1/(l_j - l_i) broadened
+            // to d/(d^2 + eps^2) (see EIGH_GAP_REL), which is also 0 on the diagonal.
+            let last = values.rank() - 1;
+            // [.., 1, n] (l_j) minus [.., n, 1] (l_i): diff_ij = l_j - l_i.
+            let diff = values.unsqueeze(last)?.sub(&values.unsqueeze(last + 1)?)?;
+            let scale = values.abs()?.max(last, true)?.unsqueeze(last)?;
+            let eps2 = scale
+                .mul_scalar(super::EIGH_GAP_REL)?
+                .square()?
+                .add_scalar(1e-30)?;
+            let f = diff.div(&diff.square()?.add(&eps2)?)?;
+            let inner = f.mul(&node.matmul_ex(g, true, false)?)?;
+            let abar = node.matmul(&inner)?.matmul_ex(node, false, true)?;
+            let sym = abar.add(&abar.t()?)?.mul_scalar(0.5)?;
+            vec![(a.clone(), sym)]
         }
     })
 }

@@ -5,17 +5,22 @@
 //! on the device of its operands through [`crate::backend::Storage`]. Backward rules live
 //! in [`backprop`], written in tensor ops, so gradients run where the forward ran.
 
+mod attention;
 pub mod backprop;
 pub mod device;
+mod eigh;
 mod elementwise;
 mod layout;
 mod matmul;
 mod nn_ops;
+mod optim_ops;
 mod reduce;
+mod sampling;
 pub mod shape;
 
 pub use backprop::Grads;
 pub use device::Device;
+pub use eigh::EIGH_GAP_REL;
 
 use crate::backend::Storage;
 use crate::error::{Error, Result};

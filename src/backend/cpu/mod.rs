@@ -4,9 +4,16 @@
 //! enough to amortise the fork; matmul calls the `gemm` crate (AVX-512 kernels with
 //! rayon), chosen over matrixmultiply by the measurements in DESIGN.md and benches/.
 
+mod adam;
+mod attention;
+mod eigh;
 mod elementwise;
 mod matmul;
 mod rows;
+mod sample;
+
+pub use adam::adam_element;
+pub use eigh::{jacobi_eigh, JACOBI_REL_TOL};
 
 use super::ops::StridedLayout;
 

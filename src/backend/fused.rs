@@ -1,0 +1,168 @@
+//! The fused model kernels (attention, counter-based sampling, batched eigh, Adam): their
+//! descriptors and the dispatch from [`Storage`] to each backend.
+//!
+//! These are primitives beside the element-wise/reduction/matmul set of [`super::ops`]:
+//! each is one kernel (or one small family) per device, with the CPU version as the
+//! reference the GPU must match.
+
+use super::Storage;
+use crate::error::Result;
+use crate::tensor::Device;
+
+/// One fused causal attention call: queries `[batch_heads, q_len, head_dim]` against
+/// keys and values `[batch_heads, kv_len, head_dim]`, all contiguous.
+///
+/// Query row `i` attends to keys `0..=query_offset + i` (plain causal attention has
+/// `query_offset = 0` and `q_len = kv_len`; a KV-cache step has `query_offset =` the
+/// number of cached positions before the new rows).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AttentionSpec {
+    /// Product of the batch and head axes.
+    pub batch_heads: usize,
+    /// Query rows per head.
+    pub q_len: usize,
+    /// Key/value rows per head.
+    pub kv_len: usize,
+    /// Features per head.
+    pub head_dim: usize,
+    /// Multiplier of q.k before the softmax (usually 1/sqrt(head_dim)).
+    pub scale: f32,
+    /// Absolute position of query row 0.
+    pub query_offset: usize,
+}
+
+impl AttentionSpec {
+    /// Number of keys query row `i` attends to.
+    #[inline]
+    pub fn keys_for(&self, i: usize) -> usize {
+        (self.query_offset + i + 1).min(self.kv_len)
+    }
+}
+
+/// A counter-based random stream: `(seed, offset)` names it, the element index is the
+/// counter (see [`super::philox`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SampleSpec {
+    /// Philox key.
+    pub seed: u64,
+    /// Stream selector (counter words 2 and 3).
+    pub offset: u64,
+}
+
+/// A batch of symmetric `[n, n]` matrices, contiguous.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EighSpec {
+    /// Number of matrices.
+    pub batch: usize,
+    /// Order of each matrix.
+    pub n: usize,
+}
+
+/// Hyper-parameters of one fused Adam/AdamW update of one parameter tensor.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdamStepSpec {
+    /// Learning rate.
+    pub lr: f32,
+    /// Decay of the first-moment average.
+    pub beta1: f32,
+    /// Decay of the second-moment average.
+    pub beta2: f32,
+    /// Added to sqrt(v_hat) in the denominator.
+    pub eps: f32,
+    /// Weight decay coefficient (0 disables it).
+    pub weight_decay: f32,
+    /// AdamW (decoupled: p -= lr wd p) instead of an L2 term added to the gradient.
+    pub decoupled: bool,
+    /// Bias correction of m: 1 - beta1^step.
+    pub bias_correction1: f32,
+    /// Bias correction of v: 1 - beta2^step.
+    pub bias_correction2: f32,
+}
+
+impl Storage {
+    /// Causal attention forward: the output `[batch_heads, q_len, head_dim]` and the
+    /// per-row log-sum-exp of the scaled scores `[batch_heads, q_len]`.
+    pub fn attention_forward(
+        q: &Storage,
+        k: &Storage,
+        v: &Storage,
+        spec: &AttentionSpec,
+    ) -> Result<(Storage, Storage)> {
+        match (q, k, v) {
+            (Storage::Cpu(q), Storage::Cpu(k), Storage::Cpu(v)) => {
+                let (o, lse) = super::cpu::CpuStorage::attention_forward(q, k, v, spec);
+                Ok((Storage::Cpu(o), Storage::Cpu(lse)))
+            }
+        }
+    }
+
+    /// Causal attention backward from the saved output and log-sum-exp: (dq, dk, dv).
+    #[allow(clippy::too_many_arguments)]
+    pub fn attention_backward(
+        q: &Storage,
+        k: &Storage,
+        v: &Storage,
+        out: &Storage,
+        lse: &Storage,
+        d_out: &Storage,
+        spec: &AttentionSpec,
+    ) -> Result<(Storage, Storage, Storage)> {
+        match (q, k, v, out, lse, d_out) {
+            (
+                Storage::Cpu(q),
+                Storage::Cpu(k),
+                Storage::Cpu(v),
+                Storage::Cpu(o),
+                Storage::Cpu(lse),
+                Storage::Cpu(g),
+            ) => {
+                let (dq, dk, dv) =
+                    super::cpu::CpuStorage::attention_backward(q, k, v, o, lse, g, spec);
+                Ok((Storage::Cpu(dq), Storage::Cpu(dk), Storage::Cpu(dv)))
+            }
+        }
+    }
+
+    /// `len` standard normals of stream `sample` on `device`.
+    pub fn randn(len: usize, sample: SampleSpec, device: &Device) -> Result<Storage> {
+        match device {
+            Device::Cpu => Ok(Storage::Cpu(super::cpu::CpuStorage::randn(len, sample))),
+        }
+    }
+
+    /// `mu + exp(0.5 logvar) * eps` with eps the normals of stream `sample`.
+    pub fn reparameterize(mu: &Storage, logvar: &Storage, sample: SampleSpec) -> Result<Storage> {
+        match (mu, logvar) {
+            (Storage::Cpu(mu), Storage::Cpu(lv)) => Ok(Storage::Cpu(
+                super::cpu::CpuStorage::reparameterize(mu, lv, sample),
+            )),
+        }
+    }
+
+    /// Eigen-decomposition of each symmetric matrix: eigenvalues ascending `[batch, n]`
+    /// and eigenvectors as columns `[batch, n, n]`.
+    pub fn eigh(&self, spec: EighSpec) -> Result<(Storage, Storage)> {
+        match self {
+            Storage::Cpu(a) => {
+                let (w, v) = a.eigh(spec);
+                Ok((Storage::Cpu(w), Storage::Cpu(v)))
+            }
+        }
+    }
+
+    /// One fused Adam update: the new (param, m, v).
+    pub fn adam_step(
+        param: &Storage,
+        grad: &Storage,
+        m: &Storage,
+        v: &Storage,
+        spec: &AdamStepSpec,
+    ) -> Result<(Storage, Storage, Storage)> {
+        match (param, grad, m, v) {
+            (Storage::Cpu(p), Storage::Cpu(g), Storage::Cpu(m), Storage::Cpu(v)) => {
+                let (p, m, v) = super::cpu::CpuStorage::adam_step(p, g, m, v, spec);
+                Ok((Storage::Cpu(p), Storage::Cpu(m), Storage::Cpu(v)))
+            }
+        }
+    }
+}

@@ -1,0 +1,142 @@
+//! Fused causal attention, full and against a key/value cache.
+
+use super::backprop::Op;
+use super::Tensor;
+use crate::backend::fused::AttentionSpec;
+use crate::backend::Storage;
+use crate::error::{Error, Result};
+
+impl Tensor {
+    /// `softmax(q k^T scale + causal mask) v` for `q`, `k`, `v` of shape
+    /// `[batch, heads, time, head_dim]`, in one fused kernel that never forms the
+    /// `[time, time]` scores (see [`crate::backend::cpu`] and `shaders/attention.wgsl`).
+    pub fn causal_attention(&self, k: &Tensor, v: &Tensor, scale: f32) -> Result<Tensor> {
+        const OP: &str = "causal_attention";
+        let spec = self.attention_spec(OP, k, v, scale, 0)?;
+        if spec.q_len != spec.kv_len {
+            return Err(Error::shape(
+                OP,
+                format!(
+                    "q {:?} and k {:?} need the same time axis (use attention_with_cache for a KV cache)",
+                    self.shape(),
+                    k.shape()
+                ),
+            ));
+        }
+        self.attention_op(k, v, spec)
+    }
+
+    /// Attention of new query rows `[batch, heads, t_new, head_dim]` against a key/value
+    /// cache `[batch, heads, t_total, head_dim]`: query row `i` sees keys
+    /// `0..=query_offset + i`. With `query_offset = t_total - t_new` this equals the last
+    /// `t_new` rows of [`Tensor::causal_attention`] over the whole sequence.
+    pub fn attention_with_cache(
+        &self,
+        k_cache: &Tensor,
+        v_cache: &Tensor,
+        scale: f32,
+        query_offset: usize,
+    ) -> Result<Tensor> {
+        const OP: &str = "attention_with_cache";
+        let spec = self.attention_spec(OP, k_cache, v_cache, scale, query_offset)?;
+        if query_offset + spec.q_len > spec.kv_len {
+            return Err(Error::shape(
+                OP,
+                format!(
+                    "query rows {query_offset}..{} reach past the {} cached keys of {:?}",
+                    query_offset + spec.q_len,
+                    spec.kv_len,
+                    k_cache.shape()
+                ),
+            ));
+        }
+        self.attention_op(k_cache, v_cache, spec)
+    }
+
+    fn attention_spec(
+        &self,
+        op: &'static str,
+        k: &Tensor,
+        v: &Tensor,
+        scale: f32,
+        query_offset: usize,
+    ) -> Result<AttentionSpec> {
+        self.same_device(op, k)?;
+        self.same_device(op, v)?;
+        let (qs, ks, vs) = (self.shape(), k.shape(), v.shape());
+        if qs.len() != 4 || ks.len() != 4 || ks != vs || qs[0] != ks[0] || qs[1] != ks[1] {
+            return Err(Error::shape(
+                op,
+                format!(
+                    "need q [batch, heads, t_q, d] and k = v [batch, heads, t_kv, d], got q {qs:?}, k {ks:?}, v {vs:?}"
+                ),
+            ));
+        }
+        if qs[3] != ks[3] {
+            return Err(Error::shape(
+                op,
+                format!("head_dim of q {qs:?} and k {ks:?} differ"),
+            ));
+        }
+        if !scale.is_finite() {
+            return Err(Error::invalid(op, format!("scale {scale} is not finite")));
+        }
+        Ok(AttentionSpec {
+            batch_heads: qs[0] * qs[1],
+            q_len: qs[2],
+            kv_len: ks[2],
+            head_dim: qs[3],
+            scale,
+            query_offset,
+        })
+    }
+
+    fn attention_op(&self, k: &Tensor, v: &Tensor, spec: AttentionSpec) -> Result<Tensor> {
+        let (out, lse) =
+            Storage::attention_forward(self.storage(), k.storage(), v.storage(), &spec)?;
+        let lse = Tensor::from_storage(
+            lse,
+            vec![spec.batch_heads, spec.q_len],
+            self.device().clone(),
+            None,
+        );
+        Ok(Tensor::derived(
+            out,
+            self.shape().to_vec(),
+            self.device(),
+            &[self, k, v],
+            || Op::Attention {
+                q: self.clone(),
+                k: k.clone(),
+                v: v.clone(),
+                lse,
+                spec,
+            },
+        ))
+    }
+
+    /// (dq, dk, dv) of attention `out` given its saved log-sum-exp and output gradient.
+    pub(crate) fn attention_backward(
+        q: &Tensor,
+        k: &Tensor,
+        v: &Tensor,
+        out: &Tensor,
+        lse: &Tensor,
+        d_out: &Tensor,
+        spec: &AttentionSpec,
+    ) -> Result<(Tensor, Tensor, Tensor)> {
+        let (dq, dk, dv) = Storage::attention_backward(
+            q.storage(),
+            k.storage(),
+            v.storage(),
+            out.storage(),
+            lse.storage(),
+            d_out.storage(),
+            spec,
+        )?;
+        let plain = |s: Storage, like: &Tensor| {
+            Tensor::from_storage(s, like.shape().to_vec(), like.device().clone(), None)
+        };
+        Ok((plain(dq, q), plain(dk, k), plain(dv, v)))
+    }
+}
