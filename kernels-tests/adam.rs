@@ -1,6 +1,8 @@
 //! Adam/AdamW against a scalar f64 reference over hundreds of steps; state round trips.
 
 use crate::common::random_vec;
+use xembody::checkpoint::Checkpoint;
+use xembody::nn::{Optimizer, Param};
 use xembody::{Adam, AdamConfig, Device, Tensor};
 
 /// Textbook Adam (Kingma & Ba 2015, Algorithm 1) in f64, with the L2 or decoupled
@@ -69,7 +71,10 @@ fn adam_and_adamw_track_scalar_reference_for_300_steps() {
         },
         AdamConfig::adamw(0.02, 0.1),
     ] {
-        let mut params = vec![Tensor::var(random_vec(n, -2.0, 2.0, 92), &[n], &dev).unwrap()];
+        let params = vec![Param::new(
+            "w",
+            Tensor::var(random_vec(n, -2.0, 2.0, 92), &[n], &dev).unwrap(),
+        )];
         let mut adam = Adam::new(config).unwrap();
         let mut refs: Vec<ScalarAdam> = (0..n)
             .map(|_| ScalarAdam {
@@ -80,6 +85,7 @@ fn adam_and_adamw_track_scalar_reference_for_300_steps() {
             })
             .collect();
         let mut ref_p: Vec<f64> = params[0]
+            .get()
             .to_vec()
             .unwrap()
             .iter()
@@ -87,16 +93,16 @@ fn adam_and_adamw_track_scalar_reference_for_300_steps() {
             .collect();
         let mut worst = 0.0f64;
         for step in 0..300 {
-            let (loss, _) = loss_and_reference_grad(&params[0], &w, &target);
+            let (loss, _) = loss_and_reference_grad(&params[0].get(), &w, &target);
             let grads = loss.backward().unwrap();
-            adam.step(&mut params, &grads).unwrap();
+            adam.step(&params, &grads).unwrap();
             // Reference fed the f64 gradient at its own f64 parameters.
             for i in 0..n {
                 let p = ref_p[i];
                 let g = 2.0 * w[i] as f64 * (p - target[i] as f64) + 0.4 * p.powi(3);
                 ref_p[i] = refs[i].step(p, g);
             }
-            let got = params[0].to_vec().unwrap();
+            let got = params[0].get().to_vec().unwrap();
             let err = got
                 .iter()
                 .zip(&ref_p)
@@ -107,7 +113,7 @@ fn adam_and_adamw_track_scalar_reference_for_300_steps() {
                 err < 1e-5,
                 "{config:?} step {step}: |p - reference| = {err}"
             );
-            assert!(params[0].is_var());
+            assert!(params[0].get().is_var());
         }
         assert_eq!(adam.step_count(), 300);
         println!("adam {config:?}: max |p - f64 reference| over 300 steps = {worst:.2e}");
@@ -120,50 +126,77 @@ fn adam_state_round_trips_and_skips_params_without_grad() {
     let n = 9;
     let w = random_vec(n, 0.5, 2.0, 93);
     let target = random_vec(n, -1.0, 1.0, 94);
-    let init = vec![
-        Tensor::var(random_vec(n, -1.0, 1.0, 95), &[n], &dev).unwrap(),
-        Tensor::var(vec![7.0, 8.0], &[2], &dev).unwrap(),
-    ];
-    let run = |params: &mut Vec<Tensor>, adam: &mut Adam, steps: usize| {
+    let fresh = || {
+        vec![
+            Param::new(
+                "layer.w",
+                Tensor::var(random_vec(n, -1.0, 1.0, 95), &[n], &dev).unwrap(),
+            ),
+            Param::new("unused", Tensor::var(vec![7.0, 8.0], &[2], &dev).unwrap()),
+        ]
+    };
+    let run = |params: &[Param], adam: &mut dyn Optimizer, steps: usize| {
         for _ in 0..steps {
-            let (loss, _) = loss_and_reference_grad(&params[0], &w, &target);
+            let (loss, _) = loss_and_reference_grad(&params[0].get(), &w, &target);
             let grads = loss.backward().unwrap();
-            adam.step(params, &grads).unwrap();
+            adam.step(params, &grads, 0.05).unwrap();
         }
     };
     let config = AdamConfig::adamw(0.05, 0.01);
-    let mut straight = init.clone();
+    let straight = fresh();
     let mut a = Adam::new(config).unwrap();
-    run(&mut straight, &mut a, 40);
+    run(&straight, &mut a, 40);
 
-    let mut resumed = init.clone();
+    // Named tensors.
+    let resumed = fresh();
     let mut b = Adam::new(config).unwrap();
-    run(&mut resumed, &mut b, 25);
+    run(&resumed, &mut b, 25);
     let saved = b.state_tensors().unwrap();
     let names: Vec<&str> = saved.iter().map(|(n, _)| n.as_str()).collect();
     assert_eq!(
         names,
-        ["adam.step", "adam.m.0", "adam.v.0"],
-        "slot 1 never had a gradient"
+        ["adam.step", "adam.m.layer.w", "adam.v.layer.w"],
+        "the unused parameter never had a gradient"
     );
     let mut c = Adam::new(config).unwrap();
-    c.load_state(&saved).unwrap();
+    c.load_state_tensors(&saved).unwrap();
     assert_eq!(c.step_count(), 25);
-    run(&mut resumed, &mut c, 15);
+    run(&resumed, &mut c, 15);
     assert_eq!(
-        straight[0].to_vec().unwrap(),
-        resumed[0].to_vec().unwrap(),
+        straight[0].get().to_vec().unwrap(),
+        resumed[0].get().to_vec().unwrap(),
         "resumed run differs"
     );
     assert_eq!(
-        straight[1].to_vec().unwrap(),
+        straight[1].get().to_vec().unwrap(),
         vec![7.0, 8.0],
         "a param without grad is untouched"
     );
 
+    // Through a checkpoint, as the trainer stores it.
+    let via_ck = fresh();
+    let mut d = Adam::new(config).unwrap();
+    run(&via_ck, &mut d, 25);
+    let mut ck = Checkpoint::new();
+    ck.put_params(&via_ck).unwrap();
+    d.save_state(&mut ck, "opt.").unwrap();
+    let reloaded = fresh();
+    ck.load_params(&reloaded, &dev).unwrap();
+    let mut e = Adam::new(config).unwrap();
+    Optimizer::load_state(&mut e, &ck, "opt.", &reloaded, &dev).unwrap();
+    run(&reloaded, &mut e, 15);
+    assert_eq!(
+        straight[0].get().to_vec().unwrap(),
+        reloaded[0].get().to_vec().unwrap(),
+        "run resumed from a checkpoint differs"
+    );
+
     let mut bad = saved.clone();
-    bad.retain(|(n, _)| n != "adam.v.0");
-    assert!(c.load_state(&bad).is_err(), "m without v is rejected");
+    bad.retain(|(n, _)| n != "adam.v.layer.w");
+    assert!(
+        c.load_state_tensors(&bad).is_err(),
+        "m without v is rejected"
+    );
     assert!(Adam::new(AdamConfig {
         beta1: 1.0,
         ..config

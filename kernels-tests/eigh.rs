@@ -27,7 +27,7 @@ fn random_orthogonal(n: usize, seed: u64) -> Vec<f64> {
 }
 
 /// Q diag(values) Q^T as f32, with Q random orthogonal.
-fn with_spectrum(values: &[f64], seed: u64) -> Vec<f32> {
+pub fn with_spectrum(values: &[f64], seed: u64) -> Vec<f32> {
     let n = values.len();
     let q = random_orthogonal(n, seed);
     let mut a = vec![0.0f32; n * n];
@@ -48,7 +48,7 @@ fn with_spectrum(values: &[f64], seed: u64) -> Vec<f32> {
 }
 
 /// (max |V diag(l) V^T - A| / max|A|, max |V^T V - I|) in f64.
-fn residuals(a: &[f32], l: &[f32], v: &[f32], n: usize) -> (f64, f64) {
+pub fn residuals(a: &[f32], l: &[f32], v: &[f32], n: usize) -> (f64, f64) {
     let amax = a
         .iter()
         .fold(0.0f64, |m, &x| m.max(x.abs() as f64))

@@ -5,5 +5,6 @@ mod adam;
 mod attention;
 mod common;
 mod eigh;
+mod gpu_kernels;
 mod gradcheck;
 mod sampling;

@@ -7,13 +7,16 @@
 //! Panda with a two-synergy hand executes and scores what the models produce.
 
 pub mod backend;
+pub mod checkpoint;
 pub mod data;
 pub mod error;
 pub mod fsutil;
 pub mod nn;
+pub mod plot;
 pub mod rng;
 pub mod sim;
 pub mod tensor;
+pub mod train;
 
 pub use error::{Error, Result};
 pub use nn::{Adam, AdamConfig};

@@ -5,7 +5,7 @@
 //! each is one kernel (or one small family) per device, with the CPU version as the
 //! reference the GPU must match.
 
-use super::Storage;
+use super::{mismatch, Storage};
 use crate::error::Result;
 use crate::tensor::Device;
 
@@ -93,6 +93,11 @@ impl Storage {
                 let (o, lse) = super::cpu::CpuStorage::attention_forward(q, k, v, spec);
                 Ok((Storage::Cpu(o), Storage::Cpu(lse)))
             }
+            (Storage::Gpu(q), Storage::Gpu(k), Storage::Gpu(v)) => {
+                let (o, lse) = super::gpu::GpuStorage::attention_forward(q, k, v, spec)?;
+                Ok((Storage::Gpu(o), Storage::Gpu(lse)))
+            }
+            (q, k, v) => Err(first_mismatch("causal_attention", &[q, k, v])),
         }
     }
 
@@ -120,6 +125,22 @@ impl Storage {
                     super::cpu::CpuStorage::attention_backward(q, k, v, o, lse, g, spec);
                 Ok((Storage::Cpu(dq), Storage::Cpu(dk), Storage::Cpu(dv)))
             }
+            (
+                Storage::Gpu(q),
+                Storage::Gpu(k),
+                Storage::Gpu(v),
+                Storage::Gpu(o),
+                Storage::Gpu(lse),
+                Storage::Gpu(g),
+            ) => {
+                let (dq, dk, dv) =
+                    super::gpu::GpuStorage::attention_backward(q, k, v, o, lse, g, spec)?;
+                Ok((Storage::Gpu(dq), Storage::Gpu(dk), Storage::Gpu(dv)))
+            }
+            (q, k, v, o, lse, g) => Err(first_mismatch(
+                "causal_attention backward",
+                &[q, k, v, o, lse, g],
+            )),
         }
     }
 
@@ -127,6 +148,9 @@ impl Storage {
     pub fn randn(len: usize, sample: SampleSpec, device: &Device) -> Result<Storage> {
         match device {
             Device::Cpu => Ok(Storage::Cpu(super::cpu::CpuStorage::randn(len, sample))),
+            Device::Gpu(ctx) => Ok(Storage::Gpu(super::gpu::GpuStorage::randn(
+                ctx, len, sample,
+            )?)),
         }
     }
 
@@ -136,6 +160,10 @@ impl Storage {
             (Storage::Cpu(mu), Storage::Cpu(lv)) => Ok(Storage::Cpu(
                 super::cpu::CpuStorage::reparameterize(mu, lv, sample),
             )),
+            (Storage::Gpu(mu), Storage::Gpu(lv)) => Ok(Storage::Gpu(
+                super::gpu::GpuStorage::reparameterize(mu, lv, sample)?,
+            )),
+            (a, b) => Err(mismatch("reparameterize", a, b)),
         }
     }
 
@@ -146,6 +174,10 @@ impl Storage {
             Storage::Cpu(a) => {
                 let (w, v) = a.eigh(spec);
                 Ok((Storage::Cpu(w), Storage::Cpu(v)))
+            }
+            Storage::Gpu(a) => {
+                let (w, v) = a.eigh(spec)?;
+                Ok((Storage::Gpu(w), Storage::Gpu(v)))
             }
         }
     }
@@ -163,6 +195,24 @@ impl Storage {
                 let (p, m, v) = super::cpu::CpuStorage::adam_step(p, g, m, v, spec);
                 Ok((Storage::Cpu(p), Storage::Cpu(m), Storage::Cpu(v)))
             }
+            (Storage::Gpu(p), Storage::Gpu(g), Storage::Gpu(m), Storage::Gpu(v)) => {
+                let (p, m, v) = super::gpu::GpuStorage::adam_step(p, g, m, v, spec)?;
+                Ok((Storage::Gpu(p), Storage::Gpu(m), Storage::Gpu(v)))
+            }
+            (p, g, m, v) => Err(first_mismatch("adam_step", &[p, g, m, v])),
         }
     }
+}
+
+/// The mismatch error for the first operand on another device than the first one.
+fn first_mismatch(op: &'static str, operands: &[&Storage]) -> crate::error::Error {
+    let Some(&first) = operands.first() else {
+        return crate::error::Error::invalid(op, "no operands");
+    };
+    let other = operands
+        .iter()
+        .find(|s| std::mem::discriminant(**s) != std::mem::discriminant(first))
+        .copied()
+        .unwrap_or(first);
+    mismatch(op, first, other)
 }

@@ -11,9 +11,11 @@
 //!
 //! The normals avoid every library transcendental (whose last bits differ between libm
 //! and GPU drivers): the logarithm, square root, sine and cosine below are built from
-//! integer bit manipulation, correctly rounded `*`/`+`, and explicit fused multiply-adds
-//! in a fixed order. `shaders/sample.wgsl` performs the same operations in the same
-//! order, which is what makes CPU and GPU draws identical to the bit.
+//! integer bit manipulation and single correctly rounded `*` and `+` (as WGSL and Vulkan
+//! guarantee them) in a fixed order, with no fused multiply-add: GPU drivers may fuse or
+//! split `a * b + c` as they like, so `shaders/sample.wgsl` passes every product that
+//! feeds a sum through an integer no-op the compiler cannot see through. The same
+//! operations in the same order make CPU and GPU draws identical to the bit.
 
 /// Philox multiplier of counter word 0 (Random123 `PHILOX_M4x32_0`).
 pub const PHILOX_M0: u32 = 0xD251_1F53;
@@ -104,7 +106,7 @@ const LN1P_OVER_T: [f32; 9] = [
 /// ln 2 rounded to f32.
 const LN_2: f32 = std::f32::consts::LN_2;
 
-/// Natural logarithm of a normal positive `u` with a fixed sequence of exact ops and FMAs.
+/// Natural logarithm of a normal positive `u` by a fixed sequence of exact ops.
 #[inline]
 pub fn ln_fixed(u: f32) -> f32 {
     let bits = u.to_bits();
@@ -119,9 +121,9 @@ pub fn ln_fixed(u: f32) -> f32 {
     let t = f32::from_bits(m_bits) - 1.0;
     let mut q = LN1P_OVER_T[8];
     for &c in LN1P_OVER_T[..8].iter().rev() {
-        q = q.mul_add(t, c);
+        q = q * t + c;
     }
-    (e as f32).mul_add(LN_2, t * q)
+    (e as f32) * LN_2 + t * q
 }
 
 /// Square root of a positive normal `s`: a bit-level first guess of 1/sqrt(s), three
@@ -131,7 +133,7 @@ pub fn sqrt_fixed(s: f32) -> f32 {
     let half = 0.5 * s;
     let mut y = f32::from_bits(0x5f37_5a86u32.wrapping_sub(s.to_bits() >> 1));
     for _ in 0..3 {
-        y *= (-(half * y)).mul_add(y, 1.5);
+        y *= 1.5 - half * y * y;
     }
     s * y
 }
@@ -168,12 +170,12 @@ pub fn sincos_turns(u: f32) -> (f32, f32) {
     let x2 = x * x;
     let mut s = SIN_COEFFS[6];
     for &c in SIN_COEFFS[..6].iter().rev() {
-        s = s.mul_add(x2, c);
+        s = s * x2 + c;
     }
     let sin = x * s;
     let mut c = COS_COEFFS[7];
     for &k in COS_COEFFS[..7].iter().rev() {
-        c = c.mul_add(x2, k);
+        c = c * x2 + k;
     }
     let cos = c;
     match quadrant & 3 {

@@ -1,19 +1,22 @@
 //! Adam and AdamW with bias correction, one fused update kernel per parameter tensor.
 //!
-//! Tensors are immutable, so an update produces new parameter tensors: the model hands
-//! its parameters as a `&mut [Tensor]` together with the [`Grads`] of a loss computed
-//! from them, and [`Adam::step`] replaces every slot with a fresh var holding the updated
-//! values (on the parameter's device). The model then reads its parameters back from that
-//! slice (or keeps them there as its storage). Slot `i` always means the same parameter:
-//! the moment estimates are kept per slot.
+//! Parameters are [`Param`] slots (tensors are immutable): [`Adam::step`] reads each
+//! parameter's current value, looks its gradient up in the [`Grads`] of a loss computed
+//! from that value, runs the fused `adam_step` kernel on the parameter's device and
+//! writes the new value back with [`Param::set`]. Moment estimates are kept per
+//! parameter name.
 //!
-//! The state (step count, and m and v per slot) is exposed as named tensors by
-//! [`Adam::state_tensors`] so a checkpoint can store it beside the weights, and restored
-//! with [`Adam::load_state`].
+//! The state (step count, and m and v per parameter) is exposed as named tensors by
+//! [`Adam::state_tensors`] / [`Adam::load_state_tensors`], and through the
+//! [`Optimizer`] trait's checkpoint methods.
 
+use super::optimizer::Optimizer;
+use super::param::Param;
 use crate::backend::fused::AdamStepSpec;
+use crate::checkpoint::Checkpoint;
 use crate::error::{Error, Result};
-use crate::tensor::{no_grad, Grads, Tensor};
+use crate::tensor::{no_grad, Device, Grads, Tensor};
+use std::collections::BTreeMap;
 
 /// Adam hyper-parameters (defaults as Kingma & Ba 2015: lr 1e-3, betas 0.9/0.999, eps 1e-8).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -70,8 +73,8 @@ impl AdamConfig {
 pub struct Adam {
     config: AdamConfig,
     step: u64,
-    /// (m, v) per parameter slot, created at the slot's first update.
-    moments: Vec<Option<(Tensor, Tensor)>>,
+    /// (m, v) per parameter name, created at the parameter's first update.
+    moments: BTreeMap<String, (Tensor, Tensor)>,
 }
 
 /// Name of the step counter in [`Adam::state_tensors`].
@@ -103,7 +106,7 @@ impl Adam {
         Ok(Adam {
             config,
             step: 0,
-            moments: Vec::new(),
+            moments: BTreeMap::new(),
         })
     }
 
@@ -122,17 +125,19 @@ impl Adam {
         self.step
     }
 
-    /// One update: every parameter with a gradient in `grads` is replaced by a new var
-    /// with the updated values; parameters without a gradient are left as they are.
-    pub fn step(&mut self, params: &mut [Tensor], grads: &Grads) -> Result<()> {
-        if self.moments.len() < params.len() {
-            self.moments.resize(params.len(), None);
-        }
+    /// One update at the configured learning rate: every parameter with a gradient in
+    /// `grads` gets its new value; parameters without a gradient are left as they are.
+    pub fn step(&mut self, params: &[Param], grads: &Grads) -> Result<()> {
+        let lr = self.config.lr;
+        self.step_with_lr(params, grads, lr)
+    }
+
+    fn step_with_lr(&mut self, params: &[Param], grads: &Grads, lr: f32) -> Result<()> {
         self.step += 1;
         let t = self.step as f64;
         let c = &self.config;
         let spec = AdamStepSpec {
-            lr: c.lr,
+            lr,
             beta1: c.beta1,
             beta2: c.beta2,
             eps: c.eps,
@@ -142,36 +147,38 @@ impl Adam {
             bias_correction2: (1.0 - (c.beta2 as f64).powf(t)) as f32,
         };
         no_grad(|| -> Result<()> {
-            for (slot, (param, moments)) in params.iter_mut().zip(&mut self.moments).enumerate() {
-                let Some(grad) = grads.get(param) else {
+            for param in params {
+                let value = param.get();
+                let Some(grad) = grads.get(&value) else {
                     continue;
                 };
-                let (m, v) = match moments.take() {
-                    Some((m, v)) if m.shape() == param.shape() => {
-                        (m.to_device(param.device())?, v.to_device(param.device())?)
+                let (m, v) = match self.moments.remove(param.name()) {
+                    Some((m, v)) if m.shape() == value.shape() => {
+                        (m.to_device(value.device())?, v.to_device(value.device())?)
                     }
                     Some((m, _)) => {
                         return Err(Error::shape(
                             "Adam::step",
                             format!(
-                                "parameter {slot} has shape {:?} but its moments {:?}",
-                                param.shape(),
+                                "{}: value {:?} but moments {:?}",
+                                param.name(),
+                                value.shape(),
                                 m.shape()
                             ),
                         ))
                     }
-                    None => (param.zeros_like()?, param.zeros_like()?),
+                    None => (value.zeros_like()?, value.zeros_like()?),
                 };
-                let (p, m, v) = Tensor::adam_step(param, grad, &m, &v, &spec)?;
-                *param = p.into_var();
-                *moments = Some((m, v));
+                let (p, m, v) = Tensor::adam_step(&value, grad, &m, &v, &spec)?;
+                param.set(p)?;
+                self.moments.insert(param.name().to_string(), (m, v));
             }
             Ok(())
         })
     }
 
-    /// The state as named tensors: `adam.step` (f32 scalar) and `adam.m.{slot}`,
-    /// `adam.v.{slot}` for every slot updated at least once.
+    /// The state as named tensors: `adam.step` (f32 scalar, exact to 2^24) and
+    /// `adam.m.{param}`, `adam.v.{param}` for every parameter updated at least once.
     pub fn state_tensors(&self) -> Result<Vec<(String, Tensor)>> {
         if self.step > MAX_SAVED_STEP {
             return Err(Error::invalid(
@@ -182,29 +189,23 @@ impl Adam {
                 ),
             ));
         }
-        let first = self.moments.iter().flatten().next();
-        let device = first
-            .map(|(m, _)| m.device().clone())
-            .unwrap_or_else(crate::Device::cpu);
         let mut out = vec![(
             STEP_NAME.to_string(),
-            Tensor::scalar(self.step as f32, &device)?,
+            Tensor::scalar(self.step as f32, &Device::cpu())?,
         )];
-        for (slot, mv) in self.moments.iter().enumerate() {
-            if let Some((m, v)) = mv {
-                out.push((format!("adam.m.{slot}"), m.clone()));
-                out.push((format!("adam.v.{slot}"), v.clone()));
-            }
+        for (name, (m, v)) in &self.moments {
+            out.push((format!("adam.m.{name}"), m.clone()));
+            out.push((format!("adam.v.{name}"), v.clone()));
         }
         Ok(out)
     }
 
-    /// Restores a state saved by [`Adam::state_tensors`] (tensors may come from any
-    /// device; they are used where the parameters live at the next step).
-    pub fn load_state(&mut self, named: &[(String, Tensor)]) -> Result<()> {
+    /// Restores a state given by [`Adam::state_tensors`] (tensors may be on any device;
+    /// each moves to its parameter's device at the next step).
+    pub fn load_state_tensors(&mut self, named: &[(String, Tensor)]) -> Result<()> {
         const OP: &str = "Adam::load_state";
         let mut step = None;
-        let mut moments: Vec<(Option<Tensor>, Option<Tensor>)> = Vec::new();
+        let mut halves: BTreeMap<String, (Option<Tensor>, Option<Tensor>)> = BTreeMap::new();
         for (name, t) in named {
             if name == STEP_NAME {
                 let s = t.item()?;
@@ -215,42 +216,69 @@ impl Adam {
                     ));
                 }
                 step = Some(s as u64);
-                continue;
-            }
-            let parse = |prefix: &str| -> Option<usize> { name.strip_prefix(prefix)?.parse().ok() };
-            let (slot, is_m) = match (parse("adam.m."), parse("adam.v.")) {
-                (Some(s), _) => (s, true),
-                (_, Some(s)) => (s, false),
-                _ => return Err(Error::invalid(OP, format!("unknown state tensor {name:?}"))),
-            };
-            if moments.len() <= slot {
-                moments.resize(slot + 1, (None, None));
-            }
-            let entry = &mut moments[slot];
-            if is_m {
-                entry.0 = Some(t.detach());
+            } else if let Some(p) = name.strip_prefix("adam.m.") {
+                halves.entry(p.to_string()).or_default().0 = Some(t.detach());
+            } else if let Some(p) = name.strip_prefix("adam.v.") {
+                halves.entry(p.to_string()).or_default().1 = Some(t.detach());
             } else {
-                entry.1 = Some(t.detach());
+                return Err(Error::invalid(OP, format!("unknown state tensor {name:?}")));
             }
         }
         let step = step.ok_or_else(|| Error::invalid(OP, format!("no {STEP_NAME} tensor")))?;
-        let mut restored = Vec::with_capacity(moments.len());
-        for (slot, entry) in moments.into_iter().enumerate() {
-            restored.push(match entry {
-                (Some(m), Some(v)) if m.shape() == v.shape() => Some((m, v)),
-                (None, None) => None,
+        let mut moments = BTreeMap::new();
+        for (name, entry) in halves {
+            match entry {
+                (Some(m), Some(v)) if m.shape() == v.shape() => {
+                    moments.insert(name, (m, v));
+                }
                 _ => {
                     return Err(Error::invalid(
                         OP,
-                        format!(
-                            "slot {slot} needs both adam.m.{slot} and adam.v.{slot} of one shape"
-                        ),
+                        format!("{name} needs both adam.m.{name} and adam.v.{name} of one shape"),
                     ))
                 }
-            });
+            }
         }
         self.step = step;
-        self.moments = restored;
+        self.moments = moments;
         Ok(())
+    }
+}
+
+impl Optimizer for Adam {
+    fn step(&mut self, params: &[Param], grads: &Grads, lr: f32) -> Result<()> {
+        self.step_with_lr(params, grads, lr)
+    }
+
+    fn save_state(&self, ck: &mut Checkpoint, prefix: &str) -> Result<()> {
+        for (name, t) in self.state_tensors()? {
+            ck.put(format!("{prefix}{name}"), &t)?;
+        }
+        Ok(())
+    }
+
+    fn load_state(
+        &mut self,
+        ck: &Checkpoint,
+        prefix: &str,
+        params: &[Param],
+        device: &Device,
+    ) -> Result<()> {
+        let mut named = vec![(
+            STEP_NAME.to_string(),
+            ck.tensor(&format!("{prefix}{STEP_NAME}"), device)?,
+        )];
+        for p in params {
+            for part in ["m", "v"] {
+                let key = format!("{prefix}adam.{part}.{}", p.name());
+                if ck.values(&key).is_ok() {
+                    named.push((
+                        format!("adam.{part}.{}", p.name()),
+                        ck.tensor(&key, device)?,
+                    ));
+                }
+            }
+        }
+        self.load_state_tensors(&named)
     }
 }

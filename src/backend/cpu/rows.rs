@@ -58,6 +58,10 @@ impl CpuStorage {
         let ReduceDims { outer, len, inner } = dims;
         let src = self.as_slice();
         let mut out = vec![reduce_init(op); outer * inner];
+        if out.is_empty() {
+            // Nothing to reduce into (and chunks of `inner` = 0 elements are invalid).
+            return CpuStorage::from_vec(out);
+        }
         if inner == 1 {
             let one = |(o, dst): (usize, &mut f32)| {
                 let row = &src[o * len..(o + 1) * len];
@@ -71,8 +75,10 @@ impl CpuStorage {
             if outer > 1 && outer * len >= PARALLEL_THRESHOLD {
                 out.par_iter_mut().enumerate().for_each(one);
             } else if outer == 1 && len >= PARALLEL_THRESHOLD && op == ReduceOp::Sum {
-                // One long sum: split it across threads.
-                out[0] = src.par_chunks(1 << 14).map(sum_contiguous).sum();
+                // One long sum: partial sums in parallel, combined in a fixed order so the
+                // result does not depend on how rayon scheduled the chunks.
+                let partial: Vec<f32> = src.par_chunks(1 << 14).map(sum_contiguous).collect();
+                out[0] = partial.iter().sum();
             } else {
                 out.iter_mut().enumerate().for_each(one);
             }

@@ -1,0 +1,68 @@
+//! Launchers of shaders/sample.wgsl: Philox normals and the fused reparameterisation.
+
+use super::context::{grid_2d, GpuContext};
+use super::pipelines::KernelKey;
+use super::shader_source::{Shader, Specialisation};
+use super::storage::{GpuStorage, Params};
+use crate::backend::fused::SampleSpec;
+use crate::error::{Error, Result};
+use std::sync::Arc;
+
+/// Threads per workgroup; each thread makes one Philox block of four values.
+const THREADS: usize = 256;
+
+fn launch(
+    ctx: &Arc<GpuContext>,
+    len: usize,
+    sample: SampleSpec,
+    inputs: &[&GpuStorage],
+) -> Result<GpuStorage> {
+    let out = GpuStorage::uninit(ctx, len)?;
+    if len == 0 {
+        return Ok(out);
+    }
+    let params = Params::new()
+        .u32("len", len)?
+        .u32("seed", (sample.seed & 0xffff_ffff) as usize)?
+        .u32("seed", (sample.seed >> 32) as usize)?
+        .u32("offset", (sample.offset & 0xffff_ffff) as usize)?
+        .u32("offset", (sample.offset >> 32) as usize)?
+        .bytes();
+    let key = KernelKey {
+        shader: Shader::Sample,
+        entry: "normals",
+        spec: Specialisation::none().flag("REPARAM", !inputs.is_empty()),
+    };
+    let mut buffers: Vec<&wgpu::Buffer> = inputs.iter().map(|s| s.buffer()).collect();
+    buffers.push(out.buffer());
+    ctx.dispatch(
+        &key,
+        &params,
+        &buffers,
+        grid_2d(len.div_ceil(4).div_ceil(THREADS))?,
+    )?;
+    Ok(out)
+}
+
+impl GpuStorage {
+    /// `len` standard normals of stream `sample`, bit-identical to the CPU's.
+    pub fn randn(ctx: &Arc<GpuContext>, len: usize, sample: SampleSpec) -> Result<GpuStorage> {
+        launch(ctx, len, sample, &[])
+    }
+
+    /// `mu + exp(0.5 logvar) * eps`, eps the normals of stream `sample`.
+    pub fn reparameterize(
+        mu: &GpuStorage,
+        logvar: &GpuStorage,
+        sample: SampleSpec,
+    ) -> Result<GpuStorage> {
+        mu.same_context(logvar, "reparameterize")?;
+        if mu.len() != logvar.len() {
+            return Err(Error::invalid(
+                "reparameterize",
+                format!("mu holds {} values, logvar {}", mu.len(), logvar.len()),
+            ));
+        }
+        launch(mu.context(), mu.len(), sample, &[mu, logvar])
+    }
+}
