@@ -23,13 +23,19 @@ impl Args {
     }
 
     /// Parses `argv` (program name first).
-    pub fn parse(argv: impl IntoIterator<Item = String>, known: &[(&'static str, &'static str)]) -> Result<Args> {
+    pub fn parse(
+        argv: impl IntoIterator<Item = String>,
+        known: &[(&'static str, &'static str)],
+    ) -> Result<Args> {
         let mut it = argv.into_iter().peekable();
         let program = it.next().unwrap_or_else(|| "xembody".into());
         let mut values = BTreeMap::new();
         while let Some(arg) = it.next() {
             let Some(name) = arg.strip_prefix("--") else {
-                return Err(Error::invalid("command line", format!("unexpected argument {arg:?} (flags start with --)")));
+                return Err(Error::invalid(
+                    "command line",
+                    format!("unexpected argument {arg:?} (flags start with --)"),
+                ));
             };
             if name == "help" {
                 values.insert("help".to_string(), None);
@@ -37,7 +43,10 @@ impl Args {
             }
             if !known.iter().any(|(k, _)| *k == name) {
                 let list: Vec<&str> = known.iter().map(|(k, _)| *k).collect();
-                return Err(Error::invalid("command line", format!("unknown flag --{name}; known: --{}", list.join(", --"))));
+                return Err(Error::invalid(
+                    "command line",
+                    format!("unknown flag --{name}; known: --{}", list.join(", --")),
+                ));
             }
             let value = match it.peek() {
                 Some(v) if !v.starts_with("--") => it.next(),
@@ -45,7 +54,11 @@ impl Args {
             };
             values.insert(name.to_string(), value);
         }
-        Ok(Args { program, values, known: known.to_vec() })
+        Ok(Args {
+            program,
+            values,
+            known: known.to_vec(),
+        })
     }
 
     /// Whether `--help` was given; prints the flag list if so.
@@ -71,7 +84,10 @@ impl Args {
         match self.values.get(name) {
             None => Ok(None),
             Some(None) => Err(Error::invalid(format!("--{name}"), "needs a value")),
-            Some(Some(v)) => v.parse().map(Some).map_err(|_| Error::invalid(format!("--{name}"), format!("cannot parse {v:?}"))),
+            Some(Some(v)) => v
+                .parse()
+                .map(Some)
+                .map_err(|_| Error::invalid(format!("--{name}"), format!("cannot parse {v:?}"))),
         }
     }
 
@@ -82,7 +98,9 @@ impl Args {
 
     /// The value of `--name` as a path, or `default`.
     pub fn path(&self, name: &str, default: &str) -> Result<PathBuf> {
-        Ok(PathBuf::from(self.get::<String>(name, default.to_string())?))
+        Ok(PathBuf::from(
+            self.get::<String>(name, default.to_string())?,
+        ))
     }
 }
 
@@ -91,7 +109,10 @@ mod tests {
     use super::*;
 
     fn args(v: &[&str]) -> Result<Args> {
-        Args::parse(v.iter().map(|s| s.to_string()), &[("steps", "n"), ("fresh", "switch"), ("out", "dir")])
+        Args::parse(
+            v.iter().map(|s| s.to_string()),
+            &[("steps", "n"), ("fresh", "switch"), ("out", "dir")],
+        )
     }
 
     #[test]
@@ -101,8 +122,14 @@ mod tests {
         assert!(a.flag("fresh"));
         assert_eq!(a.path("out", "run").unwrap(), PathBuf::from("/tmp/x"));
         assert_eq!(a.get("missing", 5u32).unwrap_or(0), 5);
-        assert!(args(&["prog", "--step", "3"]).unwrap_err().to_string().contains("--step"));
-        assert!(args(&["prog", "--steps", "x"]).unwrap().get("steps", 1usize).is_err());
+        assert!(args(&["prog", "--step", "3"])
+            .unwrap_err()
+            .to_string()
+            .contains("--step"));
+        assert!(args(&["prog", "--steps", "x"])
+            .unwrap()
+            .get("steps", 1usize)
+            .is_err());
         assert!(args(&["prog", "stray"]).is_err());
     }
 }

@@ -21,4 +21,5 @@ pub mod tensor;
 pub mod train;
 
 pub use error::{Error, Result};
+pub use nn::{Adam, AdamConfig};
 pub use tensor::{no_grad, Device, Grads, Tensor};

@@ -7,11 +7,14 @@
 //! [`Error::DeviceMismatch`].
 
 pub mod cpu;
+pub mod fused;
 pub mod gpu;
 pub mod ops;
+pub mod philox;
 
 use crate::error::{Error, Result};
 use crate::tensor::Device;
+pub use fused::{AdamStepSpec, AttentionSpec, EighSpec, SampleSpec};
 pub use ops::{
     BinaryOp, BroadcastLayout, MatmulSpec, ReduceDims, ReduceOp, StridedLayout, UnaryOp,
 };

@@ -4,14 +4,18 @@
 //! batch of recorded dispatches; [`GpuStorage`] implements the same primitive op set as
 //! the CPU reference, one launcher file per shader family in `shaders/`.
 
+mod adam;
+mod attention;
 mod context;
 mod copy;
+mod eigh;
 mod elementwise;
 mod matmul;
 mod pipelines;
 mod pool;
 mod reduce;
 mod rows;
+mod sample;
 mod shader_source;
 mod storage;
 

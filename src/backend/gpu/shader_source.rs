@@ -22,6 +22,14 @@ pub enum Shader {
     Matmul,
     /// Strided gathers and column concatenation.
     Copy,
+    /// Fused causal attention, forward and backward.
+    Attention,
+    /// Philox normals and the reparameterisation.
+    Sample,
+    /// Batched Jacobi eigen-decomposition.
+    Eigh,
+    /// The fused Adam update.
+    Adam,
 }
 
 impl Shader {
@@ -34,6 +42,10 @@ impl Shader {
             Shader::LayerNorm => include_str!("../../../shaders/layer_norm.wgsl"),
             Shader::Matmul => include_str!("../../../shaders/matmul.wgsl"),
             Shader::Copy => include_str!("../../../shaders/copy.wgsl"),
+            Shader::Attention => include_str!("../../../shaders/attention.wgsl"),
+            Shader::Sample => include_str!("../../../shaders/sample.wgsl"),
+            Shader::Eigh => include_str!("../../../shaders/eigh.wgsl"),
+            Shader::Adam => include_str!("../../../shaders/adam.wgsl"),
         }
     }
 
@@ -46,6 +58,10 @@ impl Shader {
             Shader::LayerNorm => "layer_norm.wgsl",
             Shader::Matmul => "matmul.wgsl",
             Shader::Copy => "copy.wgsl",
+            Shader::Attention => "attention.wgsl",
+            Shader::Sample => "sample.wgsl",
+            Shader::Eigh => "eigh.wgsl",
+            Shader::Adam => "adam.wgsl",
         }
     }
 }
