@@ -1,0 +1,112 @@
+//! Behavior transformer speed: one training step (forward, Gaussian NLL, backward, Adam)
+//! at batch 64 x 127 frames with the default sizes, on the CPU and on the GPU when one is
+//! present, beside PyTorch's figure for the same model; and generation throughput
+//! (128-step demonstrations per second at batch 1 and 1,000, time of one demonstration).
+//!
+//! cargo bench --bench behavior [-- --quick]
+
+use std::time::Instant;
+use xembody::data::{Embodiment, NormStats, Trajectory, DT, HUMAN_DIM, STEPS};
+use xembody::model::{BehaviorConfig, BehaviorTransformer, Sampling};
+use xembody::nn::Optimizer;
+use xembody::rng::Rng;
+use xembody::{Adam, AdamConfig, Device, Result, Tensor};
+
+/// PyTorch 2.15 `nn.TransformerEncoder` with the same sizes, one training step at batch
+/// 64 x 127 on 2 CPU threads of this machine (figure quoted in issue 6), ms.
+const PYTORCH_MS_PER_STEP: f64 = 341.0;
+
+fn unit_stats() -> NormStats {
+    NormStats {
+        embodiment: Embodiment::Human,
+        mean: vec![0.0; HUMAN_DIM],
+        std: vec![1.0; HUMAN_DIM],
+    }
+}
+
+fn randn(n: usize, seed: u64) -> Vec<f32> {
+    let mut rng = Rng::new(seed);
+    (0..n).map(|_| rng.normal() as f32 * 0.5).collect()
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Milliseconds per training step (median of `reps` after one warm-up step).
+fn train_step_ms(device: &Device, reps: usize) -> Result<f64> {
+    let model = BehaviorTransformer::new(BehaviorConfig::default(), unit_stats(), 0, device)?;
+    let params = model.params();
+    let mut adam = Adam::new(AdamConfig::adam(1e-4))?;
+    let (b, t) = (64, STEPS - 1);
+    let x = Tensor::from_vec(randn(b * t * HUMAN_DIM, 1), &[b, t, HUMAN_DIM], device)?;
+    let y = Tensor::from_vec(randn(b * t * HUMAN_DIM, 2), &[b, t, HUMAN_DIM], device)?;
+    let mut times = Vec::new();
+    for rep in 0..=reps {
+        let start = Instant::now();
+        let loss = model.forward(&x)?.nll(&y)?;
+        let grads = loss.backward()?;
+        Optimizer::step(&mut adam, &params, &grads, 1e-4)?;
+        // Wait for the device: read the loss back.
+        let _ = loss.item()?;
+        let _ = params[0].get().to_vec()?;
+        if rep > 0 {
+            times.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    Ok(median(times))
+}
+
+/// Seconds to generate `n` demos of 128 steps from one-frame prefixes (median of `reps`).
+fn generation_s(device: &Device, n: usize, reps: usize) -> Result<f64> {
+    let model = BehaviorTransformer::new(BehaviorConfig::default(), unit_stats(), 0, device)?;
+    let prefixes: Vec<Trajectory> = (0..n)
+        .map(|i| Trajectory::new(Embodiment::Human, DT, randn(HUMAN_DIM, 10 + i as u64)))
+        .collect::<Result<_>>()?;
+    let mut times = Vec::new();
+    for rep in 0..=reps {
+        let start = Instant::now();
+        let out = model.generate(&prefixes, STEPS - 1, Sampling::Temperature(1.0), rep as u64)?;
+        assert_eq!(out.len(), n);
+        if rep > 0 || reps == 0 {
+            times.push(start.elapsed().as_secs_f64());
+        }
+    }
+    Ok(median(times))
+}
+
+fn report(device: &Device, quick: bool) -> Result<()> {
+    let name = device.describe();
+    let ms = train_step_ms(device, if quick { 2 } else { 5 })?;
+    println!(
+        "train step, batch 64 x 127, d_model 128, 4 layers, 4 heads, MLP 512: {ms:.1} ms ({name}); PyTorch nn.TransformerEncoder {PYTORCH_MS_PER_STEP:.0} ms on 2 CPU threads: ratio {:.2} ({})",
+        ms / PYTORCH_MS_PER_STEP,
+        if ms < PYTORCH_MS_PER_STEP { "faster" } else { "slower" }
+    );
+    let one = generation_s(device, 1, if quick { 1 } else { 3 })?;
+    println!(
+        "generation, batch 1: {:.1} ms per 128-step demo, {:.1} demos/s ({name})",
+        one * 1e3,
+        1.0 / one
+    );
+    let n = 1000;
+    let many = generation_s(device, n, if quick { 0 } else { 1 })?;
+    println!(
+        "generation, batch {n}: {many:.2} s, {:.0} demos/s, {:.2} ms per demo ({name}); a person takes {:.2} s per demo",
+        n as f64 / many,
+        many * 1e3 / n as f64,
+        (STEPS - 1) as f64 * DT
+    );
+    Ok(())
+}
+
+fn main() -> Result<()> {
+    let quick = std::env::args().any(|a| a == "--quick");
+    report(&Device::cpu(), quick)?;
+    match Device::gpu() {
+        Ok(gpu) => report(&gpu, quick)?,
+        Err(e) => println!("no hardware GPU ({e}); GPU figures skipped"),
+    }
+    Ok(())
+}

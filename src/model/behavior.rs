@@ -1,0 +1,576 @@
+//! The human behavior transformer: a causal decoder over normalised human frames that
+//! predicts a diagonal Gaussian of the next frame, and generates new demonstrations
+//! autoregressively from a prefix (the paper's "Human behavior transformer").
+//!
+//! Architecture: `frame (31) -> Linear -> + learned positional embedding -> N pre-norm
+//! blocks (masked multi-head attention, GELU MLP) -> layer norm -> Linear -> (delta,
+//! raw log-variance)`. The predicted mean is the current frame plus `delta`: the next
+//! frame is predicted as a change from the current one, which is what a 20 ms step
+//! mostly is, so an untrained model already predicts "stand still" rather than noise.
+//!
+//! Positions use a learned embedding `[context, d_model]` (GPT-2 style) rather than
+//! sinusoids: every demonstration starts at frame 0 and lasts at most `context` frames,
+//! so no extrapolation to unseen positions is needed, and a learned table can encode the
+//! task's phase (hold, toss, flight, catch) by absolute time.
+
+use crate::checkpoint::Checkpoint;
+use crate::data::channels::{Embodiment, HUMAN_DIM, STEPS};
+use crate::data::normalize::NormStats;
+use crate::data::trajectory::Trajectory;
+use crate::error::{Error, Result};
+use crate::nn::init::normal;
+use crate::nn::{KvCache, LayerNorm, Linear, Param, TransformerBlock};
+use crate::rng::Rng;
+use crate::tensor::{no_grad, Device, Tensor};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Centre of the log-variance range (at a raw head output of 0), ln of a variance in
+/// normalised units: std e^-2.5 = 0.08 of a channel's spread.
+const LOGVAR_CENTER: f32 = -5.0;
+/// Half-width of the log-variance range: `logvar = CENTER + HALF tanh(raw / HALF)` lies in
+/// (-14, 4). The floor keeps the likelihood bounded on channels the tracker reports
+/// almost noise-free (angles are quantised to 1e-4 rad), where an unbounded variance
+/// would collapse and blow up the gradients; the slope at 0 is 1.
+const LOGVAR_HALF_RANGE: f32 = 9.0;
+
+/// Demonstrations generated per batch inside one [`BehaviorTransformer::generate`] call
+/// (bounds the key/value cache to about 16 MB per layer at the default sizes).
+const GENERATION_CHUNK: usize = 1024;
+
+/// Sizes of a behavior transformer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BehaviorConfig {
+    /// Width of the residual stream.
+    pub d_model: usize,
+    /// Number of transformer blocks.
+    pub layers: usize,
+    /// Attention heads per block.
+    pub heads: usize,
+    /// Hidden width of each block's MLP.
+    pub mlp_width: usize,
+    /// Longest sequence of input frames (positions with an embedding).
+    pub context: usize,
+}
+
+impl Default for BehaviorConfig {
+    /// The defaults: d_model 128, 4 layers, 4 heads, MLP 512, context 128.
+    fn default() -> Self {
+        Self {
+            d_model: 128,
+            layers: 4,
+            heads: 4,
+            mlp_width: 512,
+            context: STEPS,
+        }
+    }
+}
+
+/// How the next frame is drawn from the predicted Gaussian during generation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Sampling {
+    /// The predicted mean (deterministic).
+    Mean,
+    /// `mean + temperature * std * eps`, eps standard normal (1 samples the model's own
+    /// distribution; 0 equals [`Sampling::Mean`]).
+    Temperature(f32),
+}
+
+/// The predicted next-frame distribution for every input position, `[batch, time, 31]`
+/// each, in normalised units.
+#[derive(Clone, Debug)]
+pub struct NextFrame {
+    /// Mean of the next frame.
+    pub mean: Tensor,
+    /// Log-variance of the next frame, in (-14, 4).
+    pub logvar: Tensor,
+}
+
+impl NextFrame {
+    /// Mean Gaussian negative log-likelihood of `target` per element (nats).
+    pub fn nll(&self, target: &Tensor) -> Result<Tensor> {
+        // 0.5 (ln 2 pi + logvar + (y - mu)^2 e^-logvar)
+        let err2 = target.sub(&self.mean)?.square()?;
+        let half_ln_2pi = 0.5 * (2.0 * std::f32::consts::PI).ln();
+        err2.mul(&self.logvar.neg()?.exp()?)?
+            .add(&self.logvar)?
+            .mul_scalar(0.5)?
+            .add_scalar(half_ln_2pi)?
+            .mean_all()
+    }
+
+    /// Mean squared error of the mean against `target`.
+    pub fn mse(&self, target: &Tensor) -> Result<Tensor> {
+        self.mean.mse_loss(target)
+    }
+
+    /// Rows `start..start + len` of the time axis.
+    fn narrow_time(&self, start: usize, len: usize) -> Result<NextFrame> {
+        Ok(NextFrame {
+            mean: self.mean.narrow(1, start, len)?,
+            logvar: self.logvar.narrow(1, start, len)?,
+        })
+    }
+
+    /// A draw from the distribution with standard normals `eps` of the same shape.
+    fn sample(&self, sampling: Sampling, eps: &Tensor) -> Result<Tensor> {
+        match sampling {
+            Sampling::Mean => Ok(self.mean.clone()),
+            Sampling::Temperature(t) => self
+                .logvar
+                .mul_scalar(0.5)?
+                .exp()?
+                .mul(eps)?
+                .mul_scalar(t)?
+                .add(&self.mean),
+        }
+    }
+}
+
+/// The decoder-only transformer over human frames, with the normalisation it was trained
+/// with (inputs and outputs of [`generate`](Self::generate) are in channel units).
+#[derive(Clone, Debug)]
+pub struct BehaviorTransformer {
+    config: BehaviorConfig,
+    stats: NormStats,
+    input: Linear,
+    position: Param,
+    blocks: Vec<TransformerBlock>,
+    final_norm: LayerNorm,
+    head: Linear,
+    device: Device,
+}
+
+impl BehaviorTransformer {
+    /// A freshly initialised model for human frames normalised with `stats`.
+    pub fn new(
+        config: BehaviorConfig,
+        stats: NormStats,
+        seed: u64,
+        device: &Device,
+    ) -> Result<BehaviorTransformer> {
+        let what = "BehaviorConfig";
+        if config.d_model == 0 || config.layers == 0 || config.mlp_width == 0 {
+            return Err(Error::invalid(
+                what,
+                format!("sizes must be positive, got {config:?}"),
+            ));
+        }
+        if config.context < 2 {
+            return Err(Error::invalid(
+                what,
+                format!("context must be at least 2 frames, got {}", config.context),
+            ));
+        }
+        if stats.embodiment != Embodiment::Human || stats.dim() != HUMAN_DIM {
+            return Err(Error::invalid(
+                "BehaviorTransformer::new",
+                format!(
+                    "needs {HUMAN_DIM}-channel human statistics, got {} with {} channels",
+                    stats.embodiment.name(),
+                    stats.dim()
+                ),
+            ));
+        }
+        let mut rng = Rng::new(seed);
+        let d = config.d_model;
+        let input = Linear::new("behavior.input", HUMAN_DIM, d, &mut rng, device)?;
+        let position = Param::new(
+            "behavior.position",
+            normal(&[config.context, d], 0.02, &mut rng, device)?,
+        );
+        let blocks = (0..config.layers)
+            .map(|i| {
+                TransformerBlock::new(
+                    &format!("behavior.block{i}"),
+                    d,
+                    config.heads,
+                    config.mlp_width,
+                    &mut rng,
+                    device,
+                )
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let final_norm = LayerNorm::new("behavior.final_norm", d, device)?;
+        let head = Linear::new("behavior.head", d, 2 * HUMAN_DIM, &mut rng, device)?;
+        // Start close to "the next frame is the current one, std ~0.08": a tenth of the
+        // default initialisation keeps the first predicted steps small.
+        head.weight.set(head.weight.get().mul_scalar(0.1)?)?;
+        head.bias.set(head.bias.get().mul_scalar(0.1)?)?;
+        Ok(BehaviorTransformer {
+            config,
+            stats,
+            input,
+            position,
+            blocks,
+            final_norm,
+            head,
+            device: device.clone(),
+        })
+    }
+
+    /// The model's sizes.
+    pub fn config(&self) -> &BehaviorConfig {
+        &self.config
+    }
+
+    /// The normalisation of the training data.
+    pub fn stats(&self) -> &NormStats {
+        &self.stats
+    }
+
+    /// The device the weights live on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// All trainable parameters.
+    pub fn params(&self) -> Vec<Param> {
+        let mut p = self.input.params();
+        p.push(self.position.clone());
+        for b in &self.blocks {
+            p.extend(b.params());
+        }
+        p.extend(self.final_norm.params());
+        p.extend(self.head.params());
+        p
+    }
+
+    /// Number of trainable values.
+    pub fn parameter_count(&self) -> usize {
+        self.params()
+            .iter()
+            .map(|p| p.shape().iter().product::<usize>())
+            .sum()
+    }
+
+    fn check_frames(&self, x: &Tensor, start: usize, op: &'static str) -> Result<(usize, usize)> {
+        if x.rank() != 3 || x.shape()[2] != HUMAN_DIM {
+            return Err(Error::shape(
+                op,
+                format!("frames {:?} are not [batch, time, {HUMAN_DIM}]", x.shape()),
+            ));
+        }
+        let t = x.shape()[1];
+        if t == 0 || start + t > self.config.context {
+            return Err(Error::invalid(
+                op,
+                format!(
+                    "positions {start}..{} do not fit the context of {} frames",
+                    start + t,
+                    self.config.context
+                ),
+            ));
+        }
+        Ok((x.shape()[0], t))
+    }
+
+    /// Input projection plus the positional embedding of positions `start..start + t`.
+    fn embed(&self, x: &Tensor, start: usize, t: usize) -> Result<Tensor> {
+        self.input
+            .forward(x)?
+            .add(&self.position.get().narrow(0, start, t)?)
+    }
+
+    /// Final norm and head: the next-frame Gaussian given inputs `x` and features `h`.
+    fn predict(&self, x: &Tensor, h: &Tensor) -> Result<NextFrame> {
+        let out = self.head.forward(&self.final_norm.forward(h)?)?;
+        let delta = out.narrow(2, 0, HUMAN_DIM)?;
+        let raw = out.narrow(2, HUMAN_DIM, HUMAN_DIM)?;
+        let logvar = raw
+            .mul_scalar(1.0 / LOGVAR_HALF_RANGE)?
+            .tanh()?
+            .mul_scalar(LOGVAR_HALF_RANGE)?
+            .add_scalar(LOGVAR_CENTER)?;
+        Ok(NextFrame {
+            mean: x.add(&delta)?,
+            logvar,
+        })
+    }
+
+    /// The next-frame distribution after every frame of normalised `x` `[batch, time, 31]`
+    /// (position `i` sees frames `0..=i` only).
+    pub fn forward(&self, x: &Tensor) -> Result<NextFrame> {
+        let (_, t) = self.check_frames(x, 0, "BehaviorTransformer::forward")?;
+        let mut h = self.embed(x, 0, t)?;
+        for b in &self.blocks {
+            h = b.forward(&h)?;
+        }
+        self.predict(x, &h)
+    }
+
+    /// Fresh (empty) key/value caches, one per block, for [`forward_cached`](Self::forward_cached).
+    pub fn new_caches(&self) -> Vec<KvCache> {
+        vec![KvCache::new(); self.blocks.len()]
+    }
+
+    /// The next-frame distribution after new frames `x` `[batch, t_new, 31]` that follow
+    /// the frames already in `caches`; equals the last `t_new` rows of
+    /// [`forward`](Self::forward) on the whole sequence.
+    pub fn forward_cached(&self, x: &Tensor, caches: &mut [KvCache]) -> Result<NextFrame> {
+        if caches.len() != self.blocks.len() {
+            return Err(Error::invalid(
+                "BehaviorTransformer::forward_cached",
+                format!(
+                    "{} caches for {} blocks (use new_caches)",
+                    caches.len(),
+                    self.blocks.len()
+                ),
+            ));
+        }
+        let start = caches[0].len();
+        let (_, t) = self.check_frames(x, start, "BehaviorTransformer::forward_cached")?;
+        let mut h = self.embed(x, start, t)?;
+        for (b, cache) in self.blocks.iter().zip(caches.iter_mut()) {
+            h = b.forward_cached(&h, cache)?;
+        }
+        self.predict(x, &h)
+    }
+
+    /// Generates `steps` frames after each prefix, autoregressively with a key/value cache.
+    ///
+    /// All prefixes are human trajectories of the same length `p >= 1` in channel units
+    /// (for example the first frame of a demonstration, which fixes the arm pose and the
+    /// ball); `p + steps - 1` may not exceed the context. Returns `p + steps`-frame
+    /// trajectories (the prefix, then the generated frames). Sampling noise comes from
+    /// Philox streams keyed by `seed`: generated frame `j` of demonstration `i` uses
+    /// elements `31 i..31 (i + 1)` of stream `(seed, offset j)`, so a demonstration does
+    /// not depend on how many are generated with it.
+    pub fn generate(
+        &self,
+        prefixes: &[Trajectory],
+        steps: usize,
+        sampling: Sampling,
+        seed: u64,
+    ) -> Result<Vec<Trajectory>> {
+        self.generate_with(prefixes, steps, sampling, seed, 0, true)
+    }
+
+    /// [`generate`](Self::generate) for items `first_item..` of a larger run: prefix `i`
+    /// draws the noise of item `first_item + i`, so a run split into calls (for example
+    /// to show progress) gives the same demonstrations as one call.
+    pub fn generate_items(
+        &self,
+        prefixes: &[Trajectory],
+        steps: usize,
+        sampling: Sampling,
+        seed: u64,
+        first_item: usize,
+    ) -> Result<Vec<Trajectory>> {
+        self.generate_with(prefixes, steps, sampling, seed, first_item, true)
+    }
+
+    /// The same result as [`generate`](Self::generate) computed without a cache, running the
+    /// whole sequence through the model at every step (quadratically more work: the
+    /// reference the cached path is tested against).
+    pub fn generate_recomputing(
+        &self,
+        prefixes: &[Trajectory],
+        steps: usize,
+        sampling: Sampling,
+        seed: u64,
+    ) -> Result<Vec<Trajectory>> {
+        self.generate_with(prefixes, steps, sampling, seed, 0, false)
+    }
+
+    fn generate_with(
+        &self,
+        prefixes: &[Trajectory],
+        steps: usize,
+        sampling: Sampling,
+        seed: u64,
+        first_item: usize,
+        cached: bool,
+    ) -> Result<Vec<Trajectory>> {
+        const OP: &str = "BehaviorTransformer::generate";
+        let first = prefixes
+            .first()
+            .ok_or_else(|| Error::invalid(OP, "no prefixes given"))?;
+        let p = first.steps();
+        let dt = first.dt;
+        for (i, pre) in prefixes.iter().enumerate() {
+            if pre.embodiment != Embodiment::Human {
+                return Err(Error::invalid(
+                    OP,
+                    format!("prefix {i} is a {} trajectory", pre.embodiment.name()),
+                ));
+            }
+            if pre.steps() != p {
+                return Err(Error::invalid(
+                    OP,
+                    format!(
+                        "prefix {i} has {} frames, prefix 0 has {p}: batch equal lengths",
+                        pre.steps()
+                    ),
+                ));
+            }
+        }
+        if steps == 0 || p + steps - 1 > self.config.context {
+            return Err(Error::invalid(
+                OP,
+                format!(
+                    "{p} prefix frames + {steps} generated need {} input positions; the context is {} (and steps must be > 0)",
+                    p + steps.max(1) - 1,
+                    self.config.context
+                ),
+            ));
+        }
+        if let Sampling::Temperature(t) = sampling {
+            if !(t.is_finite() && t >= 0.0) {
+                return Err(Error::invalid(OP, format!("temperature {t} must be >= 0")));
+            }
+        }
+        let mut out = Vec::with_capacity(prefixes.len());
+        for (c, chunk) in prefixes.chunks(GENERATION_CHUNK).enumerate() {
+            let first_item = first_item + c * GENERATION_CHUNK;
+            let mut values = Vec::with_capacity(chunk.len() * p * HUMAN_DIM);
+            for pre in chunk {
+                values.extend_from_slice(&pre.values);
+            }
+            self.stats.normalize_in_place(&mut values)?;
+            let frames = no_grad(|| {
+                let prefix = Tensor::from_vec(values, &[chunk.len(), p, HUMAN_DIM], &self.device)?;
+                let n = chunk.len();
+                // Step j draws from the Philox stream (seed, offset j); demonstration `item`
+                // takes row `item` of it, so its noise depends neither on how many are
+                // generated at once nor on how a run is split into calls.
+                let eps = |j: usize| -> Result<Tensor> {
+                    match sampling {
+                        Sampling::Mean => Tensor::zeros(&[n, 1, HUMAN_DIM], &self.device),
+                        Sampling::Temperature(_) => Tensor::randn(
+                            &[first_item + n, HUMAN_DIM],
+                            seed,
+                            j as u64,
+                            &self.device,
+                        )?
+                        .narrow(0, first_item, n)?
+                        .reshape(&[n, 1, HUMAN_DIM]),
+                    }
+                };
+                if cached {
+                    self.rollout_cached(&prefix, steps, sampling, eps)
+                } else {
+                    self.rollout_recomputing(&prefix, steps, sampling, eps)
+                }
+            })?;
+            let mut values = frames.to_vec()?;
+            self.stats.denormalize_in_place(&mut values)?;
+            for demo in values.chunks_exact((p + steps) * HUMAN_DIM) {
+                out.push(Trajectory::new(Embodiment::Human, dt, demo.to_vec())?);
+            }
+        }
+        Ok(out)
+    }
+
+    /// Prefix then `steps` sampled frames, `[n, p + steps, 31]`, feeding one new frame per
+    /// step through the caches.
+    fn rollout_cached(
+        &self,
+        prefix: &Tensor,
+        steps: usize,
+        sampling: Sampling,
+        eps: impl Fn(usize) -> Result<Tensor>,
+    ) -> Result<Tensor> {
+        let p = prefix.shape()[1];
+        let mut caches = self.new_caches();
+        let mut next = self
+            .forward_cached(prefix, &mut caches)?
+            .narrow_time(p - 1, 1)?;
+        let mut frames = vec![prefix.clone()];
+        for j in 0..steps {
+            let frame = next.sample(sampling, &eps(j)?)?;
+            if j + 1 < steps {
+                next = self.forward_cached(&frame, &mut caches)?;
+            }
+            frames.push(frame);
+        }
+        let refs: Vec<&Tensor> = frames.iter().collect();
+        Tensor::cat(&refs, 1)
+    }
+
+    /// Like [`rollout_cached`](Self::rollout_cached), recomputing the whole sequence each step.
+    fn rollout_recomputing(
+        &self,
+        prefix: &Tensor,
+        steps: usize,
+        sampling: Sampling,
+        eps: impl Fn(usize) -> Result<Tensor>,
+    ) -> Result<Tensor> {
+        let mut seq = prefix.clone();
+        for j in 0..steps {
+            let t = seq.shape()[1];
+            let next = self.forward(&seq)?.narrow_time(t - 1, 1)?;
+            let frame = next.sample(sampling, &eps(j)?)?;
+            seq = Tensor::cat(&[&seq, &frame], 1)?;
+        }
+        Ok(seq)
+    }
+
+    /// Writes the weights, the config (`behavior.config`) and the normalisation into `ck`.
+    pub fn save_into(&self, ck: &mut Checkpoint) -> Result<()> {
+        ck.put_params(&self.params())?;
+        let config = serde_json::to_string(&self.config)
+            .map_err(|e| Error::invalid("BehaviorConfig", e.to_string()))?;
+        ck.set_meta("behavior.config", config);
+        // Exact f64 statistics as JSON so a reloaded model normalises identically; f32
+        // copies beside them for readers of the safetensors file.
+        let exact = serde_json::json!({ "mean": self.stats.mean, "std": self.stats.std });
+        ck.set_meta("behavior.norm", exact.to_string());
+        let d = self.stats.dim();
+        let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+        ck.put_values("behavior.norm.mean", &[d], f32s(&self.stats.mean))?;
+        ck.put_values("behavior.norm.std", &[d], f32s(&self.stats.std))?;
+        Ok(())
+    }
+
+    /// Rebuilds a model from a checkpoint written by [`save_into`](Self::save_into).
+    pub fn from_checkpoint(ck: &Checkpoint, device: &Device) -> Result<BehaviorTransformer> {
+        let text = ck.meta("behavior.config").ok_or_else(|| {
+            Error::invalid(
+                "checkpoint",
+                "no behavior.config metadata: not a behavior transformer checkpoint",
+            )
+        })?;
+        let config: BehaviorConfig = serde_json::from_str(text)
+            .map_err(|e| Error::invalid("checkpoint behavior.config", e.to_string()))?;
+        #[derive(Deserialize)]
+        struct Exact {
+            mean: Vec<f64>,
+            std: Vec<f64>,
+        }
+        let text = ck
+            .meta("behavior.norm")
+            .ok_or_else(|| Error::invalid("checkpoint", "no behavior.norm metadata"))?;
+        let exact: Exact = serde_json::from_str(text)
+            .map_err(|e| Error::invalid("checkpoint behavior.norm", e.to_string()))?;
+        if exact.mean.len() != HUMAN_DIM || exact.std.len() != HUMAN_DIM {
+            return Err(Error::invalid(
+                "checkpoint behavior.norm",
+                format!(
+                    "{} means and {} stds for {HUMAN_DIM} channels",
+                    exact.mean.len(),
+                    exact.std.len()
+                ),
+            ));
+        }
+        let stats = NormStats {
+            embodiment: Embodiment::Human,
+            mean: exact.mean,
+            std: exact.std,
+        };
+        let model = BehaviorTransformer::new(config, stats, 0, device)?;
+        ck.load_params(&model.params(), device)?;
+        Ok(model)
+    }
+
+    /// Loads a model from a checkpoint file.
+    pub fn load(path: &Path, device: &Device) -> Result<BehaviorTransformer> {
+        let ck = Checkpoint::load(path)?;
+        BehaviorTransformer::from_checkpoint(&ck, device).map_err(|e| match e {
+            Error::InvalidArgument { reason, what } => {
+                Error::format(path, format!("{what}: {reason}"))
+            }
+            other => other,
+        })
+    }
+}

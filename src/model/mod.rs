@@ -1,0 +1,13 @@
+//! The models of the paper: the CycleVAE and the human behavior transformer.
+
+pub mod behavior;
+pub mod behavior_task;
+pub mod drift;
+pub mod synthesis;
+
+pub use behavior::{BehaviorConfig, BehaviorTransformer, NextFrame, Sampling};
+pub use behavior_task::{BehaviorLoss, BehaviorTask};
+pub use drift::{drift_report, DriftReport};
+pub use synthesis::{
+    synthesize_batch, synthesize_without_expert, EmbodimentMap, SynthesisOptions, Synthesized,
+};

@@ -1,0 +1,170 @@
+//! Multi-head causal self-attention with a fused query/key/value projection, run through
+//! the fused `causal_attention` kernel, and its incremental form over a key/value cache.
+
+use super::linear::Linear;
+use super::param::Param;
+use crate::error::{Error, Result};
+use crate::tensor::{Device, Tensor};
+use crate::rng::Rng;
+
+/// Keys and values of the positions one attention layer has seen so far, `[batch, heads,
+/// time, head_dim]` each; empty before the first call.
+#[derive(Clone, Debug, Default)]
+pub struct KvCache {
+    keys: Option<Tensor>,
+    values: Option<Tensor>,
+}
+
+impl KvCache {
+    /// An empty cache.
+    pub fn new() -> KvCache {
+        KvCache::default()
+    }
+
+    /// Number of cached positions.
+    pub fn len(&self) -> usize {
+        self.keys.as_ref().map_or(0, |k| k.shape()[2])
+    }
+
+    /// Whether nothing is cached yet.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Appends the keys and values of new positions and returns the whole cache.
+    fn append(&mut self, k: Tensor, v: Tensor) -> Result<(Tensor, Tensor)> {
+        let (k_all, v_all) = match (self.keys.take(), self.values.take()) {
+            (Some(k0), Some(v0)) => (Tensor::cat(&[&k0, &k], 2)?, Tensor::cat(&[&v0, &v], 2)?),
+            _ => (k, v),
+        };
+        self.keys = Some(k_all.clone());
+        self.values = Some(v_all.clone());
+        Ok((k_all, v_all))
+    }
+}
+
+/// `heads`-head causal self-attention over `[batch, time, width]`: one `[width, 3 width]`
+/// projection gives queries, keys and values, an output projection mixes the heads.
+#[derive(Clone, Debug)]
+pub struct CausalSelfAttention {
+    /// Fused query/key/value projection `[width, 3 width]` (columns: q, then k, then v;
+    /// head `h` owns columns `h * head_dim..(h + 1) * head_dim` of each third).
+    pub qkv: Linear,
+    /// Output projection `[width, width]`.
+    pub proj: Linear,
+    /// Number of heads.
+    pub heads: usize,
+}
+
+impl CausalSelfAttention {
+    /// A layer named `name` of `width` features split over `heads` heads.
+    pub fn new(
+        name: &str,
+        width: usize,
+        heads: usize,
+        rng: &mut Rng,
+        device: &Device,
+    ) -> Result<CausalSelfAttention> {
+        if heads == 0 || width % heads != 0 {
+            return Err(Error::invalid(
+                format!("CausalSelfAttention {name}"),
+                format!("width {width} is not a positive multiple of {heads} heads"),
+            ));
+        }
+        Ok(CausalSelfAttention {
+            qkv: Linear::new(&format!("{name}.qkv"), width, 3 * width, rng, device)?,
+            proj: Linear::new(&format!("{name}.proj"), width, width, rng, device)?,
+            heads,
+        })
+    }
+
+    /// Feature width.
+    pub fn width(&self) -> usize {
+        self.proj.outputs()
+    }
+
+    /// Width of one head.
+    pub fn head_dim(&self) -> usize {
+        self.width() / self.heads
+    }
+
+    /// The softmax temperature 1/sqrt(head_dim) of scaled dot-product attention.
+    fn scale(&self) -> f32 {
+        1.0 / (self.head_dim() as f32).sqrt()
+    }
+
+    /// Queries, keys and values `[batch, heads, time, head_dim]` of `x` `[batch, time, width]`.
+    fn project(&self, x: &Tensor) -> Result<(Tensor, Tensor, Tensor)> {
+        let (b, t) = self.check_input(x)?;
+        let (h, d) = (self.heads, self.head_dim());
+        // [b, t, 3h, d] -> [b, 3h, t, d]: one gather, then each third is a contiguous slab.
+        let qkv = self
+            .qkv
+            .forward(x)?
+            .reshape(&[b, t, 3 * h, d])?
+            .transpose(1, 2)?;
+        Ok((
+            qkv.narrow(1, 0, h)?,
+            qkv.narrow(1, h, h)?,
+            qkv.narrow(1, 2 * h, h)?,
+        ))
+    }
+
+    /// Merges heads `[batch, heads, time, head_dim]` back to `[batch, time, width]` and
+    /// applies the output projection.
+    fn merge(&self, y: &Tensor) -> Result<Tensor> {
+        let (b, t) = (y.shape()[0], y.shape()[2]);
+        self.proj
+            .forward(&y.transpose(1, 2)?.reshape(&[b, t, self.width()])?)
+    }
+
+    fn check_input(&self, x: &Tensor) -> Result<(usize, usize)> {
+        if x.rank() != 3 || x.shape()[2] != self.width() {
+            return Err(Error::shape(
+                "CausalSelfAttention",
+                format!(
+                    "{}: input {:?} is not [batch, time, {}]",
+                    self.qkv.weight.name(),
+                    x.shape(),
+                    self.width()
+                ),
+            ));
+        }
+        Ok((x.shape()[0], x.shape()[1]))
+    }
+
+    /// Attention of every position over itself and the positions before it.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let (q, k, v) = self.project(x)?;
+        self.merge(&q.causal_attention(&k, &v, self.scale())?)
+    }
+
+    /// The outputs of new positions `x` `[batch, t_new, width]` that follow the
+    /// `cache.len()` positions already in `cache` (which gains their keys and values);
+    /// equal to the last `t_new` rows of [`forward`](Self::forward) on the whole sequence.
+    pub fn forward_cached(&self, x: &Tensor, cache: &mut KvCache) -> Result<Tensor> {
+        let (q, k, v) = self.project(x)?;
+        let offset = cache.len();
+        if let Some(cached) = &cache.keys {
+            if cached.shape()[0] != q.shape()[0] {
+                return Err(Error::shape(
+                    "CausalSelfAttention::forward_cached",
+                    format!(
+                        "batch of {} new rows against a cache of batch {}",
+                        q.shape()[0],
+                        cached.shape()[0]
+                    ),
+                ));
+            }
+        }
+        let (k_all, v_all) = cache.append(k, v)?;
+        self.merge(&q.attention_with_cache(&k_all, &v_all, self.scale(), offset)?)
+    }
+
+    /// The layer's parameters.
+    pub fn params(&self) -> Vec<Param> {
+        let mut p = self.qkv.params();
+        p.extend(self.proj.params());
+        p
+    }
+}
