@@ -29,13 +29,32 @@ fn randn(n: usize, seed: u64) -> Vec<f32> {
     (0..n).map(|_| rng.normal() as f32 * 0.5).collect()
 }
 
+/// CPU seconds used so far by all threads of this process (user + system, from
+/// /proc/self/stat in clock ticks of 10 ms), or NaN where that file does not exist.
+/// On a shared machine wall time depends on the other load; CPU time much less.
+fn cpu_seconds() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return f64::NAN;
+    };
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let Some(rest) = stat.rsplit(')').next() else {
+        return f64::NAN;
+    };
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i).and_then(|f| f.parse::<f64>().ok());
+    match (ticks(11), ticks(12)) {
+        (Some(u), Some(s)) => (u + s) / 100.0,
+        _ => f64::NAN,
+    }
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }
 
-/// Milliseconds per training step (median of `reps` after one warm-up step).
-fn train_step_ms(device: &Device, reps: usize) -> Result<f64> {
+/// Wall and CPU milliseconds per training step (medians of `reps` after one warm-up step).
+fn train_step_ms(device: &Device, reps: usize) -> Result<(f64, f64)> {
     let model = BehaviorTransformer::new(BehaviorConfig::default(), unit_stats(), 0, device)?;
     let params = model.params();
     let mut adam = Adam::new(AdamConfig::adam(1e-4))?;
@@ -43,8 +62,10 @@ fn train_step_ms(device: &Device, reps: usize) -> Result<f64> {
     let x = Tensor::from_vec(randn(b * t * HUMAN_DIM, 1), &[b, t, HUMAN_DIM], device)?;
     let y = Tensor::from_vec(randn(b * t * HUMAN_DIM, 2), &[b, t, HUMAN_DIM], device)?;
     let mut times = Vec::new();
+    let mut cpu = Vec::new();
     for rep in 0..=reps {
         let start = Instant::now();
+        let cpu_start = cpu_seconds();
         let loss = model.forward(&x)?.nll(&y)?;
         let grads = loss.backward()?;
         Optimizer::step(&mut adam, &params, &grads, 1e-4)?;
@@ -53,9 +74,10 @@ fn train_step_ms(device: &Device, reps: usize) -> Result<f64> {
         let _ = params[0].get().to_vec()?;
         if rep > 0 {
             times.push(start.elapsed().as_secs_f64() * 1e3);
+            cpu.push((cpu_seconds() - cpu_start) * 1e3);
         }
     }
-    Ok(median(times))
+    Ok((median(times), median(cpu)))
 }
 
 /// Seconds to generate `n` demos of 128 steps from one-frame prefixes (median of `reps`).
@@ -78,9 +100,9 @@ fn generation_s(device: &Device, n: usize, reps: usize) -> Result<f64> {
 
 fn report(device: &Device, quick: bool) -> Result<()> {
     let name = device.describe();
-    let ms = train_step_ms(device, if quick { 2 } else { 5 })?;
+    let (ms, cpu_ms) = train_step_ms(device, if quick { 2 } else { 5 })?;
     println!(
-        "train step, batch 64 x 127, d_model 128, 4 layers, 4 heads, MLP 512: {ms:.1} ms ({name}); PyTorch nn.TransformerEncoder {PYTORCH_MS_PER_STEP:.0} ms on 2 CPU threads: ratio {:.2} ({})",
+        "train step, batch 64 x 127, d_model 128, 4 layers, 4 heads, MLP 512: {ms:.1} ms wall, {cpu_ms:.0} ms CPU time over all threads ({name}); PyTorch nn.TransformerEncoder {PYTORCH_MS_PER_STEP:.0} ms on 2 CPU threads: ratio {:.2} ({})",
         ms / PYTORCH_MS_PER_STEP,
         if ms < PYTORCH_MS_PER_STEP { "faster" } else { "slower" }
     );
@@ -102,6 +124,9 @@ fn report(device: &Device, quick: bool) -> Result<()> {
 }
 
 fn main() -> Result<()> {
+    if let Ok(load) = std::fs::read_to_string("/proc/loadavg") {
+        println!("load average before the run: {}", load.trim());
+    }
     let quick = std::env::args().any(|a| a == "--quick");
     report(&Device::cpu(), quick)?;
     match Device::gpu() {

@@ -135,6 +135,15 @@ fn kv_cache_generation_equals_recomputing_the_whole_prefix() {
         .generate_items(&pre[1..], 9, Sampling::Temperature(1.0), 1, 1)
         .unwrap();
     assert_eq!(rest, s1[1..]);
+    // Also across the internal batches of a long call (32 demos each on the CPU).
+    let many = prefixes(40, 1, 50);
+    let all = model
+        .generate(&many, 3, Sampling::Temperature(1.0), 8)
+        .unwrap();
+    let tail = model
+        .generate_items(&many[35..], 3, Sampling::Temperature(1.0), 8, 35)
+        .unwrap();
+    assert_eq!(tail, all[35..]);
     // Too long for the context, mixed prefix lengths: clear errors.
     let err = model
         .generate(&pre, 11, Sampling::Mean, 0)
@@ -583,4 +592,49 @@ fn the_task_trains_on_shifted_frames_and_reports_both_losses() {
     assert!((v[2] - p.mse(&y).unwrap().item().unwrap()).abs() < 1e-5);
     assert!((v[1] - p.nll(&y).unwrap().item().unwrap()).abs() < 1e-4);
     assert_eq!(v[0], v[2]);
+}
+
+#[test]
+fn the_wgpu_device_gives_the_cpu_results() {
+    // Any wgpu adapter will do, including a software one (lavapipe) on machines without a GPU.
+    let Ok(gpu) = Device::gpu_soft() else {
+        eprintln!("no wgpu adapter: GPU comparison not run");
+        return;
+    };
+    let cpu = Device::cpu();
+    let model = BehaviorTransformer::new(tiny_config(12), some_stats(), 6, &cpu).unwrap();
+    let mut ck = Checkpoint::new();
+    model.save_into(&mut ck).unwrap();
+    let on_gpu = BehaviorTransformer::from_checkpoint(&ck, &gpu).unwrap();
+    let (b, t) = (3, 7);
+    let x = random_values(b * t * HUMAN_DIM, 12);
+    let y = random_values(b * t * HUMAN_DIM, 13);
+    let run = |m: &BehaviorTransformer, dev: &Device| {
+        let xt = Tensor::from_vec(x.clone(), &[b, t, HUMAN_DIM], dev).unwrap();
+        let yt = Tensor::from_vec(y.clone(), &[b, t, HUMAN_DIM], dev).unwrap();
+        let p = m.forward(&xt).unwrap();
+        let loss = p.nll(&yt).unwrap();
+        let grads = loss.backward().unwrap();
+        let g: Vec<f32> = m
+            .params()
+            .iter()
+            .flat_map(|q| grads.get(&q.get()).unwrap().to_vec().unwrap())
+            .collect();
+        (p.mean.to_vec().unwrap(), loss.item().unwrap(), g)
+    };
+    let (m_cpu, l_cpu, g_cpu) = run(&model, &cpu);
+    let (m_gpu, l_gpu, g_gpu) = run(&on_gpu, &gpu);
+    assert!(max_abs_diff(&m_cpu, &m_gpu) < 1e-4, "{}", gpu.describe());
+    assert!((l_cpu - l_gpu).abs() < 1e-4);
+    assert!(max_abs_diff(&g_cpu, &g_gpu) < 1e-3);
+    let pre = prefixes(2, 2, 30);
+    let a = model
+        .generate(&pre, 6, Sampling::Temperature(1.0), 3)
+        .unwrap();
+    let c = on_gpu
+        .generate(&pre, 6, Sampling::Temperature(1.0), 3)
+        .unwrap();
+    for (u, v) in a.iter().zip(&c) {
+        assert!(max_abs_diff(&u.values, &v.values) < 1e-3);
+    }
 }

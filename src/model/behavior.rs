@@ -34,9 +34,14 @@ const LOGVAR_CENTER: f32 = -5.0;
 /// would collapse and blow up the gradients; the slope at 0 is 1.
 const LOGVAR_HALF_RANGE: f32 = 9.0;
 
-/// Demonstrations generated per batch inside one [`BehaviorTransformer::generate`] call
-/// (bounds the key/value cache to about 16 MB per layer at the default sizes).
-const GENERATION_CHUNK: usize = 1024;
+/// Demonstrations generated together on the CPU inside one [`BehaviorTransformer::generate`]
+/// call. Immutable tensors make every step copy the growing key/value caches; past a few
+/// megabytes per cache the allocator hands out fresh pages each step and the kernel's page
+/// faults dominate (300 demos of 128 steps, 2 threads: 1.6 s system time at 32 per batch,
+/// 5.9 s at 1,024, with the same 4.3 s of user time), while larger batches gain nothing.
+const CPU_GENERATION_CHUNK: usize = 32;
+/// The same on a GPU, where a batch costs one dispatch per op however large it is.
+const GPU_GENERATION_CHUNK: usize = 1024;
 
 /// Sizes of a behavior transformer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -421,8 +426,13 @@ impl BehaviorTransformer {
             }
         }
         let mut out = Vec::with_capacity(prefixes.len());
-        for (c, chunk) in prefixes.chunks(GENERATION_CHUNK).enumerate() {
-            let first_item = first_item + c * GENERATION_CHUNK;
+        let per_batch = if self.device.is_cpu() {
+            CPU_GENERATION_CHUNK
+        } else {
+            GPU_GENERATION_CHUNK
+        };
+        for (c, chunk) in prefixes.chunks(per_batch).enumerate() {
+            let first_item = first_item + c * per_batch;
             let mut values = Vec::with_capacity(chunk.len() * p * HUMAN_DIM);
             for pre in chunk {
                 values.extend_from_slice(&pre.values);

@@ -4,8 +4,8 @@
 use super::linear::Linear;
 use super::param::Param;
 use crate::error::{Error, Result};
-use crate::tensor::{Device, Tensor};
 use crate::rng::Rng;
+use crate::tensor::{Device, Tensor};
 
 /// Keys and values of the positions one attention layer has seen so far, `[batch, heads,
 /// time, head_dim]` each; empty before the first call.
@@ -166,5 +166,92 @@ impl CausalSelfAttention {
         let mut p = self.qkv.params();
         p.extend(self.proj.params());
         p
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Head `h` of `x @ w` columns `base + h d .. base + (h + 1) d`, as `[t, d]` rows.
+    fn head_cols(m: &[f32], t: usize, cols: usize, start: usize, d: usize) -> Vec<Vec<f32>> {
+        (0..t)
+            .map(|i| m[i * cols + start..i * cols + start + d].to_vec())
+            .collect()
+    }
+
+    #[test]
+    fn matches_a_per_head_loop_and_the_cached_form_matches_the_full_one() {
+        let dev = Device::cpu();
+        let (b, t, width, heads) = (2, 5, 8, 2);
+        let d = width / heads;
+        let attn = CausalSelfAttention::new("a", width, heads, &mut Rng::new(1), &dev).unwrap();
+        let mut rng = Rng::new(2);
+        let xv: Vec<f32> = (0..b * t * width)
+            .map(|_| rng.range(-1.0, 1.0) as f32)
+            .collect();
+        let x = Tensor::from_vec(xv, &[b, t, width], &dev).unwrap();
+        let got = attn.forward(&x).unwrap().to_vec().unwrap();
+
+        // Reference: plain loops over batch, head, query and key, then the projection.
+        let qkv = attn.qkv.forward(&x).unwrap().to_vec().unwrap();
+        let w = attn.proj.weight.get().to_vec().unwrap();
+        let bias = attn.proj.bias.get().to_vec().unwrap();
+        let scale = 1.0 / (d as f32).sqrt();
+        let mut want = vec![0.0f32; b * t * width];
+        for bi in 0..b {
+            let rows = &qkv[bi * t * 3 * width..(bi + 1) * t * 3 * width];
+            let mut merged = vec![0.0f32; t * width];
+            for h in 0..heads {
+                let q = head_cols(rows, t, 3 * width, h * d, d);
+                let k = head_cols(rows, t, 3 * width, width + h * d, d);
+                let v = head_cols(rows, t, 3 * width, 2 * width + h * d, d);
+                for i in 0..t {
+                    let s: Vec<f32> = (0..=i)
+                        .map(|j| scale * q[i].iter().zip(&k[j]).map(|(a, c)| a * c).sum::<f32>())
+                        .collect();
+                    let m = s.iter().copied().fold(f32::MIN, f32::max);
+                    let e: Vec<f32> = s.iter().map(|x| (x - m).exp()).collect();
+                    let z: f32 = e.iter().sum();
+                    for c in 0..d {
+                        merged[i * width + h * d + c] =
+                            (0..=i).map(|j| e[j] / z * v[j][c]).sum::<f32>();
+                    }
+                }
+            }
+            for i in 0..t {
+                for o in 0..width {
+                    want[(bi * t + i) * width + o] = bias[o]
+                        + (0..width)
+                            .map(|c| merged[i * width + c] * w[c * width + o])
+                            .sum::<f32>();
+                }
+            }
+        }
+        let diff = got
+            .iter()
+            .zip(&want)
+            .map(|(a, c)| (a - c).abs())
+            .fold(0.0, f32::max);
+        assert!(diff < 1e-5, "fused vs loop: {diff}");
+
+        // Two new positions after three cached ones equal the last rows of the full pass.
+        let mut cache = KvCache::new();
+        let first = attn
+            .forward_cached(&x.narrow(1, 0, 3).unwrap(), &mut cache)
+            .unwrap();
+        assert_eq!(cache.len(), 3);
+        let rest = attn
+            .forward_cached(&x.narrow(1, 3, 2).unwrap(), &mut cache)
+            .unwrap();
+        assert_eq!(cache.len(), 5);
+        let joined = Tensor::cat(&[&first, &rest], 1).unwrap().to_vec().unwrap();
+        let diff = joined
+            .iter()
+            .zip(&got)
+            .map(|(a, c)| (a - c).abs())
+            .fold(0.0, f32::max);
+        assert!(diff < 1e-5, "cached vs full: {diff}");
+        assert!(CausalSelfAttention::new("bad", 10, 3, &mut Rng::new(0), &dev).is_err());
     }
 }

@@ -38,3 +38,24 @@ impl LayerNorm {
         vec![self.weight.clone(), self.bias.clone()]
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn starts_as_plain_normalisation_and_names_its_params() {
+        let dev = Device::cpu();
+        let ln = LayerNorm::new("n", 4, &dev).unwrap();
+        let x = Tensor::from_vec(vec![1.0, 2.0, 3.0, 6.0], &[1, 4], &dev).unwrap();
+        let y = ln.forward(&x).unwrap().to_vec().unwrap();
+        // mean 3, biased variance (4 + 1 + 0 + 9) / 4 = 3.5
+        let s = (3.5f32 + 1e-5).sqrt();
+        let want = [-2.0 / s, -1.0 / s, 0.0, 3.0 / s];
+        for (a, b) in y.iter().zip(want) {
+            assert!((a - b).abs() < 1e-6, "{y:?}");
+        }
+        let names: Vec<String> = ln.params().iter().map(|p| p.name().to_string()).collect();
+        assert_eq!(names, ["n.weight", "n.bias"]);
+    }
+}
