@@ -424,6 +424,7 @@ fn drift_is_zero_on_exact_demos_and_matches_the_closed_form_for_wrong_gravity() 
     assert_eq!(r.released, 4);
     assert!(r.bone_error_max_mm < 1e-3, "{r}");
     assert!(r.ballistic_rms_max_mm < 1e-3, "{r}");
+    assert!(r.ballistic_early_rms_mean_mm < 1e-3, "{r}");
 
     // A hand-made demo: palm fixed, ball held 5 cm above it, tossed at frame 20 with
     // half of gravity, caught back at frame 60.

@@ -32,6 +32,10 @@ pub const HOLD_FRAMES: usize = 8;
 pub const SEPARATION: f64 = 0.02;
 /// Shortest run of separated frames accepted as a flight (5 frames = 0.1 s at 50 Hz).
 pub const MIN_FLIGHT_FRAMES: usize = 5;
+/// Frames at the start of a flight for the early-flight ballistic error (0.2 s at 50 Hz,
+/// about the first half of the dataset's flights): separates a ball that leaves the hand
+/// ballistically but is not caught from one that never moves like a thrown ball.
+pub const EARLY_FLIGHT_FRAMES: usize = 10;
 
 /// Drift figures over a set of demonstrations (lengths in millimetres, times in seconds).
 #[derive(Clone, Debug, PartialEq)]
@@ -56,6 +60,9 @@ pub struct DriftReport {
     pub ballistic_rms_mean_mm: f64,
     /// Largest per-demo ballistic RMS deviation, mm.
     pub ballistic_rms_max_mm: f64,
+    /// Mean ballistic RMS deviation over the first [`EARLY_FLIGHT_FRAMES`] frames of each
+    /// flight (the whole flight if shorter), mm.
+    pub ballistic_early_rms_mean_mm: f64,
     /// Mean flight length, frames.
     pub flight_frames_mean: f64,
 }
@@ -78,14 +85,15 @@ impl std::fmt::Display for DriftReport {
         writeln!(f)?;
         write!(
             f,
-            "  release detected in {}/{} (at {:.3} +- {:.3} s), flight {:.1} frames; ballistic RMS error mean {:.2} mm, max {:.2} mm",
+            "  release detected in {}/{} (at {:.3} +- {:.3} s), flight {:.1} frames; ballistic RMS error mean {:.2} mm, max {:.2} mm; first {EARLY_FLIGHT_FRAMES} flight frames {:.2} mm",
             self.released,
             self.demos,
             self.release_time_mean_s,
             self.release_time_std_s,
             self.flight_frames_mean,
             self.ballistic_rms_mean_mm,
-            self.ballistic_rms_max_mm
+            self.ballistic_rms_max_mm,
+            self.ballistic_early_rms_mean_mm
         )
     }
 }
@@ -201,6 +209,7 @@ pub fn drift_report(demos: &[Trajectory], from_frame: usize) -> Result<DriftRepo
     let mut per_bone_n = 0usize;
     let mut releases = Vec::new();
     let mut rms = Vec::new();
+    let mut early = Vec::new();
     let mut flight_frames = 0usize;
     for (i, demo) in demos.iter().enumerate() {
         if demo.embodiment != Embodiment::Human {
@@ -231,6 +240,8 @@ pub fn drift_report(demos: &[Trajectory], from_frame: usize) -> Result<DriftRepo
         if let Some(flight) = detect_flight(demo) {
             releases.push(flight.start as f64 * demo.dt);
             flight_frames += flight.len();
+            let head = flight.start..flight.end.min(flight.start + EARLY_FLIGHT_FRAMES);
+            early.push(ballistic_rms(demo, head) * 1e3);
             rms.push(ballistic_rms(demo, flight) * 1e3);
         }
     }
@@ -265,6 +276,7 @@ pub fn drift_report(demos: &[Trajectory], from_frame: usize) -> Result<DriftRepo
         release_time_std_s: release_std,
         ballistic_rms_mean_mm: mean(&rms),
         ballistic_rms_max_mm: rms.iter().copied().fold(f64::NAN, f64::max),
+        ballistic_early_rms_mean_mm: mean(&early),
         flight_frames_mean: if releases.is_empty() {
             f64::NAN
         } else {
