@@ -1,0 +1,350 @@
+//! The CycleVAE (paper, "Cycle-VAE for the bidirectional alignment of Human and Robot",
+//! Algorithm 1): VAE-H and VAE-R coupled by latent maps M_HR and M_RH, trained on
+//! unpaired batches with reconstruction + KL, cycle consistency and latent alignment.
+
+use super::losses::{covariance_eigenvector_matching, kl_to_standard_normal, mean_matching};
+use super::vae::{Posterior, Vae};
+use crate::checkpoint::Checkpoint;
+use crate::data::normalize::NormStats;
+use crate::data::{Embodiment, Trajectory, HUMAN_DIM, ROBOT_DIM, STEPS};
+use crate::error::{Error, Result};
+use crate::nn::{Activation, Mlp, Param};
+use crate::rng::Rng;
+use crate::tensor::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+/// Architecture and loss weights of a CycleVAE.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CycleVaeConfig {
+    /// Frames per trajectory.
+    pub steps: usize,
+    /// Hidden widths of each encoder (decoders use them reversed).
+    pub hidden: Vec<usize>,
+    /// Latent size of both VAEs.
+    pub latent: usize,
+    /// Hidden width of the latent maps M_HR and M_RH.
+    pub map_hidden: usize,
+    /// Weight of the KL term (KL summed over latent dims, per trajectory) against the
+    /// per-element reconstruction MSE.
+    pub kl_weight: f32,
+    /// Steps over which the KL weight ramps linearly from 0 (0 = no warm-up).
+    pub kl_warmup: usize,
+    /// lambda_1: weight of the cycle-consistency loss.
+    pub lambda_cycle: f32,
+    /// lambda_2: weight of the alignment losses (L_mean + L_cov).
+    pub lambda_align: f32,
+    /// Weight of L_cov inside the alignment term (1 = the paper; 0 ablates it).
+    pub cov_weight: f32,
+    /// Number of covariance eigenvectors matched by L_cov.
+    pub top_k: usize,
+    /// Route the cycle through the latent maps (true), or use the paper's literal
+    /// D_H(E_R(D_R(E_H(s)))) with the maps as identity (false).
+    pub cycle_through_maps: bool,
+}
+
+impl Default for CycleVaeConfig {
+    fn default() -> Self {
+        Self {
+            steps: STEPS,
+            hidden: vec![1024, 512],
+            latent: 32,
+            map_hidden: 128,
+            kl_weight: 1e-3,
+            kl_warmup: 0,
+            lambda_cycle: 1.0,
+            lambda_align: 1.0,
+            cov_weight: 1.0,
+            top_k: 8,
+            cycle_through_maps: true,
+        }
+    }
+}
+
+/// How latents are drawn when computing the loss.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LossMode {
+    /// z = mu + sigma * eps with eps from the Philox stream `(seed, offset)`.
+    Sampled {
+        /// Stream key.
+        seed: u64,
+        /// Stream offset (e.g. the step times the batch's latent count).
+        offset: u64,
+    },
+    /// z = mu: no sampling, so terms can be checked against an independent implementation.
+    Deterministic,
+}
+
+/// Every term of the CycleVAE loss for one batch (scalars).
+#[derive(Clone, Debug)]
+pub struct CycleVaeTerms {
+    /// Human reconstruction MSE (per element).
+    pub recon_h: Tensor,
+    /// Human KL to N(0, I) (per trajectory).
+    pub kl_h: Tensor,
+    /// Robot reconstruction MSE.
+    pub recon_r: Tensor,
+    /// Robot KL.
+    pub kl_r: Tensor,
+    /// Human -> robot -> human cycle MSE.
+    pub cycle_h: Tensor,
+    /// Robot -> human -> robot cycle MSE.
+    pub cycle_r: Tensor,
+    /// L_mean between M_HR(mu_H) and mu_R.
+    pub mean: Tensor,
+    /// L_cov between M_HR(mu_H) and mu_R.
+    pub cov: Tensor,
+    /// L = L_VAE-H + L_VAE-R + lambda1 L_cycle + lambda2 (L_mean + L_cov).
+    pub total: Tensor,
+}
+
+impl CycleVaeTerms {
+    /// Names of the terms in [`CycleVaeTerms::parts`] order.
+    pub const NAMES: [&'static str; 8] = ["recon_h", "kl_h", "recon_r", "kl_r", "cycle_h", "cycle_r", "mean", "cov"];
+
+    /// The terms other than the total, in [`CycleVaeTerms::NAMES`] order.
+    pub fn parts(&self) -> Vec<Tensor> {
+        vec![
+            self.recon_h.clone(),
+            self.kl_h.clone(),
+            self.recon_r.clone(),
+            self.kl_r.clone(),
+            self.cycle_h.clone(),
+            self.cycle_r.clone(),
+            self.mean.clone(),
+            self.cov.clone(),
+        ]
+    }
+}
+
+/// The two VAEs, the latent maps and the normalisation of each embodiment's data.
+#[derive(Clone, Debug)]
+pub struct CycleVae {
+    /// Architecture and loss weights.
+    pub config: CycleVaeConfig,
+    /// VAE-H over flattened human trajectories.
+    pub human: Vae,
+    /// VAE-R over flattened robot trajectories.
+    pub robot: Vae,
+    /// M_HR: human latent -> robot latent.
+    pub map_hr: Mlp,
+    /// M_RH: robot latent -> human latent.
+    pub map_rh: Mlp,
+    /// Per-channel statistics the human inputs are normalised with.
+    pub human_stats: NormStats,
+    /// Per-channel statistics the robot inputs are normalised with.
+    pub robot_stats: NormStats,
+    device: Device,
+}
+
+impl CycleVae {
+    /// A freshly initialised model (seeded) for data normalised with the given statistics.
+    pub fn new(config: CycleVaeConfig, human_stats: NormStats, robot_stats: NormStats, seed: u64, device: &Device) -> Result<CycleVae> {
+        if human_stats.embodiment != Embodiment::Human || robot_stats.embodiment != Embodiment::Robot {
+            return Err(Error::invalid("CycleVae::new", "statistics must be (human, robot)"));
+        }
+        if config.top_k == 0 || config.top_k > config.latent {
+            return Err(Error::invalid("CycleVaeConfig", format!("top_k {} must be in 1..={}", config.top_k, config.latent)));
+        }
+        let mut rng = Rng::new(seed);
+        let (t, l) = (config.steps, config.latent);
+        let human = Vae::new("vae_h", t * HUMAN_DIM, &config.hidden, l, &mut rng, device)?;
+        let robot = Vae::new("vae_r", t * ROBOT_DIM, &config.hidden, l, &mut rng, device)?;
+        let map_hr = Mlp::new("map_hr", &[l, config.map_hidden, l], Activation::Gelu, &mut rng, device)?;
+        let map_rh = Mlp::new("map_rh", &[l, config.map_hidden, l], Activation::Gelu, &mut rng, device)?;
+        Ok(CycleVae { config, human, robot, map_hr, map_rh, human_stats, robot_stats, device: device.clone() })
+    }
+
+    /// The device holding the weights.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// All trainable parameters.
+    pub fn params(&self) -> Vec<Param> {
+        let mut p = self.human.params();
+        p.extend(self.robot.params());
+        p.extend(self.map_hr.params());
+        p.extend(self.map_rh.params());
+        p
+    }
+
+    fn sample(&self, post: &Posterior, mode: LossMode, stream: u64) -> Result<Tensor> {
+        match mode {
+            LossMode::Deterministic => Ok(post.mu.clone()),
+            // Distinct streams for the two embodiments: the offset counts latent elements.
+            LossMode::Sampled { seed, offset } => Tensor::reparameterize(&post.mu, &post.logvar, seed, offset + stream),
+        }
+    }
+
+    /// Human latent -> robot latent (M_HR, or identity in the paper's literal cycle).
+    fn to_robot_latent(&self, z: &Tensor, use_map: bool) -> Result<Tensor> {
+        if use_map {
+            self.map_hr.forward(z)
+        } else {
+            Ok(z.clone())
+        }
+    }
+
+    fn to_human_latent(&self, z: &Tensor, use_map: bool) -> Result<Tensor> {
+        if use_map {
+            self.map_rh.forward(z)
+        } else {
+            Ok(z.clone())
+        }
+    }
+
+    /// Every loss term for a batch of normalised, flattened human `[bh, T*31]` and robot
+    /// `[br, T*12]` trajectories (unpaired), with the KL weight `kl_weight` (warm-up aware
+    /// callers pass the ramped value).
+    pub fn loss_terms(&self, human: &Tensor, robot: &Tensor, mode: LossMode, kl_weight: f32) -> Result<CycleVaeTerms> {
+        let cfg = &self.config;
+        let post_h = self.human.encode(human)?;
+        let post_r = self.robot.encode(robot)?;
+        let z_h = self.sample(&post_h, mode, 0)?;
+        let z_r = self.sample(&post_r, mode, (human.dim(0)? * cfg.latent) as u64)?;
+        let recon_h = self.human.decode(&z_h)?.mse_loss(human)?;
+        let recon_r = self.robot.decode(&z_r)?.mse_loss(robot)?;
+        let kl_h = kl_to_standard_normal(&post_h.mu, &post_h.logvar)?;
+        let kl_r = kl_to_standard_normal(&post_r.mu, &post_r.logvar)?;
+
+        // Cycles: the second encoding uses its mean (the sampled noise is in the first).
+        let maps = cfg.cycle_through_maps;
+        let robot_from_h = self.robot.decode(&self.to_robot_latent(&z_h, maps)?)?;
+        let back_h = self.human.decode(&self.to_human_latent(&self.robot.encode(&robot_from_h)?.mu, maps)?)?;
+        let cycle_h = back_h.mse_loss(human)?;
+        let human_from_r = self.human.decode(&self.to_human_latent(&z_r, maps)?)?;
+        let back_r = self.robot.decode(&self.to_robot_latent(&self.human.encode(&human_from_r)?.mu, maps)?)?;
+        let cycle_r = back_r.mse_loss(robot)?;
+
+        // Alignment of M_HR(mu_H) with mu_R.
+        let mapped_h = self.map_hr.forward(&post_h.mu)?;
+        let mean = mean_matching(&mapped_h, &post_r.mu)?;
+        let cov = if cfg.cov_weight != 0.0 && cfg.lambda_align != 0.0 {
+            covariance_eigenvector_matching(&mapped_h, &post_r.mu, cfg.top_k)?
+        } else {
+            Tensor::zeros(&[], &self.device)?
+        };
+
+        let vae = recon_h.add(&kl_h.mul_scalar(kl_weight)?)?.add(&recon_r)?.add(&kl_r.mul_scalar(kl_weight)?)?;
+        let cycle = cycle_h.add(&cycle_r)?.mul_scalar(cfg.lambda_cycle)?;
+        let align = mean.add(&cov.mul_scalar(cfg.cov_weight)?)?.mul_scalar(cfg.lambda_align)?;
+        let total = vae.add(&cycle)?.add(&align)?;
+        Ok(CycleVaeTerms { recon_h, kl_h, recon_r, kl_r, cycle_h, cycle_r, mean, cov, total })
+    }
+
+    /// The KL weight at training step `step` (linear warm-up when configured).
+    pub fn kl_weight_at(&self, step: usize) -> f32 {
+        let w = self.config.kl_weight;
+        if self.config.kl_warmup == 0 {
+            w
+        } else {
+            w * ((step + 1) as f32 / self.config.kl_warmup as f32).min(1.0)
+        }
+    }
+
+    fn flatten(&self, trajectories: &[Trajectory], embodiment: Embodiment, stats: &NormStats) -> Result<Tensor> {
+        let steps = self.config.steps;
+        let width = steps * embodiment.dim();
+        let mut values = Vec::with_capacity(trajectories.len() * width);
+        for (i, t) in trajectories.iter().enumerate() {
+            if t.embodiment != embodiment || t.steps() != steps {
+                return Err(Error::invalid(
+                    format!("{} trajectory {i}", embodiment.name()),
+                    format!("expected {steps} {} frames, got {} {} frames", embodiment.name(), t.steps(), t.embodiment.name()),
+                ));
+            }
+            values.extend_from_slice(&stats.normalize(t)?.values);
+        }
+        Tensor::from_vec(values, &[trajectories.len(), width], &self.device)
+    }
+
+    fn unflatten(&self, batch: &Tensor, embodiment: Embodiment, stats: &NormStats, dt: f64) -> Result<Vec<Trajectory>> {
+        let values = batch.to_vec()?;
+        let width = self.config.steps * embodiment.dim();
+        values
+            .chunks(width)
+            .map(|chunk| stats.denormalize(&Trajectory::new(embodiment, dt, chunk.to_vec())?))
+            .collect()
+    }
+
+    /// Encodes human demonstrations (mean), maps them with M_HR and decodes robot
+    /// trajectories, de-normalised (the paper's inference, Algorithm 1).
+    pub fn human_to_robot(&self, demos: &[Trajectory]) -> Result<Vec<Trajectory>> {
+        crate::tensor::no_grad(|| {
+            let x = self.flatten(demos, Embodiment::Human, &self.human_stats)?;
+            let z = self.map_hr.forward(&self.human.encode(&x)?.mu)?;
+            let dt = demos.first().map(|d| d.dt).unwrap_or(crate::data::channels::DT);
+            self.unflatten(&self.robot.decode(&z)?, Embodiment::Robot, &self.robot_stats, dt)
+        })
+    }
+
+    /// Encodes robot trajectories (mean), maps them with M_RH and decodes human ones.
+    pub fn robot_to_human(&self, trajectories: &[Trajectory]) -> Result<Vec<Trajectory>> {
+        crate::tensor::no_grad(|| {
+            let x = self.flatten(trajectories, Embodiment::Robot, &self.robot_stats)?;
+            let z = self.map_rh.forward(&self.robot.encode(&x)?.mu)?;
+            let dt = trajectories.first().map(|d| d.dt).unwrap_or(crate::data::channels::DT);
+            self.unflatten(&self.human.decode(&z)?, Embodiment::Human, &self.human_stats, dt)
+        })
+    }
+
+    /// Latent means: `M_HR(mu_H)` of human demos (`mapped = true`) or `mu_H` itself, as
+    /// `[n, latent]` host rows.
+    pub fn human_latents(&self, demos: &[Trajectory], mapped: bool) -> Result<Vec<Vec<f32>>> {
+        crate::tensor::no_grad(|| {
+            let mu = self.human.encode(&self.flatten(demos, Embodiment::Human, &self.human_stats)?)?.mu;
+            let z = if mapped { self.map_hr.forward(&mu)? } else { mu };
+            Ok(z.to_vec()?.chunks(self.config.latent).map(<[f32]>::to_vec).collect())
+        })
+    }
+
+    /// Latent means `mu_R` of robot trajectories as `[n, latent]` host rows.
+    pub fn robot_latents(&self, trajectories: &[Trajectory]) -> Result<Vec<Vec<f32>>> {
+        crate::tensor::no_grad(|| {
+            let mu = self.robot.encode(&self.flatten(trajectories, Embodiment::Robot, &self.robot_stats)?)?.mu;
+            Ok(mu.to_vec()?.chunks(self.config.latent).map(<[f32]>::to_vec).collect())
+        })
+    }
+
+    /// Writes the weights, config and normalisation into `ck`.
+    pub fn save_into(&self, ck: &mut Checkpoint) -> Result<()> {
+        ck.put_params(&self.params())?;
+        let config = serde_json::to_string(&self.config).map_err(|e| Error::invalid("CycleVaeConfig", e.to_string()))?;
+        ck.set_meta("cyclevae.config", config);
+        for (name, stats) in [("human", &self.human_stats), ("robot", &self.robot_stats)] {
+            // Exact f64 values as JSON (reloading must normalise identically); f32 tensors
+            // beside them for readers of the safetensors file.
+            let exact = serde_json::json!({ "mean": stats.mean, "std": stats.std }).to_string();
+            ck.set_meta(format!("norm.{name}"), exact);
+            let d = stats.dim();
+            ck.put_values(format!("norm.{name}.mean"), &[d], stats.mean.iter().map(|&v| v as f32).collect())?;
+            ck.put_values(format!("norm.{name}.std"), &[d], stats.std.iter().map(|&v| v as f32).collect())?;
+        }
+        Ok(())
+    }
+
+    /// Rebuilds a model from a checkpoint written by [`CycleVae::save_into`].
+    pub fn from_checkpoint(ck: &Checkpoint, device: &Device) -> Result<CycleVae> {
+        let config: CycleVaeConfig = serde_json::from_str(
+            ck.meta("cyclevae.config").ok_or_else(|| Error::invalid("checkpoint", "no cyclevae.config: not a CycleVAE checkpoint"))?,
+        )
+        .map_err(|e| Error::invalid("checkpoint cyclevae.config", e.to_string()))?;
+        let stats = |name: &str, embodiment: Embodiment| -> Result<NormStats> {
+            #[derive(Deserialize)]
+            struct Exact {
+                mean: Vec<f64>,
+                std: Vec<f64>,
+            }
+            let key = format!("norm.{name}");
+            let text = ck.meta(&key).ok_or_else(|| Error::invalid("checkpoint", format!("no {key} metadata")))?;
+            let exact: Exact = serde_json::from_str(text).map_err(|e| Error::invalid(format!("checkpoint {key}"), e.to_string()))?;
+            if exact.mean.len() != embodiment.dim() || exact.std.len() != embodiment.dim() {
+                return Err(Error::invalid(format!("checkpoint {key}"), format!("expected {} channels", embodiment.dim())));
+            }
+            Ok(NormStats { embodiment, mean: exact.mean, std: exact.std })
+        };
+        let model = CycleVae::new(config, stats("human", Embodiment::Human)?, stats("robot", Embodiment::Robot)?, 0, device)?;
+        ck.load_params(&model.params(), device)?;
+        Ok(model)
+    }
+}
