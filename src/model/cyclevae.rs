@@ -49,7 +49,7 @@ impl Default for CycleVaeConfig {
             hidden: vec![1024, 512],
             latent: 32,
             map_hidden: 128,
-            kl_weight: 1e-3,
+            kl_weight: 1e-2,
             kl_warmup: 0,
             lambda_cycle: 1.0,
             lambda_align: 1.0,
@@ -99,7 +99,9 @@ pub struct CycleVaeTerms {
 
 impl CycleVaeTerms {
     /// Names of the terms in [`CycleVaeTerms::parts`] order.
-    pub const NAMES: [&'static str; 8] = ["recon_h", "kl_h", "recon_r", "kl_r", "cycle_h", "cycle_r", "mean", "cov"];
+    pub const NAMES: [&'static str; 8] = [
+        "recon_h", "kl_h", "recon_r", "kl_r", "cycle_h", "cycle_r", "mean", "cov",
+    ];
 
     /// The terms other than the total, in [`CycleVaeTerms::NAMES`] order.
     pub fn parts(&self) -> Vec<Tensor> {
@@ -138,20 +140,55 @@ pub struct CycleVae {
 
 impl CycleVae {
     /// A freshly initialised model (seeded) for data normalised with the given statistics.
-    pub fn new(config: CycleVaeConfig, human_stats: NormStats, robot_stats: NormStats, seed: u64, device: &Device) -> Result<CycleVae> {
-        if human_stats.embodiment != Embodiment::Human || robot_stats.embodiment != Embodiment::Robot {
-            return Err(Error::invalid("CycleVae::new", "statistics must be (human, robot)"));
+    pub fn new(
+        config: CycleVaeConfig,
+        human_stats: NormStats,
+        robot_stats: NormStats,
+        seed: u64,
+        device: &Device,
+    ) -> Result<CycleVae> {
+        if human_stats.embodiment != Embodiment::Human
+            || robot_stats.embodiment != Embodiment::Robot
+        {
+            return Err(Error::invalid(
+                "CycleVae::new",
+                "statistics must be (human, robot)",
+            ));
         }
         if config.top_k == 0 || config.top_k > config.latent {
-            return Err(Error::invalid("CycleVaeConfig", format!("top_k {} must be in 1..={}", config.top_k, config.latent)));
+            return Err(Error::invalid(
+                "CycleVaeConfig",
+                format!("top_k {} must be in 1..={}", config.top_k, config.latent),
+            ));
         }
         let mut rng = Rng::new(seed);
         let (t, l) = (config.steps, config.latent);
         let human = Vae::new("vae_h", t * HUMAN_DIM, &config.hidden, l, &mut rng, device)?;
         let robot = Vae::new("vae_r", t * ROBOT_DIM, &config.hidden, l, &mut rng, device)?;
-        let map_hr = Mlp::new("map_hr", &[l, config.map_hidden, l], Activation::Gelu, &mut rng, device)?;
-        let map_rh = Mlp::new("map_rh", &[l, config.map_hidden, l], Activation::Gelu, &mut rng, device)?;
-        Ok(CycleVae { config, human, robot, map_hr, map_rh, human_stats, robot_stats, device: device.clone() })
+        let map_hr = Mlp::new(
+            "map_hr",
+            &[l, config.map_hidden, l],
+            Activation::Gelu,
+            &mut rng,
+            device,
+        )?;
+        let map_rh = Mlp::new(
+            "map_rh",
+            &[l, config.map_hidden, l],
+            Activation::Gelu,
+            &mut rng,
+            device,
+        )?;
+        Ok(CycleVae {
+            config,
+            human,
+            robot,
+            map_hr,
+            map_rh,
+            human_stats,
+            robot_stats,
+            device: device.clone(),
+        })
     }
 
     /// The device holding the weights.
@@ -172,7 +209,9 @@ impl CycleVae {
         match mode {
             LossMode::Deterministic => Ok(post.mu.clone()),
             // Distinct streams for the two embodiments: the offset counts latent elements.
-            LossMode::Sampled { seed, offset } => Tensor::reparameterize(&post.mu, &post.logvar, seed, offset + stream),
+            LossMode::Sampled { seed, offset } => {
+                Tensor::reparameterize(&post.mu, &post.logvar, seed, offset + stream)
+            }
         }
     }
 
@@ -196,7 +235,13 @@ impl CycleVae {
     /// Every loss term for a batch of normalised, flattened human `[bh, T*31]` and robot
     /// `[br, T*12]` trajectories (unpaired), with the KL weight `kl_weight` (warm-up aware
     /// callers pass the ramped value).
-    pub fn loss_terms(&self, human: &Tensor, robot: &Tensor, mode: LossMode, kl_weight: f32) -> Result<CycleVaeTerms> {
+    pub fn loss_terms(
+        &self,
+        human: &Tensor,
+        robot: &Tensor,
+        mode: LossMode,
+        kl_weight: f32,
+    ) -> Result<CycleVaeTerms> {
         let cfg = &self.config;
         let post_h = self.human.encode(human)?;
         let post_r = self.robot.encode(robot)?;
@@ -210,10 +255,14 @@ impl CycleVae {
         // Cycles: the second encoding uses its mean (the sampled noise is in the first).
         let maps = cfg.cycle_through_maps;
         let robot_from_h = self.robot.decode(&self.to_robot_latent(&z_h, maps)?)?;
-        let back_h = self.human.decode(&self.to_human_latent(&self.robot.encode(&robot_from_h)?.mu, maps)?)?;
+        let back_h = self
+            .human
+            .decode(&self.to_human_latent(&self.robot.encode(&robot_from_h)?.mu, maps)?)?;
         let cycle_h = back_h.mse_loss(human)?;
         let human_from_r = self.human.decode(&self.to_human_latent(&z_r, maps)?)?;
-        let back_r = self.robot.decode(&self.to_robot_latent(&self.human.encode(&human_from_r)?.mu, maps)?)?;
+        let back_r = self
+            .robot
+            .decode(&self.to_robot_latent(&self.human.encode(&human_from_r)?.mu, maps)?)?;
         let cycle_r = back_r.mse_loss(robot)?;
 
         // Alignment of M_HR(mu_H) with mu_R.
@@ -225,11 +274,26 @@ impl CycleVae {
             Tensor::zeros(&[], &self.device)?
         };
 
-        let vae = recon_h.add(&kl_h.mul_scalar(kl_weight)?)?.add(&recon_r)?.add(&kl_r.mul_scalar(kl_weight)?)?;
+        let vae = recon_h
+            .add(&kl_h.mul_scalar(kl_weight)?)?
+            .add(&recon_r)?
+            .add(&kl_r.mul_scalar(kl_weight)?)?;
         let cycle = cycle_h.add(&cycle_r)?.mul_scalar(cfg.lambda_cycle)?;
-        let align = mean.add(&cov.mul_scalar(cfg.cov_weight)?)?.mul_scalar(cfg.lambda_align)?;
+        let align = mean
+            .add(&cov.mul_scalar(cfg.cov_weight)?)?
+            .mul_scalar(cfg.lambda_align)?;
         let total = vae.add(&cycle)?.add(&align)?;
-        Ok(CycleVaeTerms { recon_h, kl_h, recon_r, kl_r, cycle_h, cycle_r, mean, cov, total })
+        Ok(CycleVaeTerms {
+            recon_h,
+            kl_h,
+            recon_r,
+            kl_r,
+            cycle_h,
+            cycle_r,
+            mean,
+            cov,
+            total,
+        })
     }
 
     /// The KL weight at training step `step` (linear warm-up when configured).
@@ -242,7 +306,12 @@ impl CycleVae {
         }
     }
 
-    fn flatten(&self, trajectories: &[Trajectory], embodiment: Embodiment, stats: &NormStats) -> Result<Tensor> {
+    fn flatten(
+        &self,
+        trajectories: &[Trajectory],
+        embodiment: Embodiment,
+        stats: &NormStats,
+    ) -> Result<Tensor> {
         let steps = self.config.steps;
         let width = steps * embodiment.dim();
         let mut values = Vec::with_capacity(trajectories.len() * width);
@@ -250,7 +319,12 @@ impl CycleVae {
             if t.embodiment != embodiment || t.steps() != steps {
                 return Err(Error::invalid(
                     format!("{} trajectory {i}", embodiment.name()),
-                    format!("expected {steps} {} frames, got {} {} frames", embodiment.name(), t.steps(), t.embodiment.name()),
+                    format!(
+                        "expected {steps} {} frames, got {} {} frames",
+                        embodiment.name(),
+                        t.steps(),
+                        t.embodiment.name()
+                    ),
                 ));
             }
             values.extend_from_slice(&stats.normalize(t)?.values);
@@ -258,7 +332,13 @@ impl CycleVae {
         Tensor::from_vec(values, &[trajectories.len(), width], &self.device)
     }
 
-    fn unflatten(&self, batch: &Tensor, embodiment: Embodiment, stats: &NormStats, dt: f64) -> Result<Vec<Trajectory>> {
+    fn unflatten(
+        &self,
+        batch: &Tensor,
+        embodiment: Embodiment,
+        stats: &NormStats,
+        dt: f64,
+    ) -> Result<Vec<Trajectory>> {
         let values = batch.to_vec()?;
         let width = self.config.steps * embodiment.dim();
         values
@@ -273,8 +353,16 @@ impl CycleVae {
         crate::tensor::no_grad(|| {
             let x = self.flatten(demos, Embodiment::Human, &self.human_stats)?;
             let z = self.map_hr.forward(&self.human.encode(&x)?.mu)?;
-            let dt = demos.first().map(|d| d.dt).unwrap_or(crate::data::channels::DT);
-            self.unflatten(&self.robot.decode(&z)?, Embodiment::Robot, &self.robot_stats, dt)
+            let dt = demos
+                .first()
+                .map(|d| d.dt)
+                .unwrap_or(crate::data::channels::DT);
+            self.unflatten(
+                &self.robot.decode(&z)?,
+                Embodiment::Robot,
+                &self.robot_stats,
+                dt,
+            )
         })
     }
 
@@ -283,8 +371,16 @@ impl CycleVae {
         crate::tensor::no_grad(|| {
             let x = self.flatten(trajectories, Embodiment::Robot, &self.robot_stats)?;
             let z = self.map_rh.forward(&self.robot.encode(&x)?.mu)?;
-            let dt = trajectories.first().map(|d| d.dt).unwrap_or(crate::data::channels::DT);
-            self.unflatten(&self.human.decode(&z)?, Embodiment::Human, &self.human_stats, dt)
+            let dt = trajectories
+                .first()
+                .map(|d| d.dt)
+                .unwrap_or(crate::data::channels::DT);
+            self.unflatten(
+                &self.human.decode(&z)?,
+                Embodiment::Human,
+                &self.human_stats,
+                dt,
+            )
         })
     }
 
@@ -292,24 +388,42 @@ impl CycleVae {
     /// `[n, latent]` host rows.
     pub fn human_latents(&self, demos: &[Trajectory], mapped: bool) -> Result<Vec<Vec<f32>>> {
         crate::tensor::no_grad(|| {
-            let mu = self.human.encode(&self.flatten(demos, Embodiment::Human, &self.human_stats)?)?.mu;
-            let z = if mapped { self.map_hr.forward(&mu)? } else { mu };
-            Ok(z.to_vec()?.chunks(self.config.latent).map(<[f32]>::to_vec).collect())
+            let mu = self
+                .human
+                .encode(&self.flatten(demos, Embodiment::Human, &self.human_stats)?)?
+                .mu;
+            let z = if mapped {
+                self.map_hr.forward(&mu)?
+            } else {
+                mu
+            };
+            Ok(z.to_vec()?
+                .chunks(self.config.latent)
+                .map(<[f32]>::to_vec)
+                .collect())
         })
     }
 
     /// Latent means `mu_R` of robot trajectories as `[n, latent]` host rows.
     pub fn robot_latents(&self, trajectories: &[Trajectory]) -> Result<Vec<Vec<f32>>> {
         crate::tensor::no_grad(|| {
-            let mu = self.robot.encode(&self.flatten(trajectories, Embodiment::Robot, &self.robot_stats)?)?.mu;
-            Ok(mu.to_vec()?.chunks(self.config.latent).map(<[f32]>::to_vec).collect())
+            let mu = self
+                .robot
+                .encode(&self.flatten(trajectories, Embodiment::Robot, &self.robot_stats)?)?
+                .mu;
+            Ok(mu
+                .to_vec()?
+                .chunks(self.config.latent)
+                .map(<[f32]>::to_vec)
+                .collect())
         })
     }
 
     /// Writes the weights, config and normalisation into `ck`.
     pub fn save_into(&self, ck: &mut Checkpoint) -> Result<()> {
         ck.put_params(&self.params())?;
-        let config = serde_json::to_string(&self.config).map_err(|e| Error::invalid("CycleVaeConfig", e.to_string()))?;
+        let config = serde_json::to_string(&self.config)
+            .map_err(|e| Error::invalid("CycleVaeConfig", e.to_string()))?;
         ck.set_meta("cyclevae.config", config);
         for (name, stats) in [("human", &self.human_stats), ("robot", &self.robot_stats)] {
             // Exact f64 values as JSON (reloading must normalise identically); f32 tensors
@@ -317,18 +431,30 @@ impl CycleVae {
             let exact = serde_json::json!({ "mean": stats.mean, "std": stats.std }).to_string();
             ck.set_meta(format!("norm.{name}"), exact);
             let d = stats.dim();
-            ck.put_values(format!("norm.{name}.mean"), &[d], stats.mean.iter().map(|&v| v as f32).collect())?;
-            ck.put_values(format!("norm.{name}.std"), &[d], stats.std.iter().map(|&v| v as f32).collect())?;
+            ck.put_values(
+                format!("norm.{name}.mean"),
+                &[d],
+                stats.mean.iter().map(|&v| v as f32).collect(),
+            )?;
+            ck.put_values(
+                format!("norm.{name}.std"),
+                &[d],
+                stats.std.iter().map(|&v| v as f32).collect(),
+            )?;
         }
         Ok(())
     }
 
     /// Rebuilds a model from a checkpoint written by [`CycleVae::save_into`].
     pub fn from_checkpoint(ck: &Checkpoint, device: &Device) -> Result<CycleVae> {
-        let config: CycleVaeConfig = serde_json::from_str(
-            ck.meta("cyclevae.config").ok_or_else(|| Error::invalid("checkpoint", "no cyclevae.config: not a CycleVAE checkpoint"))?,
-        )
-        .map_err(|e| Error::invalid("checkpoint cyclevae.config", e.to_string()))?;
+        let config: CycleVaeConfig =
+            serde_json::from_str(ck.meta("cyclevae.config").ok_or_else(|| {
+                Error::invalid(
+                    "checkpoint",
+                    "no cyclevae.config: not a CycleVAE checkpoint",
+                )
+            })?)
+            .map_err(|e| Error::invalid("checkpoint cyclevae.config", e.to_string()))?;
         let stats = |name: &str, embodiment: Embodiment| -> Result<NormStats> {
             #[derive(Deserialize)]
             struct Exact {
@@ -336,14 +462,30 @@ impl CycleVae {
                 std: Vec<f64>,
             }
             let key = format!("norm.{name}");
-            let text = ck.meta(&key).ok_or_else(|| Error::invalid("checkpoint", format!("no {key} metadata")))?;
-            let exact: Exact = serde_json::from_str(text).map_err(|e| Error::invalid(format!("checkpoint {key}"), e.to_string()))?;
+            let text = ck
+                .meta(&key)
+                .ok_or_else(|| Error::invalid("checkpoint", format!("no {key} metadata")))?;
+            let exact: Exact = serde_json::from_str(text)
+                .map_err(|e| Error::invalid(format!("checkpoint {key}"), e.to_string()))?;
             if exact.mean.len() != embodiment.dim() || exact.std.len() != embodiment.dim() {
-                return Err(Error::invalid(format!("checkpoint {key}"), format!("expected {} channels", embodiment.dim())));
+                return Err(Error::invalid(
+                    format!("checkpoint {key}"),
+                    format!("expected {} channels", embodiment.dim()),
+                ));
             }
-            Ok(NormStats { embodiment, mean: exact.mean, std: exact.std })
+            Ok(NormStats {
+                embodiment,
+                mean: exact.mean,
+                std: exact.std,
+            })
         };
-        let model = CycleVae::new(config, stats("human", Embodiment::Human)?, stats("robot", Embodiment::Robot)?, 0, device)?;
+        let model = CycleVae::new(
+            config,
+            stats("human", Embodiment::Human)?,
+            stats("robot", Embodiment::Robot)?,
+            0,
+            device,
+        )?;
         ck.load_params(&model.params(), device)?;
         Ok(model)
     }

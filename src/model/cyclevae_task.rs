@@ -44,30 +44,58 @@ impl CycleVaeTask {
             ("robot validation set", &robot_val, Embodiment::Robot),
         ] {
             if d.is_empty() || d.embodiment() != e {
-                return Err(Error::invalid(name, format!("needs at least one {} trajectory", e.name())));
+                return Err(Error::invalid(
+                    name,
+                    format!("needs at least one {} trajectory", e.name()),
+                ));
             }
         }
         if batch.0 < 2 || batch.1 < 2 {
-            return Err(Error::invalid("batch sizes", format!("need >= 2 per embodiment for covariances, got {batch:?}")));
+            return Err(Error::invalid(
+                "batch sizes",
+                format!("need >= 2 per embodiment for covariances, got {batch:?}"),
+            ));
         }
-        Ok(CycleVaeTask { model, human_train, robot_train, human_val, robot_val, human_batch: batch.0, robot_batch: batch.1, seed })
+        Ok(CycleVaeTask {
+            model,
+            human_train,
+            robot_train,
+            human_val,
+            robot_val,
+            human_batch: batch.0,
+            robot_batch: batch.1,
+            seed,
+        })
     }
 
-    fn batch_tensor(&self, data: &Dataset, indices: &[usize], embodiment: Embodiment) -> Result<Tensor> {
+    fn batch_tensor(
+        &self,
+        data: &Dataset,
+        indices: &[usize],
+        embodiment: Embodiment,
+    ) -> Result<Tensor> {
         let stats = match embodiment {
             Embodiment::Human => &self.model.human_stats,
             Embodiment::Robot => &self.model.robot_stats,
         };
         let values = data.normalized_batch(indices, stats)?;
-        Tensor::from_vec(values, &[indices.len(), data.item_width()], self.model.device())
+        Tensor::from_vec(
+            values,
+            &[indices.len(), data.item_width()],
+            self.model.device(),
+        )
     }
 
     /// Indices of step `step`'s unpaired batches, drawn with replacement from both sets
     /// (the human set is larger; each step sees both), a function of (seed, step) only.
     pub fn batch_indices(&self, step: usize) -> (Vec<usize>, Vec<usize>) {
         let mut rng = Rng::for_item(self.seed, step as u64);
-        let h = (0..self.human_batch).map(|_| rng.below(self.human_train.len())).collect();
-        let r = (0..self.robot_batch).map(|_| rng.below(self.robot_train.len())).collect();
+        let h = (0..self.human_batch)
+            .map(|_| rng.below(self.human_train.len()))
+            .collect();
+        let r = (0..self.robot_batch)
+            .map(|_| rng.below(self.robot_train.len()))
+            .collect();
         (h, r)
     }
 
@@ -77,8 +105,12 @@ impl CycleVaeTask {
         let human = self.batch_tensor(&self.human_train, &hi, Embodiment::Human)?;
         let robot = self.batch_tensor(&self.robot_train, &ri, Embodiment::Robot)?;
         let per_step = ((self.human_batch + self.robot_batch) * self.model.config.latent) as u64;
-        let mode = LossMode::Sampled { seed: self.seed, offset: step as u64 * per_step };
-        self.model.loss_terms(&human, &robot, mode, self.model.kl_weight_at(step))
+        let mode = LossMode::Sampled {
+            seed: self.seed,
+            offset: step as u64 * per_step,
+        };
+        self.model
+            .loss_terms(&human, &robot, mode, self.model.kl_weight_at(step))
     }
 
     /// Deterministic terms on (up to 256 of) each validation set.
@@ -86,11 +118,21 @@ impl CycleVaeTask {
         let hi: Vec<usize> = (0..self.human_val.len().min(VALIDATION_CAP)).collect();
         let ri: Vec<usize> = (0..self.robot_val.len().min(VALIDATION_CAP)).collect();
         if hi.len() < 2 || ri.len() < 2 {
-            return Err(Error::invalid("validation sets", "need at least 2 trajectories of each embodiment"));
+            return Err(Error::invalid(
+                "validation sets",
+                "need at least 2 trajectories of each embodiment",
+            ));
         }
         let human = self.batch_tensor(&self.human_val, &hi, Embodiment::Human)?;
         let robot = self.batch_tensor(&self.robot_val, &ri, Embodiment::Robot)?;
-        crate::tensor::no_grad(|| self.model.loss_terms(&human, &robot, LossMode::Deterministic, self.model.config.kl_weight))
+        crate::tensor::no_grad(|| {
+            self.model.loss_terms(
+                &human,
+                &robot,
+                LossMode::Deterministic,
+                self.model.config.kl_weight,
+            )
+        })
     }
 }
 
@@ -105,7 +147,10 @@ impl TrainTask for CycleVaeTask {
 
     fn train_loss(&mut self, step: usize) -> Result<LossTerms> {
         let terms = self.step_terms(step)?;
-        Ok(LossTerms { terms: terms.parts(), total: terms.total })
+        Ok(LossTerms {
+            terms: terms.parts(),
+            total: terms.total,
+        })
     }
 
     fn validate(&mut self) -> Result<Vec<f32>> {

@@ -28,7 +28,14 @@ pub struct Posterior {
 
 impl Vae {
     /// A VAE named `name` (parameter prefix) with GELU MLPs of the given hidden widths.
-    pub fn new(name: &str, input: usize, hidden: &[usize], latent: usize, rng: &mut Rng, device: &Device) -> Result<Vae> {
+    pub fn new(
+        name: &str,
+        input: usize,
+        hidden: &[usize],
+        latent: usize,
+        rng: &mut Rng,
+        device: &Device,
+    ) -> Result<Vae> {
         let mut enc = vec![input];
         enc.extend_from_slice(hidden);
         enc.push(2 * latent);
@@ -36,8 +43,20 @@ impl Vae {
         dec.extend(hidden.iter().rev());
         dec.push(input);
         Ok(Vae {
-            encoder: Mlp::new(&format!("{name}.encoder"), &enc, Activation::Gelu, rng, device)?,
-            decoder: Mlp::new(&format!("{name}.decoder"), &dec, Activation::Gelu, rng, device)?,
+            encoder: Mlp::new(
+                &format!("{name}.encoder"),
+                &enc,
+                Activation::Gelu,
+                rng,
+                device,
+            )?,
+            decoder: Mlp::new(
+                &format!("{name}.decoder"),
+                &dec,
+                Activation::Gelu,
+                rng,
+                device,
+            )?,
             input,
             latent,
         })
@@ -56,10 +75,16 @@ impl Vae {
     /// The posterior of a `[batch, input]` batch.
     pub fn encode(&self, x: &Tensor) -> Result<Posterior> {
         if x.rank() != 2 || x.shape()[1] != self.input {
-            return Err(Error::shape("Vae::encode", format!("expected [batch, {}], got {:?}", self.input, x.shape())));
+            return Err(Error::shape(
+                "Vae::encode",
+                format!("expected [batch, {}], got {:?}", self.input, x.shape()),
+            ));
         }
         let h = self.encoder.forward(x)?;
-        Ok(Posterior { mu: h.narrow(1, 0, self.latent)?, logvar: h.narrow(1, self.latent, self.latent)? })
+        Ok(Posterior {
+            mu: h.narrow(1, 0, self.latent)?,
+            logvar: h.narrow(1, self.latent, self.latent)?,
+        })
     }
 
     /// Reconstructions `[batch, input]` of latents `[batch, latent]`.
