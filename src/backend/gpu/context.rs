@@ -83,8 +83,11 @@ impl GpuContext {
     /// Opens the best adapter: hardware only, or also a software one (lavapipe) when
     /// `allow_software`. Errors with the list of adapters seen when none qualifies.
     pub fn new(allow_software: bool) -> Result<Arc<GpuContext>> {
-        let instance =
-            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        // The native APIs only, unless WGPU_BACKEND names others: initialising GL/EGL is
+        // slow and prints warnings on headless machines, and GL compute is the weakest path.
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+        desc.backends = wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY);
+        let instance = wgpu::Instance::new(desc);
         let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
         let seen: Vec<String> = adapters
             .iter()

@@ -627,7 +627,11 @@ fn released_buffers_are_not_overwritten_by_uploads_before_pending_reads() {
 
 #[test]
 fn pool_reuses_buffers_across_a_long_batch() {
-    let Some(ctx) = ctx() else { return };
+    if ctx().is_none() {
+        return;
+    }
+    // A private context: other tests running in parallel must not move its counters.
+    let ctx = GpuContext::new(true).unwrap();
     let x = up(&ctx, &random(7000, 1000, -1.0, 1.0));
     let mut acc = x.unary(UnaryOp::MulScalar(0.0)).unwrap();
     let (before, _) = ctx.pool_stats().unwrap();
@@ -717,4 +721,21 @@ fn storage_round_trips_and_devices_describe_the_adapter() {
             "{err}"
         );
     }
+}
+
+#[test]
+fn storage_and_device_can_cross_threads() {
+    fn send_sync<T: Send + Sync>() {}
+    send_sync::<GpuStorage>();
+    send_sync::<Storage>();
+    send_sync::<Device>();
+    let Some(ctx) = ctx() else { return };
+    let s = up(&ctx, &[1.0, 2.0]);
+    let doubled = std::thread::scope(|scope| {
+        scope
+            .spawn(|| s.unary(UnaryOp::MulScalar(2.0)).unwrap().to_vec().unwrap())
+            .join()
+            .unwrap()
+    });
+    assert_eq!(doubled, vec![2.0, 4.0]);
 }
