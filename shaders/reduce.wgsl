@@ -1,7 +1,9 @@
 // Reductions of the middle axis of a contiguous [outer, len, inner] array to [outer, inner].
 //
-// ROWS (inner == 1): one 256-thread workgroup per output; each thread folds a strided
-// slice of the row, then a tree in workgroup memory combines the partials.
+// ROWS (inner == 1): one 256-thread workgroup per segment of a row (segs segments of
+// seg_len elements; the launcher uses several only for long rows and then reduces the
+// [outer, segs] partials again); each thread folds a strided slice of the segment, then a
+// tree in workgroup memory combines the partials.
 // COLS (inner > 1): a workgroup covers CX consecutive outputs of one outer index; its CY
 // thread rows fold interleaved slices of the reduced axis (reads stay coalesced along
 // inner) and a tree over CY combines them.
@@ -26,7 +28,7 @@ fn combine(op: u32, acc: f32, x: f32) -> f32 {
     }
 }
 
-struct Params { outer: u32, len: u32, inner: u32, op: u32 }
+struct Params { outer: u32, len: u32, inner: u32, op: u32, seg_len: u32, segs: u32, pad0: u32, pad1: u32 }
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
@@ -38,11 +40,14 @@ var<workgroup> partial: array<f32, WG>;
 @compute @workgroup_size(WG)
 fn reduce_rows(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
-    let row = wg.y * nwg.x + wg.x;
-    if (row >= p.outer) { return; }
+    let id = wg.y * nwg.x + wg.x;
+    if (id >= p.outer * p.segs) { return; }
+    let row = id / p.segs;
+    let start = (id % p.segs) * p.seg_len;
+    let end = min(start + p.seg_len, p.len);
     let base = row * p.len;
     var acc = init(p.op);
-    for (var j = lid; j < p.len; j += WG) {
+    for (var j = start + lid; j < end; j += WG) {
         acc = combine(p.op, acc, x[base + j]);
     }
     partial[lid] = acc;
@@ -54,7 +59,7 @@ fn reduce_rows(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
         workgroupBarrier();
     }
     if (lid == 0u) {
-        out[row] = partial[0];
+        out[id] = partial[0];
     }
 }
 //#endif

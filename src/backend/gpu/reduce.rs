@@ -10,6 +10,16 @@ use crate::error::{Error, Result};
 /// Outputs along `inner` covered by one workgroup of the COLS kernel (`CX` in the shader).
 const COLS_PER_GROUP: usize = 32;
 
+/// Rows longer than this are split into segments when there are few rows, so that a long
+/// reduction (a loss over a whole batch) spreads over many workgroups instead of one.
+const SPLIT_LEN: usize = 16_384;
+
+/// Elements per segment of a split row.
+const SEGMENT_LEN: usize = 4096;
+
+/// Rows at or above this count already fill the GPU; they are never split.
+const SPLIT_MAX_ROWS: usize = 256;
+
 impl GpuStorage {
     /// Reduces the middle axis of `[outer, len, inner]` to `[outer, inner]`.
     pub fn reduce(&self, op: ReduceOp, dims: ReduceDims) -> Result<GpuStorage> {
@@ -23,24 +33,33 @@ impl GpuStorage {
                 ),
             ));
         }
-        let out = GpuStorage::uninit(self.context(), outer * inner)?;
         if outer * inner == 0 {
-            return Ok(out);
+            return GpuStorage::uninit(self.context(), 0);
         }
         let code = match op {
             ReduceOp::Sum => 0,
             ReduceOp::Max => 1,
             ReduceOp::Min => 2,
         };
+        let rows = inner == 1;
+        let segs = if rows && len > SPLIT_LEN && outer < SPLIT_MAX_ROWS {
+            len.div_ceil(SEGMENT_LEN)
+        } else {
+            1
+        };
+        let seg_len = len.div_ceil(segs).max(1);
         let params = Params::new()
             .u32("outer", outer)?
             .u32("len", len)?
             .u32("inner", inner)?
             .u32("op", code)?
+            .u32("segment length", seg_len)?
+            .u32("segments", segs)?
             .bytes();
-        let rows = inner == 1;
+        // With segments the first pass writes [outer, segs] partials, reduced again below.
+        let out = GpuStorage::uninit(self.context(), outer * inner * segs)?;
         let (entry, groups) = if rows {
-            ("reduce_rows", outer)
+            ("reduce_rows", outer * segs)
         } else {
             ("reduce_cols", outer * inner.div_ceil(COLS_PER_GROUP))
         };
@@ -57,6 +76,17 @@ impl GpuStorage {
             &[self.buffer(), out.buffer()],
             grid_2d(groups)?,
         )?;
+        if segs > 1 {
+            // Sum, max and min are associative, and max/min NaN propagation survives.
+            return out.reduce(
+                op,
+                ReduceDims {
+                    outer,
+                    len: segs,
+                    inner: 1,
+                },
+            );
+        }
         Ok(out)
     }
 }

@@ -258,6 +258,8 @@ fn reductions_match_cpu_for_rows_and_columns() {
         (7, 13, 1),
         (3, 257, 1),
         (1, 100_003, 1),
+        (3, 16_385, 1),
+        (2, 1_100_000, 1),
         (5, 7, 13),
         (2, 127, 3),
         (1, 1000, 257),
@@ -314,6 +316,21 @@ fn reduce_max_propagates_nan() {
                 assert_eq!(v.is_nan(), i == nan_at, "{op:?} {dims:?} output {i}: {v}");
             }
         }
+    }
+    // A long row is reduced in segments and then again: the NaN must survive both passes.
+    let mut long = random(8, 50_000, -1.0, 1.0);
+    long[33_333] = f32::NAN;
+    let g = up(&ctx, &long);
+    let dims = ReduceDims {
+        outer: 1,
+        len: 50_000,
+        inner: 1,
+    };
+    for op in [ReduceOp::Max, ReduceOp::Min, ReduceOp::Sum] {
+        assert!(
+            g.reduce(op, dims).unwrap().to_vec().unwrap()[0].is_nan(),
+            "{op:?}"
+        );
     }
 }
 
