@@ -22,9 +22,14 @@ fn cached(
     slot: &'static OnceLock<std::result::Result<Arc<GpuContext>, String>>,
     allow_software: bool,
 ) -> Result<Arc<GpuContext>> {
-    slot.get_or_init(|| GpuContext::new(allow_software).map_err(|e| e.to_string()))
-        .clone()
-        .map_err(Error::DeviceUnavailable)
+    slot.get_or_init(|| {
+        GpuContext::new(allow_software).map_err(|e| match e {
+            Error::DeviceUnavailable(why) => why,
+            other => other.to_string(),
+        })
+    })
+    .clone()
+    .map_err(Error::DeviceUnavailable)
 }
 
 impl Device {

@@ -24,7 +24,11 @@ fn ctx() -> Option<Arc<GpuContext>> {
             if std::env::var("XEMBODY_REQUIRE_GPU").as_deref() == Ok("1") {
                 panic!("XEMBODY_REQUIRE_GPU=1 but no GPU adapter: {e}");
             }
-            SKIP_NOTE.call_once(|| eprintln!("gpu backend tests skipped: {e}"));
+            // Straight to stderr: the test harness captures eprintln! of passing tests.
+            SKIP_NOTE.call_once(|| {
+                use std::io::Write;
+                let _ = writeln!(std::io::stderr(), "gpu backend tests skipped: {e}");
+            });
             None
         }
     }
