@@ -24,7 +24,11 @@ fn ctx() -> Option<Arc<GpuContext>> {
             if std::env::var("XEMBODY_REQUIRE_GPU").as_deref() == Ok("1") {
                 panic!("XEMBODY_REQUIRE_GPU=1 but no GPU adapter: {e}");
             }
-            SKIP_NOTE.call_once(|| eprintln!("gpu backend tests skipped: {e}"));
+            // Straight to stderr: the test harness captures eprintln! of passing tests.
+            SKIP_NOTE.call_once(|| {
+                use std::io::Write;
+                let _ = writeln!(std::io::stderr(), "gpu backend tests skipped: {e}");
+            });
             None
         }
     }
@@ -258,6 +262,8 @@ fn reductions_match_cpu_for_rows_and_columns() {
         (7, 13, 1),
         (3, 257, 1),
         (1, 100_003, 1),
+        (3, 16_385, 1),
+        (2, 1_100_000, 1),
         (5, 7, 13),
         (2, 127, 3),
         (1, 1000, 257),
@@ -314,6 +320,21 @@ fn reduce_max_propagates_nan() {
                 assert_eq!(v.is_nan(), i == nan_at, "{op:?} {dims:?} output {i}: {v}");
             }
         }
+    }
+    // A long row is reduced in segments and then again: the NaN must survive both passes.
+    let mut long = random(8, 50_000, -1.0, 1.0);
+    long[33_333] = f32::NAN;
+    let g = up(&ctx, &long);
+    let dims = ReduceDims {
+        outer: 1,
+        len: 50_000,
+        inner: 1,
+    };
+    for op in [ReduceOp::Max, ReduceOp::Min, ReduceOp::Sum] {
+        assert!(
+            g.reduce(op, dims).unwrap().to_vec().unwrap()[0].is_nan(),
+            "{op:?}"
+        );
     }
 }
 
@@ -627,7 +648,11 @@ fn released_buffers_are_not_overwritten_by_uploads_before_pending_reads() {
 
 #[test]
 fn pool_reuses_buffers_across_a_long_batch() {
-    let Some(ctx) = ctx() else { return };
+    if ctx().is_none() {
+        return;
+    }
+    // A private context: other tests running in parallel must not move its counters.
+    let ctx = GpuContext::new(true).unwrap();
     let x = up(&ctx, &random(7000, 1000, -1.0, 1.0));
     let mut acc = x.unary(UnaryOp::MulScalar(0.0)).unwrap();
     let (before, _) = ctx.pool_stats().unwrap();
@@ -717,4 +742,21 @@ fn storage_round_trips_and_devices_describe_the_adapter() {
             "{err}"
         );
     }
+}
+
+#[test]
+fn storage_and_device_can_cross_threads() {
+    fn send_sync<T: Send + Sync>() {}
+    send_sync::<GpuStorage>();
+    send_sync::<Storage>();
+    send_sync::<Device>();
+    let Some(ctx) = ctx() else { return };
+    let s = up(&ctx, &[1.0, 2.0]);
+    let doubled = std::thread::scope(|scope| {
+        scope
+            .spawn(|| s.unary(UnaryOp::MulScalar(2.0)).unwrap().to_vec().unwrap())
+            .join()
+            .unwrap()
+    });
+    assert_eq!(doubled, vec![2.0, 4.0]);
 }
