@@ -23,10 +23,14 @@ pub struct TaskParams {
 
 impl TaskParams {
     /// Draws task parameters from the ranges used for the datasets.
+    ///
+    /// Release speeds of 1.1-1.6 m/s: what the Panda reaches upward at the toss region
+    /// within its joint speed limits (2.175-2.61 rad/s); faster tosses are not feasible
+    /// for the arm (apex 0.062-0.13 m above release).
     pub fn sample(rng: &mut Rng, ball: Ball) -> Self {
         Self {
             ball,
-            release_speed: rng.range(1.6, 2.4),
+            release_speed: rng.range(1.1, 1.6),
             release_lift: rng.range(0.05, 0.15),
             lateral_offset: rng.range(-0.08, 0.08),
             release_phase: rng.range(0.30, 0.40),

@@ -31,6 +31,11 @@ pub struct EpisodeOptions {
     /// Time the last frame is held after the trajectory ends, s.
     pub hold_after: f64,
     /// Least rise of the ball above its release height for a toss to count, m.
+    ///
+    /// 0.06 m by default: the real Panda's joint limits allow an upward palm speed of only
+    /// about 1.1-1.6 m/s at the toss region (the expert's range, `TaskParams::sample`),
+    /// an ideal apex of 0.062-0.13 m, so a 0.10 m minimum would reject most tosses the
+    /// arm can make; 0.06 m still needs the ball clearly thrown (about 1.1 m/s).
     pub min_apex: f64,
     /// Seconds between samples of the ball-height record.
     pub ball_record_dt: f64,
@@ -41,7 +46,7 @@ impl Default for EpisodeOptions {
         Self {
             control_rate_hz: CONTROL_RATE_HZ,
             hold_after: 0.3,
-            min_apex: 0.10,
+            min_apex: 0.06,
             ball_record_dt: 0.005,
         }
     }
@@ -146,8 +151,7 @@ pub struct Episode;
 impl Episode {
     /// Runs `traj` (a 12-channel robot trajectory) with the shipped Panda model.
     pub fn run(traj: &Trajectory, ball: Ball, options: &EpisodeOptions) -> Result<EpisodeOutcome> {
-        let panda = Panda::load()?;
-        Self::run_with(&panda, traj, ball, options)
+        Self::run_with(Panda::shipped()?, traj, ball, options)
     }
 
     /// Runs `traj` with a given arm model.

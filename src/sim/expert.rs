@@ -1,16 +1,15 @@
 //! The scripted robot expert: toss-and-catch trajectories from task parameters.
 //!
-//! The expert plans the cup point (where the ball sits in the hand) in Cartesian space with
-//! the palm facing up, as quintic segments with position, velocity and acceleration matched
-//! at every junction: hold, a dip (the wind-up the paper describes), an upward stroke that
-//! ends at the release point with the release velocity and a deceleration of
-//! [`RELEASE_DECEL`] g (faster than gravity, so the ball separates cleanly from the palm), a
-//! move under the falling ball to the predicted intercept, arriving with a fraction
-//! [`CATCH_SPEED_RATIO`] of the ball's downward speed (a soft catch), and a stop. Each of the
-//! 128 frames is mapped to joint angles by inverse kinematics seeded with the previous
-//! frame, so the joint profiles are as smooth as the Cartesian ones and the release joint
-//! velocity is the Jacobian solution J^+ v of the planned release velocity. The hand opens
-//! (s1 through [`S_OPEN`]) at the release time and closes shortly before the intercept.
+//! The physics it respects: once the grasp opens, a ball on an upward-facing palm only
+//! leaves it if the palm then accelerates away faster than gravity, or moves out from
+//! under it. The Panda cannot pull the palm down much faster than g (its joint limits give
+//! about 1.0-1.3 g at the hold point), far too little to open a gap of the capture radius
+//! before the ball comes back. So the expert releases at peak upward speed with the palm
+//! decelerating a little faster than g, then lets the palm fall with the ball while it
+//! slides sideways out from under it and back (see [`plan`]): in the ball's free-falling
+//! frame the palm makes a small excursion, which needs about g of sideways acceleration
+//! rather than several g of vertical deceleration. The palm meets the ball again moving
+//! with it, so the catch is soft, and the hand closes as they meet.
 //!
 //! Every planned trajectory is executed in the simulator; only successful ones are kept,
 //! with the ball channels replaced by the ball position the simulation observed.
@@ -28,22 +27,32 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 
-/// Seconds between frames of expert trajectories (50 Hz, 128 frames = 2.54 s).
-pub const FRAME_DT: f64 = 0.02;
+/// Seconds between frames of expert trajectories (the datasets' 50 Hz, 128 frames = 2.54 s).
+pub const FRAME_DT: f64 = crate::data::channels::DT;
 /// Where the ball is held at the start (cup point), m in the robot base frame.
-pub const HOLD_POINT: [f64; 3] = [0.40, 0.0, 0.25];
-/// Palm deceleration at release, in g.
-pub const RELEASE_DECEL: f64 = 1.8;
-/// Palm downward speed at the intercept as a fraction of the ball's.
-pub const CATCH_SPEED_RATIO: f64 = 0.4;
+pub const HOLD_POINT: [f64; 3] = [0.50, 0.0, 0.45];
+/// Heading of the fingers (palm x) about the vertical, rad: +y, sideways. In this posture
+/// the Panda's joints can move the palm sideways at about g while it falls at g (checked
+/// with the Jacobian over the toss region), which a fingers-back posture cannot.
+pub const PALM_YAW: f64 = std::f64::consts::FRAC_PI_2;
+/// Joint configuration near which the hold pose is solved (palm up, fingers along +y).
+pub const HOLD_SEED: [f64; DOF] = [-0.07, 0.07, -0.35, -2.09, 1.35, 1.21, 0.94];
 /// Duration of the upward stroke ending at release, s.
-pub const STROKE_TIME: f64 = 0.20;
-/// How far below the release height the ball is caught, m.
-pub const CATCH_DROP: f64 = 0.05;
+pub const STROKE_TIME: f64 = 0.30;
+/// Palm acceleration beyond gravity at release, m/s^2 (downward, so the ball separates).
+pub const RELEASE_EXTRA_DECEL: f64 = 2.5;
+/// Sideways (towards the wrist, -y) excursion of the palm away from the flying ball, m.
+pub const EXCURSION_SIDE: f64 = 0.048;
+/// Downward excursion of the palm below the flying ball, m.
+pub const EXCURSION_DOWN: f64 = 0.025;
+/// Shortest flight from release to catch, s (the time the excursion needs).
+pub const MIN_FLIGHT: f64 = 0.27;
 /// Duration of the stop after the catch, s.
-pub const STOP_TIME: f64 = 0.30;
-/// Joint configuration near which the hold pose is solved (flange forward, palm up).
-pub const HOLD_SEED: [f64; DOF] = [0.0, 0.8, 0.0, -1.7, 0.0, 0.9, 0.0];
+pub const STOP_TIME: f64 = 0.5;
+/// The hand opens (s1 through S_OPEN) this long before the planned release, s.
+pub const OPEN_LEAD: f64 = 0.02;
+/// The hand closes (s1 through S_CLOSE) this long before the planned catch, s.
+pub const CLOSE_LEAD: f64 = 0.04;
 
 /// A quintic polynomial segment matching position, velocity and acceleration at both ends.
 #[derive(Clone, Copy, Debug)]
@@ -83,6 +92,19 @@ impl Quintic {
     }
 }
 
+/// A bump 64 u^3 (1 - u)^3 over [t0, t0 + span]: 0 with zero velocity and acceleration at
+/// both ends, 1 in the middle; value, first and second time derivative.
+fn bump(t: f64, t0: f64, span: f64) -> [f64; 3] {
+    let u = ((t - t0) / span).clamp(0.0, 1.0);
+    let w = u * (1.0 - u);
+    let dw = 1.0 - 2.0 * u;
+    [
+        64.0 * w.powi(3),
+        64.0 * 3.0 * w * w * dw / span,
+        64.0 * (6.0 * w * dw * dw - 6.0 * w * w) / (span * span),
+    ]
+}
+
 /// Smooth step from 0 to 1 over [t0, t0 + w] (cubic 3u^2 - 2u^3).
 fn smoothstep(t: f64, t0: f64, w: f64) -> f64 {
     let u = ((t - t0) / w).clamp(0.0, 1.0);
@@ -115,9 +137,9 @@ pub struct ExpertPlan {
     pub release_velocity: Vector3<f64>,
     /// Planned release point (cup point), m.
     pub release_point: Vector3<f64>,
-    /// Planned intercept time, s.
+    /// Planned catch time, s.
     pub catch_time: f64,
-    /// Planned intercept point, m.
+    /// Planned catch point, m.
     pub catch_point: Vector3<f64>,
 }
 
@@ -127,6 +149,16 @@ pub fn cup_tool(panda: &Panda, ball: Ball) -> Isometry3<f64> {
 }
 
 /// Plans the toss-and-catch for `task` (no simulation).
+///
+/// The cup point is planned in Cartesian space with the palm up and the fingers sideways:
+/// hold; a dip; an upward stroke ending at the release point with the release velocity
+/// and a downward acceleration of g + [`RELEASE_EXTRA_DECEL`] (so the ball separates);
+/// then the palm falls with the ball (its acceleration is the ball's, -g, plus a smooth
+/// excursion of [`EXCURSION_SIDE`] sideways and [`EXCURSION_DOWN`] down that takes the cup
+/// point more than the capture radius away from the ball and back: the ball leaves the
+/// hand); it meets the ball again at the catch, moving with it, while the hand closes;
+/// then palm and ball stop together. Each frame is mapped to joint angles by inverse
+/// kinematics seeded with the previous frame.
 pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
     let duration = (STEPS - 1) as f64 * FRAME_DT;
     let params = [
@@ -157,7 +189,7 @@ pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
         ));
     }
     let v = task.release_speed;
-    let flight = (v + (v * v + 2.0 * g * CATCH_DROP).sqrt()) / g;
+    let flight = (2.0 * v / g + 0.02).max(MIN_FLIGHT);
     let t_c = t_r + flight;
     let t_e = t_c + STOP_TIME;
     if t_e > duration - 0.1 {
@@ -168,57 +200,48 @@ pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
     }
     let release_point = hold + Vector3::new(0.0, 0.0, task.release_lift);
     let v_r = Vector3::new(0.0, task.lateral_offset / flight, v);
-    let a_r = Vector3::new(0.0, 0.0, -RELEASE_DECEL * g);
-    // Distance of the stroke: about 0.55 v T keeps a smooth monotone velocity profile.
+    let a_r = Vector3::new(0.0, 0.0, -(g + RELEASE_EXTRA_DECEL));
     let dip_point = release_point - Vector3::new(0.0, 0.0, 0.55 * v * STROKE_TIME);
-    let catch_point = ballistic(&release_point, &v_r, flight);
-    let v_ball_c = v_r - Vector3::new(0.0, 0.0, g * flight);
-    let v_palm_c = Vector3::new(0.0, v_ball_c.y, CATCH_SPEED_RATIO * v_ball_c.z);
-    let stop_point = catch_point + v_palm_c * (0.5 * STOP_TIME);
-
-    // After release the palm keeps decelerating at RELEASE_DECEL g until it stops (a
-    // parabola, which a quintic reproduces exactly), then drops under the ball to the intercept.
-    let t_s = t_r + v / (RELEASE_DECEL * g);
-    let stop_high =
-        release_point + Vector3::new(0.0, v_r.y * (t_s - t_r), v * v / (2.0 * RELEASE_DECEL * g));
-    let v_s = Vector3::new(0.0, v_r.y, 0.0);
-    let segments = [
-        Quintic::new(0.0, t_hold, (hold, z, z), (hold, z, z)),
-        Quintic::new(t_hold, t_d, (hold, z, z), (dip_point, z, z)),
-        Quintic::new(t_d, t_r, (dip_point, z, z), (release_point, v_r, a_r)),
-        Quintic::new(t_r, t_s, (release_point, v_r, a_r), (stop_high, v_s, a_r)),
-        Quintic::new(t_s, t_c, (stop_high, v_s, a_r), (catch_point, v_palm_c, z)),
-        Quintic::new(t_c, t_e, (catch_point, v_palm_c, z), (stop_point, z, z)),
-        Quintic::new(t_e, duration + 1.0, (stop_point, z, z), (stop_point, z, z)),
-    ];
+    let ball_at = |t: f64| ballistic(&release_point, &v_r, t - t_r);
+    let catch_point = ball_at(t_c);
+    let v_c = v_r - Vector3::new(0.0, 0.0, g * flight);
+    let a_ball = Vector3::new(0.0, 0.0, -g);
+    let stop_point = catch_point + v_c * (0.5 * STOP_TIME);
+    let wind_up = Quintic::new(t_hold, t_d, (hold, z, z), (dip_point, z, z));
+    let stroke = Quintic::new(t_d, t_r, (dip_point, z, z), (release_point, v_r, a_r));
+    // The extra deceleration at release fades out over the first third of the flight.
+    let fade = Quintic::new(
+        t_r,
+        t_r + flight / 3.0,
+        (z, z, Vector3::new(0.0, 0.0, RELEASE_EXTRA_DECEL)),
+        (z, z, z),
+    );
+    let stop = Quintic::new(t_c, t_e, (catch_point, v_c, a_ball), (stop_point, z, z));
+    let excursion = Vector3::new(0.0, EXCURSION_SIDE, EXCURSION_DOWN);
     let cup_at = |t: f64| -> Vector3<f64> {
-        let seg = segments
-            .iter()
-            .find(|s| t <= s.t1)
-            .unwrap_or(&segments[segments.len() - 1]);
-        seg.eval(t).0
-    };
-    // The palm must stay below the falling ball until the intercept.
-    for k in 1..40 {
-        let t = t_r + flight * k as f64 / 40.0;
-        let gap = ballistic(&release_point, &v_r, t - t_r).z - cup_at(t).z;
-        if gap < -1e-9 {
-            return Err(Error::invalid(
-                "expert task",
-                format!("palm would hit the ball at {t:.3} s"),
-            ));
+        if t <= t_hold {
+            hold
+        } else if t <= t_d {
+            wind_up.eval(t).0
+        } else if t <= t_r {
+            stroke.eval(t).0
+        } else if t <= t_c {
+            let [b, _, _] = bump(t, t_r, flight);
+            let extra = if t <= fade.t1 { fade.eval(t).0 } else { z };
+            ball_at(t) - excursion * b - extra
+        } else {
+            stop.eval(t).0
         }
-    }
+    };
 
-    // Synergy 1: through S_OPEN at the release time, through S_CLOSE 75 ms before the intercept.
-    let w = 0.08;
-    let open_start = t_r - smoothstep_at(1.0 - S_OPEN) * w;
-    let close_start = t_c - 0.075 - smoothstep_at(S_CLOSE) * w;
+    // Synergy 1: through S_OPEN just before release, through S_CLOSE just before the catch.
+    let w = 0.06;
+    let open_start = t_r - OPEN_LEAD - smoothstep_at(1.0 - S_OPEN) * w;
+    let close_start = t_c - CLOSE_LEAD - smoothstep_at(S_CLOSE) * w;
     let s1_at = |t: f64| 1.0 - smoothstep(t, open_start, w) + smoothstep(t, close_start, w);
 
     let tool = cup_tool(panda, task.ball);
-    // Palm up, fingers pointing back towards the robot (see the URDF's hand mount).
-    let palm_up = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI);
+    let palm = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), PALM_YAW);
     let ik = IkOptions {
         max_iterations: 100,
         ..IkOptions::default()
@@ -228,7 +251,7 @@ pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
     for i in 0..STEPS {
         let t = i as f64 * FRAME_DT;
         let p = cup_at(t);
-        let target = Isometry3::from_parts(Translation3::from(p), palm_up);
+        let target = Isometry3::from_parts(Translation3::from(p), palm);
         let opts = if i == 0 {
             IkOptions {
                 max_iterations: 500,
@@ -241,13 +264,7 @@ pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
             .inverse_kinematics_tool(&target, &tool, &seed, &opts)
             .map_err(|e| Error::Robot(format!("expert frame {i} (t = {t:.2} s): {e}")))?;
         seed = q;
-        let ball = if t < t_r {
-            p
-        } else if t < t_c {
-            ballistic(&release_point, &v_r, t - t_r)
-        } else {
-            p
-        };
+        let ball = if t > t_r && t < t_c { ball_at(t) } else { p };
         values.extend(q.iter().map(|v| *v as f32));
         values.push(s1_at(t) as f32);
         values.push(0.0);
@@ -263,6 +280,17 @@ pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
     })
 }
 
+/// One accepted expert toss.
+#[derive(Clone, Debug)]
+pub struct ExpertItem {
+    /// Attempt index j of the run (its task came from `Rng::for_item(seed, j)`).
+    pub index: u64,
+    /// The task performed.
+    pub task: TaskParams,
+    /// The commanded trajectory with the ball channels the simulation observed.
+    pub trajectory: Trajectory,
+}
+
 /// Counts of one expert generation run.
 #[derive(Clone, Debug, Default)]
 pub struct ExpertStats {
@@ -274,6 +302,8 @@ pub struct ExpertStats {
     pub rejected: BTreeMap<&'static str, usize>,
     /// Wall-clock time, s.
     pub seconds: f64,
+    /// Worker threads used.
+    pub threads: usize,
 }
 
 impl ExpertStats {
@@ -293,22 +323,59 @@ impl ExpertStats {
             k as f64 / a as f64
         }
     }
+
+    /// Accepted trajectories per second of wall-clock time.
+    pub fn trajectories_per_second(&self) -> f64 {
+        let k: usize = self.accepted.values().sum();
+        k as f64 / self.seconds.max(1e-9)
+    }
+
+    /// One-line report: acceptance per ball, rejections, rate (with units and threads).
+    pub fn summary(&self) -> String {
+        let mut parts = Vec::new();
+        for ball in Ball::ALL {
+            if let Some(r) = self.acceptance(ball) {
+                parts.push(format!(
+                    "{} {}/{} ({:.1} %)",
+                    ball.name(),
+                    self.accepted.get(ball.name()).unwrap_or(&0),
+                    self.attempted[ball.name()],
+                    100.0 * r
+                ));
+            }
+        }
+        let rejected: Vec<String> = self
+            .rejected
+            .iter()
+            .map(|(k, v)| format!("{k}: {v}"))
+            .collect();
+        format!(
+            "expert acceptance: {}; rejected: [{}]; {:.1} trajectories/s ({:.1} s, cpu, {} threads)",
+            parts.join(", "),
+            rejected.join(", "),
+            self.trajectories_per_second(),
+            self.seconds,
+            self.threads
+        )
+    }
 }
 
 /// Result of one attempt: the task, and the accepted trajectory or the rejection reason.
-type Attempt = (TaskParams, std::result::Result<Trajectory, &'static str>);
+type Attempt = (
+    u64,
+    TaskParams,
+    std::result::Result<Trajectory, &'static str>,
+);
 
 /// Generates `n` successful expert trajectories in parallel (rayon), drawing task
-/// parameters from `seed`; attempt j tosses `ball_mix[j % len]`. Shows a progress bar.
-pub fn generate(
-    n: usize,
-    ball_mix: &[Ball],
-    seed: u64,
-) -> Result<(Vec<(TaskParams, Trajectory)>, ExpertStats)> {
+/// parameters from `seed`; attempt j tosses `ball_mix[j % len]` with the task drawn from
+/// `Rng::for_item(seed, j)`, and attempts are taken in order, so the result does not
+/// depend on the number of threads. Shows a progress bar.
+pub fn generate(n: usize, ball_mix: &[Ball], seed: u64) -> Result<(Vec<ExpertItem>, ExpertStats)> {
     if ball_mix.is_empty() {
         return Err(Error::invalid("expert::generate", "ball_mix is empty"));
     }
-    let panda = Panda::load()?;
+    let panda = Panda::shipped()?;
     let options = EpisodeOptions::default();
     let start = std::time::Instant::now();
     let bar = indicatif::ProgressBar::new(n as u64);
@@ -318,7 +385,10 @@ pub fn generate(
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let mut stats = ExpertStats::default();
+    let mut stats = ExpertStats {
+        threads: rayon::current_num_threads(),
+        ..ExpertStats::default()
+    };
     let mut accepted = Vec::with_capacity(n);
     let mut next = 0u64;
     while accepted.len() < n {
@@ -331,10 +401,10 @@ pub fn generate(
                 let mut rng = Rng::for_item(seed, j);
                 let ball = ball_mix[(j % ball_mix.len() as u64) as usize];
                 let task = TaskParams::sample(&mut rng, ball);
-                let result = match plan(&panda, &task) {
+                let result = match plan(panda, &task) {
                     Err(_) => Err("plan failed"),
                     Ok(plan) => {
-                        let out = Episode::run_with(&panda, &plan.trajectory, ball, &options)?;
+                        let out = Episode::run_with(panda, &plan.trajectory, ball, &options)?;
                         match out.failure {
                             None => Ok(out.with_observed_ball(&plan.trajectory)),
                             Some(f) => Err(f.name()),
@@ -342,19 +412,26 @@ pub fn generate(
                     }
                 };
                 bar.inc(u64::from(result.is_ok()));
-                Ok((task, result))
+                Ok((j, task, result))
             })
             .collect();
         next += batch;
         for r in results {
-            let (task, result) = r?;
+            let (index, task, result) = r?;
+            if accepted.len() >= n {
+                // Attempts past the n-th acceptance are not counted, as a serial run
+                // would not have made them.
+                break;
+            }
             *stats.attempted.entry(task.ball.name()).or_default() += 1;
             match result {
-                Ok(traj) => {
+                Ok(trajectory) => {
                     *stats.accepted.entry(task.ball.name()).or_default() += 1;
-                    if accepted.len() < n {
-                        accepted.push((task, traj));
-                    }
+                    accepted.push(ExpertItem {
+                        index,
+                        task,
+                        trajectory,
+                    });
                 }
                 Err(reason) => *stats.rejected.entry(reason).or_default() += 1,
             }

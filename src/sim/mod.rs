@@ -8,6 +8,7 @@ pub mod ik;
 pub mod interpolate;
 pub mod limits;
 pub mod panda;
+pub mod render;
 pub mod spline;
 pub mod world;
 

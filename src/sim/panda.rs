@@ -90,6 +90,17 @@ impl Panda {
         Self::from_urdf_str(PANDA_URDF, "assets/panda/panda.urdf")
     }
 
+    /// The shipped model, parsed once per process and shared (episodes and the expert
+    /// use it so that each run does not re-read the URDF).
+    pub fn shipped() -> Result<&'static Panda> {
+        static SHIPPED: std::sync::OnceLock<Panda> = std::sync::OnceLock::new();
+        if let Some(p) = SHIPPED.get() {
+            return Ok(p);
+        }
+        let parsed = Self::load()?;
+        Ok(SHIPPED.get_or_init(|| parsed))
+    }
+
     /// A model read from a URDF file with links panda_link0..8, joints panda_joint1..7
     /// and a `softhand_palm` link fixed to panda_link8.
     pub fn load_urdf(path: impl AsRef<Path>) -> Result<Panda> {

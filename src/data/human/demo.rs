@@ -204,10 +204,12 @@ impl MotionPlan {
             vel: hand_at_catch,
             acc: DVec3::ZERO,
         };
-        // Follow-through: the hand stops shortly after release, then moves under the ball.
+        // Follow-through: the hand stops shortly after release, a little above the release
+        // point (well below the ball's apex even for the slowest tosses, 1.1 m/s), then moves
+        // under the ball.
         let stop_time = release + rng.range(0.10, 0.16);
         let stop =
-            State3::rest(release_pos + release_vel * ((stop_time - release) * rng.range(0.3, 0.4)));
+            State3::rest(release_pos + release_vel * ((stop_time - release) * rng.range(0.1, 0.2)));
         let follow = MinJerk3::new(release, stop_time, released, stop);
         let approach = MinJerk3::new(stop_time, catch, stop, caught);
         let absorb_time = rng.range(0.15, 0.30);

@@ -1,0 +1,97 @@
+//! The scripted expert: its success rate over sampled tasks, and `generate`'s output.
+
+use xembody::data::channels::ROBOT_BALL;
+use xembody::data::TaskParams;
+use xembody::rng::Rng;
+use xembody::sim::expert::{generate, plan};
+use xembody::sim::{Ball, Episode, EpisodeOptions, Panda};
+
+#[test]
+fn expert_succeeds_on_most_sampled_tasks_for_both_balls() {
+    let panda = Panda::shipped().unwrap();
+    let options = EpisodeOptions::default();
+    for ball in Ball::ALL {
+        let mut ok = 0;
+        let mut apex_min = f64::MAX;
+        for i in 0..10 {
+            let task = TaskParams::sample(&mut Rng::for_item(2024, i), ball);
+            let Ok(p) = plan(panda, &task) else { continue };
+            let out = Episode::run_with(panda, &p.trajectory, ball, &options).unwrap();
+            if out.success {
+                ok += 1;
+                // A success really is a toss: released, risen, caught, held.
+                let apex = out.apex_above_release.unwrap();
+                assert!(apex >= options.min_apex, "{apex}");
+                assert!(out.catch_time.unwrap() > out.release_time.unwrap() + 0.15);
+                assert!(out.held_at_end && !out.touched_arm && !out.touched_table_or_floor);
+                assert!(out.peak_torque() <= 1.0);
+                apex_min = apex_min.min(apex);
+                // The ball rises about as far as the planned speed allows (v^2 / 2g, with
+                // the rise while the palm still carries it after the hand opens).
+                let ideal = task.release_speed.powi(2) / (2.0 * 9.81);
+                assert!(
+                    apex > 0.7 * ideal && apex < 1.6 * ideal,
+                    "apex {apex} vs {ideal}"
+                );
+            }
+        }
+        assert!(
+            ok >= 8,
+            "{} ball: only {ok}/10 tosses succeeded",
+            ball.name()
+        );
+        assert!(apex_min < f64::MAX);
+    }
+}
+
+#[test]
+fn generate_is_thread_count_independent_and_records_the_observed_ball() {
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| generate(3, &[Ball::Tennis, Ball::Light], 11))
+            .unwrap()
+    };
+    let (one, stats) = run(1);
+    let (two, _) = run(2);
+    assert_eq!(one.len(), 3);
+    assert_eq!(stats.accepted.values().sum::<usize>(), 3);
+    assert!(stats.summary().contains("trajectories/s"));
+    for (a, b) in one.iter().zip(&two) {
+        assert_eq!(a.index, b.index);
+        assert_eq!(a.task, b.task);
+        assert_eq!(a.trajectory, b.trajectory);
+    }
+    // Each accepted trajectory replays successfully, and its ball channels are the ball
+    // the simulation observed, not the plan's ballistic guess.
+    let panda = Panda::shipped().unwrap();
+    for item in &one {
+        let out = Episode::run_with(
+            panda,
+            &item.trajectory,
+            item.task.ball,
+            &EpisodeOptions::default(),
+        )
+        .unwrap();
+        assert!(out.success, "{:?}", out.failure);
+        let planned = plan(panda, &item.task).unwrap().trajectory;
+        let mut differs = false;
+        for k in 0..item.trajectory.steps() {
+            let rec = &item.trajectory.frame(k)[ROBOT_BALL];
+            let sim = &out.executed.frame(k)[ROBOT_BALL];
+            for (r, s) in rec.iter().zip(sim) {
+                assert!(
+                    (r - s).abs() < 1e-4,
+                    "frame {k}: recorded {r} vs simulated {s}"
+                );
+            }
+            let plan_ball = &planned.frame(k)[ROBOT_BALL];
+            differs |= rec.iter().zip(plan_ball).any(|(r, p)| (r - p).abs() > 1e-4);
+            // The commanded joints and synergies are the plan's.
+            assert_eq!(&item.trajectory.frame(k)[..9], &planned.frame(k)[..9]);
+        }
+        assert!(differs, "ball channels equal the plan's guess");
+    }
+}
