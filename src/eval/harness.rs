@@ -1,0 +1,423 @@
+//! Evaluation of one method on one ball: every generated trajectory executed in the
+//! simulator, with and without the limit filter, summarised as the paper's metrics.
+//!
+//! Rules shared by every method (so the numbers compare):
+//! - each trajectory runs with the same [`EpisodeOptions`] (the caller passes one set for
+//!   all methods);
+//! - "without filter" executes the trajectory as generated; "with filter" first passes it
+//!   through [`limits::time_scale`] (angles clamped into the joint limits, then slowed down
+//!   uniformly until velocity, acceleration and jerk are within the Panda's limits);
+//! - S_r ([`metrics::smoothness`]) is computed on the EXECUTED joint trajectory (the
+//!   measured arm angles at the input's 128 frame times, see `EpisodeOutcome::executed`),
+//!   summing the 7-joint Euclidean step over consecutive frames, rad;
+//! - T_gen is the caller's measured wall time per trajectory (input to a trajectory ready
+//!   to execute) with the device it ran on; the filtered rows add the filter's own time;
+//! - a trajectory the simulator refuses (first frame outside the joint limits), or a trial
+//!   for which the method produced no trajectory, is a failed trial, not an error of the
+//!   evaluation (it counts in N, has no S_r, and does not pass the limit check);
+//! - on trials that carry the expert trajectory of the same task, the joint RMSE and the
+//!   hand-position error (palm frame origin by forward kinematics, mean over frames) of the
+//!   generated (unfiltered) trajectory against the expert's (over the trials that have a
+//!   trajectory).
+
+use super::metrics::{
+    arm_joints, joint_rmse, mean_position_error, median, smoothness, success_ratio,
+};
+use crate::data::{Embodiment, Trajectory};
+use crate::error::{Error, Result};
+use crate::sim::limits;
+use crate::sim::{Ball, Episode, EpisodeOptions, Failure, Panda};
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// One generated robot trajectory to evaluate (or the reason the method produced none).
+#[derive(Clone, Debug)]
+pub struct TrialInput {
+    /// The generated 12-channel robot trajectory, or why generation failed (a planner that
+    /// finds no path): a failed trial.
+    pub trajectory: std::result::Result<Trajectory, String>,
+    /// The expert robot trajectory of the same task, when the trial comes from the paired set.
+    pub expert: Option<Trajectory>,
+    /// Wall time it took to generate this trajectory (or to fail), s.
+    pub gen_seconds: f64,
+}
+
+impl TrialInput {
+    /// A generated trajectory.
+    pub fn new(trajectory: Trajectory, expert: Option<Trajectory>, gen_seconds: f64) -> Self {
+        Self {
+            trajectory: Ok(trajectory),
+            expert,
+            gen_seconds,
+        }
+    }
+
+    /// A trial where the method produced no trajectory.
+    pub fn failed(reason: impl Into<String>, expert: Option<Trajectory>, gen_seconds: f64) -> Self {
+        Self {
+            trajectory: Err(reason.into()),
+            expert,
+            gen_seconds,
+        }
+    }
+}
+
+/// What happened to one trial under one condition (with or without the limit filter).
+#[derive(Clone, Debug)]
+pub struct TrialRecord {
+    /// Position of the trial in the input list.
+    pub index: usize,
+    /// Whether the toss and catch succeeded.
+    pub success: bool,
+    /// Why it failed: the episode's reason, or why the simulator refused the trajectory.
+    pub failure: Option<String>,
+    /// S_r of the executed joints, rad (None when the simulator refused the trajectory).
+    pub smoothness: Option<f64>,
+    /// Factor the filter slowed the trajectory down by (1 without the filter).
+    pub time_scale: f64,
+    /// Ball height above the table over time, (t s, z m), for plots.
+    pub ball_height: Vec<(f64, f64)>,
+    /// What the simulator executed (measured joints, commanded synergies, observed ball).
+    pub executed: Option<Trajectory>,
+}
+
+/// The paper's metrics for one method on one ball under one condition.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MethodResult {
+    /// Method name as shown in the tables.
+    pub method: String,
+    /// The ball tossed.
+    pub ball: Ball,
+    /// Whether trajectories went through the limit filter before execution.
+    pub limit_filter: bool,
+    /// False for a method that could not be rebuilt: its row carries no numbers.
+    pub reproduced: bool,
+    /// Trials run (N).
+    pub trials: usize,
+    /// Successful trials (S).
+    pub successes: usize,
+    /// R_success = S / N * 100, %.
+    pub success_ratio: f64,
+    /// Mean S_r over trials the simulator ran, rad.
+    pub smoothness_mean: f64,
+    /// Median S_r over trials the simulator ran, rad.
+    pub smoothness_median: f64,
+    /// Mean generation time per trajectory, s (plus the filter's time when filtered).
+    pub t_gen_seconds: f64,
+    /// Where the generation ran ("cpu, 2 threads", an adapter name, ...).
+    pub device: String,
+    /// Fraction of generated trajectories that pass `limits::check` unchanged, 0..1.
+    pub limit_pass_fraction: f64,
+    /// Mean time-scaling factor of the filter (1 without it).
+    pub time_scale_mean: f64,
+    /// Trials with an expert trajectory of the same task.
+    pub paired_trials: usize,
+    /// Mean joint RMSE against the expert over the paired trials, rad.
+    pub joint_rmse: Option<f64>,
+    /// Mean hand (palm) position error against the expert over the paired trials, m.
+    pub hand_error: Option<f64>,
+    /// Free text (what the method is, what is approximated).
+    pub note: String,
+}
+
+impl MethodResult {
+    /// A labelled row for a method that is not reproduced (no numbers).
+    pub fn not_reproduced(method: &str, ball: Ball, limit_filter: bool, note: &str) -> Self {
+        Self {
+            method: method.to_string(),
+            ball,
+            limit_filter,
+            reproduced: false,
+            trials: 0,
+            successes: 0,
+            success_ratio: f64::NAN,
+            smoothness_mean: f64::NAN,
+            smoothness_median: f64::NAN,
+            t_gen_seconds: f64::NAN,
+            device: String::new(),
+            limit_pass_fraction: f64::NAN,
+            time_scale_mean: f64::NAN,
+            paired_trials: 0,
+            joint_rmse: None,
+            hand_error: None,
+            note: note.to_string(),
+        }
+    }
+}
+
+/// Both conditions of one method on one ball, with the per-trial records for plots.
+#[derive(Clone, Debug)]
+pub struct MethodEvaluation {
+    /// Executed as generated.
+    pub raw: MethodResult,
+    /// Executed after the limit filter.
+    pub filtered: MethodResult,
+    /// Per-trial records without the filter, in input order.
+    pub raw_trials: Vec<TrialRecord>,
+    /// Per-trial records with the filter, in input order.
+    pub filtered_trials: Vec<TrialRecord>,
+}
+
+impl MethodEvaluation {
+    /// The first successful and the first failed trial of a condition (for the ball-height plot).
+    pub fn example_trials(
+        &self,
+        limit_filter: bool,
+    ) -> (Option<&TrialRecord>, Option<&TrialRecord>) {
+        let trials = if limit_filter {
+            &self.filtered_trials
+        } else {
+            &self.raw_trials
+        };
+        (
+            trials.iter().find(|t| t.success),
+            trials.iter().find(|t| !t.success && t.executed.is_some()),
+        )
+    }
+}
+
+/// Runs one trajectory through the simulator (optionally filtered) and records the outcome.
+fn run_trial(
+    index: usize,
+    trajectory: &std::result::Result<Trajectory, String>,
+    ball: Ball,
+    filter: bool,
+    options: &EpisodeOptions,
+) -> Result<(TrialRecord, f64)> {
+    let trajectory = match trajectory {
+        Ok(t) => t,
+        Err(reason) => {
+            let record = TrialRecord {
+                index,
+                success: false,
+                failure: Some(format!("generation failed: {reason}")),
+                smoothness: None,
+                time_scale: 1.0,
+                ball_height: Vec::new(),
+                executed: None,
+            };
+            return Ok((record, 0.0));
+        }
+    };
+    let started = Instant::now();
+    let (executed_input, scale) = if filter {
+        limits::time_scale(trajectory)?
+    } else {
+        (trajectory.clone(), 1.0)
+    };
+    let filter_seconds = if filter {
+        started.elapsed().as_secs_f64()
+    } else {
+        0.0
+    };
+    let record = match Episode::run(&executed_input, ball, options) {
+        Ok(out) => TrialRecord {
+            index,
+            success: out.success,
+            failure: out.failure.map(|f: Failure| f.name().to_string()),
+            smoothness: Some(smoothness(&arm_joints(&out.executed)?)),
+            time_scale: scale,
+            ball_height: out.ball_height.clone(),
+            executed: Some(out.executed),
+        },
+        // The simulator refuses inputs it cannot start (first frame outside the joint
+        // limits): a failed trial of the method.
+        Err(Error::InvalidArgument { reason, .. }) => TrialRecord {
+            index,
+            success: false,
+            failure: Some(format!("refused by the simulator: {reason}")),
+            smoothness: None,
+            time_scale: scale,
+            ball_height: Vec::new(),
+            executed: None,
+        },
+        Err(e) => return Err(e),
+    };
+    Ok((record, filter_seconds))
+}
+
+/// What one condition's summary is made of.
+struct Condition<'a> {
+    filter: bool,
+    records: &'a [TrialRecord],
+    filter_seconds: &'a [f64],
+}
+
+/// Properties of the generated trajectories, shared by both conditions.
+struct Generated<'a> {
+    inputs: &'a [TrialInput],
+    limit_pass: usize,
+    paired: &'a [(f64, f64)],
+}
+
+fn summarise(
+    method: &str,
+    ball: Ball,
+    device: &str,
+    generated: &Generated,
+    condition: &Condition,
+) -> Result<MethodResult> {
+    let Condition {
+        filter,
+        records,
+        filter_seconds,
+    } = *condition;
+    let Generated {
+        inputs,
+        limit_pass,
+        paired,
+    } = *generated;
+    let successes: Vec<bool> = records.iter().map(|r| r.success).collect();
+    let s: Vec<f64> = records.iter().filter_map(|r| r.smoothness).collect();
+    let n = inputs.len() as f64;
+    let t_gen = inputs.iter().map(|i| i.gen_seconds).sum::<f64>() / n
+        + filter_seconds.iter().sum::<f64>() / n;
+    let mean = |v: &[f64]| {
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
+    };
+    Ok(MethodResult {
+        method: method.to_string(),
+        ball,
+        limit_filter: filter,
+        reproduced: true,
+        trials: records.len(),
+        successes: successes.iter().filter(|&&x| x).count(),
+        success_ratio: success_ratio(&successes)?,
+        smoothness_mean: mean(&s),
+        smoothness_median: median(&s).unwrap_or(f64::NAN),
+        t_gen_seconds: t_gen,
+        device: device.to_string(),
+        limit_pass_fraction: limit_pass as f64 / n,
+        time_scale_mean: mean(&records.iter().map(|r| r.time_scale).collect::<Vec<_>>()),
+        paired_trials: paired.len(),
+        joint_rmse: (!paired.is_empty())
+            .then(|| mean(&paired.iter().map(|p| p.0).collect::<Vec<_>>())),
+        hand_error: (!paired.is_empty())
+            .then(|| mean(&paired.iter().map(|p| p.1).collect::<Vec<_>>())),
+        note: String::new(),
+    })
+}
+
+/// Palm-frame origin of every frame of a robot trajectory, by forward kinematics, m.
+pub fn palm_path(panda: &Panda, trajectory: &Trajectory) -> Result<Vec<[f64; 3]>> {
+    Ok(arm_joints(trajectory)?
+        .iter()
+        .map(|q| {
+            let p = panda.palm_pose(q).translation.vector;
+            [p.x, p.y, p.z]
+        })
+        .collect())
+}
+
+/// Evaluates `method`'s trajectories for `ball` (see the module notes for the rules):
+/// every trial in the simulator with and without the limit filter, in parallel.
+pub fn evaluate_method(
+    method: &str,
+    ball: Ball,
+    inputs: &[TrialInput],
+    device: &str,
+    options: &EpisodeOptions,
+) -> Result<MethodEvaluation> {
+    if inputs.is_empty() {
+        return Err(Error::invalid(
+            "evaluate_method",
+            format!("{method} on the {} ball: no trials", ball.name()),
+        ));
+    }
+    for (i, input) in inputs.iter().enumerate() {
+        if matches!(&input.trajectory, Ok(t) if t.embodiment != Embodiment::Robot) {
+            return Err(Error::invalid(
+                "evaluate_method",
+                format!("{method}: trial {i} is not a robot trajectory"),
+            ));
+        }
+        if !(input.gen_seconds.is_finite() && input.gen_seconds >= 0.0) {
+            return Err(Error::invalid(
+                "evaluate_method",
+                format!(
+                    "{method}: trial {i} has generation time {} s",
+                    input.gen_seconds
+                ),
+            ));
+        }
+    }
+    let panda = Panda::shipped()?;
+    // Limit check and paired errors are properties of the generated trajectory itself.
+    let checks: Vec<(bool, Option<(f64, f64)>)> = inputs
+        .par_iter()
+        .map(|input| {
+            let Ok(trajectory) = &input.trajectory else {
+                return Ok((false, None));
+            };
+            let pass = limits::check(trajectory)?.ok();
+            let paired = match &input.expert {
+                None => None,
+                Some(expert) => {
+                    let rmse = joint_rmse(trajectory, expert)?;
+                    let hand = mean_position_error(
+                        &palm_path(panda, trajectory)?,
+                        &palm_path(panda, expert)?,
+                    )?;
+                    Some((rmse, hand))
+                }
+            };
+            Ok((pass, paired))
+        })
+        .collect::<Result<_>>()?;
+    let limit_pass = checks.iter().filter(|c| c.0).count();
+    let paired: Vec<(f64, f64)> = checks.iter().filter_map(|c| c.1).collect();
+
+    let jobs: Vec<(usize, bool)> = (0..inputs.len())
+        .flat_map(|i| [(i, false), (i, true)])
+        .collect();
+    let runs: Vec<(TrialRecord, f64)> = jobs
+        .par_iter()
+        .map(|&(i, filter)| run_trial(i, &inputs[i].trajectory, ball, filter, options))
+        .collect::<Result<_>>()?;
+    let (mut raw, mut filtered) = (Vec::new(), Vec::new());
+    let (mut raw_secs, mut filtered_secs) = (Vec::new(), Vec::new());
+    for ((_, filter), (record, secs)) in jobs.iter().zip(runs) {
+        if *filter {
+            filtered.push(record);
+            filtered_secs.push(secs);
+        } else {
+            raw.push(record);
+            raw_secs.push(secs);
+        }
+    }
+    let generated = Generated {
+        inputs,
+        limit_pass,
+        paired: &paired,
+    };
+    Ok(MethodEvaluation {
+        raw: summarise(
+            method,
+            ball,
+            device,
+            &generated,
+            &Condition {
+                filter: false,
+                records: &raw,
+                filter_seconds: &raw_secs,
+            },
+        )?,
+        filtered: summarise(
+            method,
+            ball,
+            device,
+            &generated,
+            &Condition {
+                filter: true,
+                records: &filtered,
+                filter_seconds: &filtered_secs,
+            },
+        )?,
+        raw_trials: raw,
+        filtered_trials: filtered,
+    })
+}

@@ -1,0 +1,221 @@
+//! The baselines produce valid robot trajectories and do what they promise.
+
+use nalgebra::{UnitQuaternion, Vector3};
+use xembody::data::channels::{HUMAN_DIM, ROBOT_DIM, STEPS};
+use xembody::data::human::{generate, simulate_demo, CameraModel, HumanOptions};
+use xembody::data::{Dataset, Embodiment, ItemInfo, TaskParams, Trajectory};
+use xembody::eval::baselines::rrt::{distance, rrt_star};
+use xembody::eval::baselines::*;
+use xembody::rng::Rng;
+use xembody::sim::expert::{self, HOLD_SEED};
+use xembody::sim::{Ball, Panda};
+
+fn assert_valid_robot(t: &Trajectory) {
+    assert_eq!(t.embodiment, Embodiment::Robot);
+    assert_eq!(t.steps(), STEPS);
+    assert!(t.values.iter().all(|v| v.is_finite()));
+}
+
+fn assert_within_limits(t: &Trajectory) {
+    let panda = Panda::shipped().unwrap();
+    for i in 0..t.steps() {
+        let q: [f64; 7] = std::array::from_fn(|j| t.frame(i)[j] as f64);
+        assert!(panda.within_limits(&q), "frame {i}: {q:?}");
+    }
+}
+
+/// A human trajectory whose wrist follows `palm` positions exactly, hand frame = palm frame.
+fn human_following(
+    palm: &[(Vector3<f64>, UnitQuaternion<f64>)],
+    flex: impl Fn(usize) -> f32,
+) -> Trajectory {
+    let mut values = Vec::new();
+    for (t, (p, r)) in palm.iter().enumerate() {
+        let mut f = vec![0.0f32; HUMAN_DIM];
+        let index = p + r * Vector3::new(0.08, 0.01, 0.0);
+        let middle = p + r * Vector3::new(0.08, -0.01, 0.0);
+        let elbow = p - r * Vector3::new(0.25, 0.0, 0.0);
+        let ball = p + Vector3::new(0.0, 0.0, 0.03);
+        for (k, v) in [
+            (3, elbow),
+            (6, *p),
+            (9, index),
+            (12, middle),
+            (15, index),
+            (18, middle),
+            (28, ball),
+        ] {
+            f[k] = v.x as f32;
+            f[k + 1] = v.y as f32;
+            f[k + 2] = v.z as f32;
+        }
+        f[24..28].fill(flex(t));
+        values.extend(f);
+    }
+    Trajectory::new(Embodiment::Human, 0.02, values).unwrap()
+}
+
+#[test]
+fn retargeting_reproduces_a_known_wrist_path_in_palm_space() {
+    let panda = Panda::shipped().unwrap();
+    let mut rng = Rng::new(3);
+    let task = TaskParams::sample(&mut rng, Ball::Light);
+    let plan = expert::plan(panda, &task).unwrap();
+    let palm: Vec<_> = (0..STEPS)
+        .map(|t| {
+            let q: [f64; 7] = std::array::from_fn(|j| plan.trajectory.frame(t)[j] as f64);
+            let pose = panda.palm_pose(&q);
+            (pose.translation.vector, pose.rotation)
+        })
+        .collect();
+    let demo = human_following(&palm, |t| if t < 40 { 1.0 } else { 0.2 });
+    let retargeter = Retargeter {
+        map: WorkspaceMap::translation(Vector3::zeros()),
+        human_mean_rotation: UnitQuaternion::identity(),
+        robot_mean_rotation: UnitQuaternion::identity(),
+        flexion_open: 0.2,
+        flexion_closed: 1.0,
+        seed: HOLD_SEED,
+        options: RetargetOptions {
+            smooth: false,
+            ..RetargetOptions::default()
+        },
+    };
+    assert!((retargeter.flexion_threshold() - 0.6).abs() < 1e-12);
+    let robot = retargeter.retarget(&demo).unwrap();
+    assert_valid_robot(&robot);
+    assert_within_limits(&robot);
+    let (mut worst_p, mut worst_r) = (0.0f64, 0.0f64);
+    for (t, (p, r)) in palm.iter().enumerate() {
+        let f = robot.frame(t);
+        let q: [f64; 7] = std::array::from_fn(|j| f[j] as f64);
+        let pose = panda.palm_pose(&q);
+        worst_p = worst_p.max((pose.translation.vector - p).norm());
+        worst_r = worst_r.max(pose.rotation.angle_to(r));
+        let s1 = if t < 40 { 1.0 } else { 0.0 };
+        assert!((f[7] - s1).abs() < 1e-6, "synergy at frame {t}: {}", f[7]);
+        assert_eq!(f[8], 0.0);
+        // Ball channels go through the same map (here the identity).
+        assert!(((f[11] as f64) - (p.z + 0.03)).abs() < 1e-5);
+    }
+    assert!(worst_p < 2e-3, "palm off the wrist path by {worst_p} m");
+    assert!(worst_r < 0.01, "palm rotated {worst_r} rad off");
+}
+
+fn small_datasets() -> (Dataset, Dataset) {
+    let opts = HumanOptions {
+        progress: false,
+        ..HumanOptions::default()
+    };
+    let human = generate(24, 11, &opts).unwrap();
+    let (items, _) = expert::generate(3, &Ball::ALL, 12).unwrap();
+    let robot = Dataset::new(
+        items.iter().map(|i| i.trajectory.clone()).collect(),
+        items
+            .iter()
+            .map(|i| ItemInfo::generated(i.index, 12, i.task, true))
+            .collect(),
+    )
+    .unwrap();
+    (human, robot)
+}
+
+#[test]
+fn calibrated_retargeting_gives_valid_trajectories() {
+    let (human, robot) = small_datasets();
+    let r = Retargeter::calibrate(&human, &robot, RetargetOptions::default()).unwrap();
+    // Held fingers flex about 0.7-1.3 rad, open ones 0-0.25 rad (the demo model's ranges).
+    assert!(
+        r.flexion_open > 0.0 && r.flexion_open < 0.35,
+        "{}",
+        r.flexion_open
+    );
+    assert!(
+        r.flexion_closed > 0.7 && r.flexion_closed < 1.3,
+        "{}",
+        r.flexion_closed
+    );
+    // The Panda's palm sweeps a larger workspace than a human wrist: scale above 1.
+    assert!(r.map.scale > 1.0 && r.map.scale < 3.0, "{}", r.map.scale);
+    for demo in human.trajectories().iter().take(3) {
+        let t = r.retarget(demo).unwrap();
+        assert_valid_robot(&t);
+        assert_within_limits(&t);
+        // Holding at the start, open at some point in the middle.
+        assert!(t.frame(0)[7] > 0.6, "{}", t.frame(0)[7]);
+        assert!((0..STEPS).any(|i| t.frame(i)[7] < 0.4));
+    }
+    assert!(r.retarget(&robot.trajectories()[0]).is_err());
+}
+
+#[test]
+fn rrt_star_avoids_an_obstacle_and_connects_the_configurations() {
+    let panda = Panda::shipped().unwrap();
+    let start = HOLD_SEED;
+    let mut goal = HOLD_SEED;
+    goal[0] += 2.0;
+    let mid: [f64; 7] = std::array::from_fn(|j| 0.5 * (start[j] + goal[j]));
+    let palm_mid = panda.palm_pose(&mid).translation.vector;
+    let mut collision = CollisionModel::default();
+    assert!(collision.config_free(panda, &start) && collision.config_free(panda, &goal));
+    collision.spheres.push((palm_mid, 0.06));
+    assert!(collision.config_free(panda, &start) && collision.config_free(panda, &goal));
+    let config = RrtConfig {
+        iterations: 1500,
+        ..RrtConfig::default()
+    };
+    assert!(!collision.edge_free(panda, &start, &goal, config.edge_resolution));
+    let path = rrt_star(panda, &collision, &start, &goal, &config, &mut Rng::new(1)).unwrap();
+    assert_eq!(path.first(), Some(&start));
+    assert_eq!(path.last(), Some(&goal));
+    assert!(path.len() >= 3);
+    for w in path.windows(2) {
+        assert!(distance(&w[0], &w[1]) <= config.neighbour_radius + 1e-9);
+        assert!(collision.edge_free(panda, &w[0], &w[1], config.edge_resolution));
+    }
+    assert!(rrt::path_length(&path) > distance(&start, &goal));
+    // A goal inside the obstacle is refused.
+    assert!(rrt_star(panda, &collision, &start, &mid, &config, &mut Rng::new(1)).is_err());
+}
+
+#[test]
+fn rrt_planner_tosses_through_the_demo_key_points() {
+    let mut rng = Rng::new(5);
+    let task = TaskParams::sample(&mut rng, Ball::Light);
+    let demo = simulate_demo(&task, &CameraModel::default(), &mut rng).unwrap();
+    // The read-off release and catch are within a few frames of the true events.
+    let read = demo_task(&demo.trajectory).unwrap();
+    assert!(
+        (read.release_time - demo.events.release).abs() < 0.07,
+        "{read:?} vs {:?}",
+        demo.events
+    );
+    assert!(
+        (read.catch_time - demo.events.catch).abs() < 0.07,
+        "{read:?} vs {:?}",
+        demo.events
+    );
+    let plan = RrtPlanner::default()
+        .plan(&demo.trajectory, Ball::Light, 9)
+        .unwrap();
+    assert_valid_robot(&plan.trajectory);
+    assert_eq!(plan.trajectory.values.len(), STEPS * ROBOT_DIM);
+    let [hold, dip, _release, brake, catch] = plan.key_configurations;
+    assert_eq!(plan.path_to_dip.first(), Some(&hold));
+    assert_eq!(plan.path_to_dip.last(), Some(&dip));
+    assert_eq!(plan.path_to_catch.first(), Some(&brake));
+    assert_eq!(plan.path_to_catch.last(), Some(&catch));
+    // Starts at the hold, ends waiting at the catch, hand closed at both ends, open between.
+    let t = &plan.trajectory;
+    let q = |i: usize| -> [f64; 7] { std::array::from_fn(|j| t.frame(i)[j] as f64) };
+    assert!(distance(&q(0), &hold) < 1e-6);
+    assert!(distance(&q(STEPS - 1), &catch) < 1e-5);
+    assert_eq!(t.frame(0)[7], 1.0);
+    assert_eq!(t.frame(STEPS - 1)[7], 1.0);
+    let r = (read.release_time / 0.02).round() as usize;
+    assert_eq!(t.frame(r + 2)[7], 0.0);
+    assert!(
+        plan.release_speed >= rrt::MIN_RELEASE_SPEED * 0.5
+            && plan.release_speed <= rrt::MAX_RELEASE_SPEED
+    );
+}

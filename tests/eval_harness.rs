@@ -1,0 +1,147 @@
+//! The evaluation harness and the result tables against hand-computed cases.
+
+use xembody::data::{Embodiment, Trajectory};
+use xembody::eval::metrics::{arm_joints, joint_rmse, smoothness};
+use xembody::eval::tables::{csv_text, table_one, table_two, CSV_COLUMNS};
+use xembody::eval::{evaluate_method, MethodResult, TrialInput};
+use xembody::sim::{expert, Ball, EpisodeOptions};
+
+/// The expert's first frame held for the whole trajectory (the hand never opens).
+fn frozen(expert: &Trajectory) -> Trajectory {
+    let first = expert.frame(0).to_vec();
+    let values = (0..expert.steps()).flat_map(|_| first.clone()).collect();
+    Trajectory::new(Embodiment::Robot, expert.dt, values).unwrap()
+}
+
+#[test]
+fn harness_counts_known_successes_failures_and_paired_errors() {
+    let (items, _) = expert::generate(1, &[Ball::Light], 7).unwrap();
+    let good = items[0].trajectory.clone();
+    let still = frozen(&good);
+    // Joint 4 at 0 rad is above its upper limit (-0.0698 rad): the simulator refuses it.
+    let mut bad = still.clone();
+    for f in bad.values.chunks_mut(12) {
+        f[3] = 0.0;
+    }
+    let inputs = vec![
+        TrialInput::new(good.clone(), Some(good.clone()), 0.1),
+        TrialInput::new(still.clone(), Some(good.clone()), 0.2),
+        TrialInput::failed("no path", None, 0.3),
+        TrialInput::new(bad, None, 0.4),
+    ];
+    let ev = evaluate_method(
+        "test",
+        Ball::Light,
+        &inputs,
+        "cpu, test",
+        &EpisodeOptions::default(),
+    )
+    .unwrap();
+    let raw = &ev.raw;
+    assert_eq!((raw.trials, raw.successes), (4, 1));
+    assert_eq!(raw.success_ratio, 25.0);
+    assert!((raw.t_gen_seconds - 0.25).abs() < 1e-12);
+    assert!(ev.filtered.t_gen_seconds >= 0.25);
+    assert_eq!(raw.device, "cpu, test");
+    // The still trajectory is the only one inside every limit (the expert's release
+    // stroke exceeds the jerk limit; the refused one the position limit).
+    assert_eq!(raw.limit_pass_fraction, 0.25);
+    // Paired errors: 0 for the expert against itself, the still one's against the expert.
+    assert_eq!(raw.paired_trials, 2);
+    let expected_rmse = 0.5 * joint_rmse(&still, &good).unwrap();
+    assert!((raw.joint_rmse.unwrap() - expected_rmse).abs() < 1e-12);
+    assert!(raw.hand_error.unwrap() > 0.05);
+    // Outcomes per trial.
+    let t = &ev.raw_trials;
+    assert!(t[0].success && t[0].failure.is_none());
+    assert_eq!(t[1].failure.as_deref(), Some("not released"));
+    assert_eq!(t[2].failure.as_deref(), Some("generation failed: no path"));
+    assert!(t[3]
+        .failure
+        .as_deref()
+        .unwrap()
+        .starts_with("refused by the simulator"));
+    assert!(t[2].smoothness.is_none() && t[3].smoothness.is_none());
+    // S_r: mean and median over the two executed trials, on the executed joints.
+    let s: Vec<f64> = t[..2]
+        .iter()
+        .map(|r| smoothness(&arm_joints(r.executed.as_ref().unwrap()).unwrap()))
+        .collect();
+    assert_eq!(s, vec![t[0].smoothness.unwrap(), t[1].smoothness.unwrap()]);
+    assert!((raw.smoothness_mean - 0.5 * (s[0] + s[1])).abs() < 1e-12);
+    assert!((raw.smoothness_median - 0.5 * (s[0] + s[1])).abs() < 1e-12);
+    // Holding still executes almost no joint motion; the toss moves the joints.
+    assert!(s[1] < 0.05 && s[0] > 1.0, "{s:?}");
+    // The filter slowed the expert down and left the still trajectory alone.
+    assert!(ev.filtered_trials[0].time_scale > 1.0);
+    assert_eq!(ev.filtered_trials[1].time_scale, 1.0);
+    let (ok, failed) = ev.example_trials(false);
+    assert_eq!(ok.unwrap().index, 0);
+    assert_eq!(failed.unwrap().index, 1);
+    assert!(!ok.unwrap().ball_height.is_empty());
+}
+
+fn row(
+    method: &str,
+    ball: Ball,
+    trials: usize,
+    successes: usize,
+    sr: f64,
+    t_gen: f64,
+) -> MethodResult {
+    let mut r = MethodResult::not_reproduced(method, ball, false, "");
+    r.reproduced = true;
+    r.trials = trials;
+    r.successes = successes;
+    r.success_ratio = 100.0 * successes as f64 / trials as f64;
+    r.smoothness_mean = sr;
+    r.smoothness_median = sr;
+    r.t_gen_seconds = t_gen;
+    r.device = "cpu, 2 threads".into();
+    r.limit_pass_fraction = 0.5;
+    r.time_scale_mean = 1.0;
+    r
+}
+
+#[test]
+fn tables_and_csv_have_the_papers_layout_and_values() {
+    let results = vec![
+        row("Ours", Ball::Light, 10, 9, 1.25, 0.5),
+        row("Ours", Ball::Tennis, 30, 15, 2.5, 1.5),
+        MethodResult::not_reproduced("DAMON", Ball::Light, false, "no public code"),
+        MethodResult::not_reproduced("DAMON", Ball::Tennis, false, "no public code"),
+    ];
+    let t1 = table_one(&results, false).unwrap();
+    let lines: Vec<&str> = t1.lines().collect();
+    assert_eq!(lines.len(), 4);
+    assert!(lines[0].starts_with(
+        "| Method | R_success A (%) | R_success B (%) | S_r A (rad) | S_r B (rad) | T_gen avg (s)"
+    ));
+    // T_gen weighted by trials: (10 * 0.5 + 30 * 1.5) / 40 = 1.25 s.
+    assert_eq!(
+        lines[2],
+        "| Ours | 90.0 | 50.0 | 1.25 | 2.50 | 1.250 | cpu, 2 threads |"
+    );
+    assert!(lines[3].starts_with("| DAMON | not reproduced |"));
+    // No rows for the other condition.
+    assert_eq!(table_one(&results, true).unwrap().lines().count(), 2);
+    let t2 = table_two(&results, false).unwrap();
+    // Pooled: 24 / 40 = 60 %, S_r (10 * 1.25 + 30 * 2.5) / 40 = 2.1875.
+    assert!(t2.contains("| Ours | 60.0 | 2.19 | 1.250 |"), "{t2}");
+    assert!(t2.contains("| DAMON | not reproduced |"));
+    let csv = csv_text(&results);
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 5);
+    assert_eq!(lines[0], CSV_COLUMNS.join(","));
+    // A comma in a field is quoted; missing numbers are empty.
+    assert_eq!(
+        lines[1],
+        "Ours,light,false,true,10,9,90,1.25,1.25,0.5,\"cpu, 2 threads\",0.5,1,0,,,"
+    );
+    assert!(lines[4].starts_with("DAMON,tennis,false,false,0,0,,"));
+    let dir = std::env::temp_dir().join(format!("xembody-eval-csv-{}", std::process::id()));
+    let path = dir.join("results.csv");
+    xembody::eval::tables::write_csv(&path, &results).unwrap();
+    assert_eq!(std::fs::read_to_string(&path).unwrap(), csv);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
