@@ -15,6 +15,7 @@ pub mod eval;
 pub mod fsutil;
 pub mod model;
 pub mod nn;
+pub mod pipeline;
 pub mod plot;
 pub mod rng;
 pub mod sim;

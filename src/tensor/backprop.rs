@@ -229,27 +229,43 @@ fn input_grads(node: &Tensor, op: &Op, g: &Tensor) -> Result<Vec<(Tensor, Tensor
             vec![(x.clone(), dx)]
         }
         Op::Binary(a, b, bop) => {
-            let (da, db) = match bop {
-                BinaryOp::Add => (g.clone(), g.clone()),
-                BinaryOp::Sub => (g.clone(), g.neg()?),
-                BinaryOp::Mul => (g.mul(b)?, g.mul(a)?),
+            let (need_a, need_b) = (a.tracks_grad(), b.tracks_grad());
+            let (da, db): (Option<Tensor>, Option<Tensor>) = match bop {
+                BinaryOp::Add => (need_a.then(|| g.clone()), need_b.then(|| g.clone())),
+                BinaryOp::Sub => (
+                    need_a.then(|| g.clone()),
+                    if need_b { Some(g.neg()?) } else { None },
+                ),
+                BinaryOp::Mul => (
+                    if need_a { Some(g.mul(b)?) } else { None },
+                    if need_b { Some(g.mul(a)?) } else { None },
+                ),
                 BinaryOp::Div => {
-                    let da = g.div(b)?;
-                    let db = da.mul(node)?.neg()?;
-                    (da, db)
+                    let g_over_b = g.div(b)?;
+                    let db = if need_b {
+                        Some(g_over_b.mul(node)?.neg()?)
+                    } else {
+                        None
+                    };
+                    (need_a.then_some(g_over_b), db)
                 }
                 BinaryOp::Maximum | BinaryOp::Minimum => {
                     // Ties go to `a`: mask_a = (out == a), mask_b = 1 - mask_a.
                     let mask_a = node.eq_mask(a)?;
                     let mask_b = mask_a.neg()?.add_scalar(1.0)?;
-                    (g.mul(&mask_a)?, g.mul(&mask_b)?)
+                    (Some(g.mul(&mask_a)?), Some(g.mul(&mask_b)?))
                 }
-                BinaryOp::Eq => (g.mul_scalar(0.0)?, g.mul_scalar(0.0)?),
+                BinaryOp::Eq => (Some(g.mul_scalar(0.0)?), Some(g.mul_scalar(0.0)?)),
             };
-            vec![
-                (a.clone(), da.sum_to_shape(a.shape())?),
-                (b.clone(), db.sum_to_shape(b.shape())?),
-            ]
+            // Only inputs that track a gradient get one (skipping the work for the rest).
+            let mut out = Vec::with_capacity(2);
+            if let (true, Some(da)) = (need_a, da) {
+                out.push((a.clone(), da.sum_to_shape(a.shape())?));
+            }
+            if let (true, Some(db)) = (need_b, db) {
+                out.push((b.clone(), db.sum_to_shape(b.shape())?));
+            }
+            out
         }
         Op::Reduce {
             input,
@@ -274,20 +290,26 @@ fn input_grads(node: &Tensor, op: &Op, g: &Tensor) -> Result<Vec<(Tensor, Tensor
         } => {
             let (ta, tb) = (*ta, *tb);
             // C = op_a(A) op_b(B): d op_a(A) = dC op_b(B)^T, d op_b(B) = op_a(A)^T dC.
-            let da = if ta {
-                rhs.matmul_ex(g, tb, true)?
-            } else {
-                g.matmul_ex(rhs, false, !tb)?
-            };
-            let db = if tb {
-                g.matmul_ex(lhs, true, ta)?
-            } else {
-                lhs.matmul_ex(g, !ta, false)?
-            };
-            vec![
-                (lhs.clone(), da.sum_to_shape(lhs.shape())?),
-                (rhs.clone(), db.sum_to_shape(rhs.shape())?),
-            ]
+            // Each product is skipped when its operand needs no gradient (an input batch):
+            // it costs as much as the forward product.
+            let mut out = Vec::with_capacity(2);
+            if lhs.tracks_grad() {
+                let da = if ta {
+                    rhs.matmul_ex(g, tb, true)?
+                } else {
+                    g.matmul_ex(rhs, false, !tb)?
+                };
+                out.push((lhs.clone(), da.sum_to_shape(lhs.shape())?));
+            }
+            if rhs.tracks_grad() {
+                let db = if tb {
+                    g.matmul_ex(lhs, true, ta)?
+                } else {
+                    lhs.matmul_ex(g, !ta, false)?
+                };
+                out.push((rhs.clone(), db.sum_to_shape(rhs.shape())?));
+            }
+            out
         }
         Op::Reshape(x) => vec![(x.clone(), g.reshape(x.shape())?)],
         Op::Transpose(x, a, b) => vec![(x.clone(), g.transpose(*a, *b)?)],

@@ -1,0 +1,119 @@
+//! One full CycleVAE training step (forward, backward, Adam) at batch 128 human + 128
+//! robot with the default architecture, on the CPU and on the wgpu device when present:
+//! median milliseconds and achieved GFLOP/s (matmul FLOPs counted analytically).
+//!
+//! cargo bench --bench cyclevae_step
+
+use std::time::Instant;
+use xembody::data::normalize::NormStats;
+use xembody::data::{Embodiment, HUMAN_DIM, ROBOT_DIM, STEPS};
+use xembody::model::{CycleVae, CycleVaeConfig, LossMode};
+use xembody::nn::Optimizer;
+use xembody::rng::Rng;
+use xembody::{Adam, AdamConfig, Device, Tensor};
+
+const BATCH: usize = 128;
+
+fn unit(e: Embodiment) -> NormStats {
+    NormStats {
+        embodiment: e,
+        mean: vec![0.0; e.dim()],
+        std: vec![1.0; e.dim()],
+    }
+}
+
+/// Matmul FLOPs of one step: each of the four encoder/decoder MLPs runs three times per
+/// step (reconstruction and the two cycles) on a batch of 128, the maps a few times on
+/// 32-wide latents (counted too); backward costs twice the forward.
+fn step_flops(model: &CycleVae) -> f64 {
+    let weights = |m: &xembody::nn::Mlp| {
+        m.layers
+            .iter()
+            .map(|l| (l.inputs() * l.outputs()) as f64)
+            .sum::<f64>()
+    };
+    let big = weights(&model.human.encoder)
+        + weights(&model.human.decoder)
+        + weights(&model.robot.encoder)
+        + weights(&model.robot.decoder);
+    let maps = weights(&model.map_hr) + weights(&model.map_rh);
+    let forward = 2.0 * BATCH as f64 * (3.0 * big + 3.0 * maps);
+    3.0 * forward
+}
+
+fn bench(device: &Device) -> Option<(f64, f64)> {
+    let model = CycleVae::new(
+        CycleVaeConfig::default(),
+        unit(Embodiment::Human),
+        unit(Embodiment::Robot),
+        1,
+        device,
+    )
+    .ok()?;
+    let mut rng = Rng::new(2);
+    let mut data = |n: usize| {
+        Tensor::from_vec(
+            (0..n).map(|_| rng.normal() as f32).collect(),
+            &[BATCH, n / BATCH],
+            device,
+        )
+        .expect("data")
+    };
+    let human = data(BATCH * STEPS * HUMAN_DIM);
+    let robot = data(BATCH * STEPS * ROBOT_DIM);
+    let mut adam = Adam::new(AdamConfig::adam(1e-4)).expect("adam");
+    let params = model.params();
+    let mut step = |i: u64| {
+        let terms = model
+            .loss_terms(
+                &human,
+                &robot,
+                LossMode::Sampled {
+                    seed: 1,
+                    offset: i * 8192,
+                },
+                0.01,
+            )
+            .expect("loss");
+        let grads = terms.total.backward().expect("backward");
+        Optimizer::step(&mut adam, &params, &grads, 1e-4).expect("adam");
+        // A read-back ends the step on every device (the trainer reads the loss terms).
+        terms.total.item().expect("item")
+    };
+    step(0);
+    let reps = if device.is_cpu() { 7 } else { 5 };
+    let mut times: Vec<f64> = (1..=reps)
+        .map(|i| {
+            let t = Instant::now();
+            std::hint::black_box(step(i));
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    let median = times[times.len() / 2];
+    Some((median * 1e3, step_flops(&model) / median / 1e9))
+}
+
+fn main() {
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool");
+        let dev = Device::cpu();
+        if let Some((ms, gflops)) = pool.install(|| bench(&dev)) {
+            println!("cyclevae train step, batch 128+128, default model: {ms:.1} ms ({gflops:.1} GFLOP/s), cpu, {threads} threads; ratio vs PyTorch 2.15 reference 156 ms on 2 threads: {:.2}x", 156.0 / ms);
+        }
+    }
+    match Device::gpu() {
+        Ok(dev) => {
+            if let Some((ms, gflops)) = bench(&dev) {
+                println!(
+                    "cyclevae train step: {ms:.1} ms ({gflops:.1} GFLOP/s), {}",
+                    dev.describe()
+                );
+            }
+        }
+        Err(e) => println!("no hardware GPU ({e}); GPU step not measured"),
+    }
+}

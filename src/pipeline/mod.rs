@@ -1,0 +1,5 @@
+//! The main job's stages: datasets, training, evaluation, report.
+
+pub mod datasets;
+
+pub use datasets::{DatasetSizes, Datasets};
