@@ -2,7 +2,7 @@
 //! materialised version (time and memory high-water mark) at time 128 and 1024, batched
 //! eigh at n = 8, 32 and 128, Philox sampling throughput, and the fused Adam step.
 //!
-//! cargo bench --bench model_kernels
+//! cargo bench --bench model_kernels   (XEMBODY_BENCH_DEVICES=cpu or gpu for one device)
 //!
 //! CPU memory is measured with a counting global allocator (peak bytes allocated during
 //! the call above what was live before it). For the GPU the figure is computed from the
@@ -275,10 +275,16 @@ fn adam_spec() -> xembody::backend::AdamStepSpec {
 }
 
 fn main() -> Result<()> {
-    let mut devices = vec![Device::cpu()];
-    match Device::gpu_soft() {
-        Ok(d) => devices.push(d),
-        Err(e) => println!("no wgpu device: {e}"),
+    let which = std::env::var("XEMBODY_BENCH_DEVICES").unwrap_or_else(|_| "all".into());
+    let mut devices = Vec::new();
+    if which != "gpu" {
+        devices.push(Device::cpu());
+    }
+    if which != "cpu" {
+        match Device::gpu_soft() {
+            Ok(d) => devices.push(d),
+            Err(e) => println!("no wgpu device: {e}"),
+        }
     }
     for dev in &devices {
         let label = dev.describe();

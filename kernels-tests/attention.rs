@@ -182,16 +182,16 @@ fn incremental_attention_equals_full() {
     let x = qkv(&shape, 70);
     let [q, k, v] = [0, 1, 2].map(|i| Tensor::from_vec(x[i].clone(), &shape, &dev).unwrap());
     let full = q.causal_attention(&k, &v, 0.25).unwrap();
+    // Same numerics, not necessarily the same bits: the GEMM tiles differ in row count.
+    let mut worst = 0.0f32;
     // A block of new rows against the whole cache.
     for split in [0, 1, 20, 36] {
         let q_new = q.narrow(2, split, t - split).unwrap();
         let inc = q_new.attention_with_cache(&k, &v, 0.25, split).unwrap();
         let want = full.narrow(2, split, t - split).unwrap();
-        assert_eq!(
-            inc.to_vec().unwrap(),
-            want.to_vec().unwrap(),
-            "split {split}"
-        );
+        let (a, b) = (inc.to_vec().unwrap(), want.to_vec().unwrap());
+        assert_close(&format!("split {split}"), &a, &b, 1e-6, 1e-6);
+        worst = worst.max(max_abs_diff(&a, &b));
     }
     // Token by token with a growing cache, as generation runs it.
     for i in [0, 5, 36] {
@@ -201,12 +201,14 @@ fn incremental_attention_equals_full() {
             v.narrow(2, 0, i + 1).unwrap(),
         );
         let inc = q_i.attention_with_cache(&k_c, &v_c, 0.25, i).unwrap();
-        assert_eq!(
+        let (a, b) = (
             inc.to_vec().unwrap(),
             full.narrow(2, i, 1).unwrap().to_vec().unwrap(),
-            "token {i}"
         );
+        assert_close(&format!("token {i}"), &a, &b, 1e-6, 1e-6);
+        worst = worst.max(max_abs_diff(&a, &b));
     }
+    println!("attention_with_cache: max |incremental - full| = {worst:.2e}");
 }
 
 #[test]

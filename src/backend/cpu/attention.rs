@@ -1,19 +1,104 @@
-//! Fused causal attention on the CPU: online-softmax forward saving the log-sum-exp, and
-//! a backward that recomputes the probabilities from it.
+//! Fused causal attention on the CPU: blocked online-softmax forward saving the
+//! log-sum-exp, and a blocked backward that recomputes the probabilities from it.
 //!
-//! Each query row streams its keys in tiles of [`KEY_TILE`]: the scores of one tile are
-//! the only score storage, the running max and sum are rescaled once per tile (the
-//! FlashAttention-2 recurrence), so memory is O(rows x head_dim), never O(time^2).
+//! Queries and keys are cut into blocks of [`BLOCK`] rows; the scores of one
+//! (query block, key block) pair, a `[BLOCK, BLOCK]` tile, are the only score storage,
+//! and every product inside a tile runs through the `gemm` crate's small-matrix kernels.
+//! The forward keeps per-row running max and sum and rescales its output accumulator once
+//! per key block (the FlashAttention-2 recurrence, Dao 2023); memory is
+//! O(rows x head_dim + BLOCK^2) per task, never O(time^2). Tasks are (head, query block)
+//! for the forward and dq, and (head, key block) for dk and dv, run in parallel by rayon.
 
 use super::CpuStorage;
 use crate::backend::fused::AttentionSpec;
+use gemm::Parallelism;
 use rayon::prelude::*;
 
-/// Keys scored at once per query row.
-const KEY_TILE: usize = 64;
+/// Rows per query or key block.
+const BLOCK: usize = 64;
 
-/// Below this many score evaluations the kernel runs on the calling thread.
-const PARALLEL_WORK: usize = 1 << 14;
+/// A strided read-only matrix operand: element (r, c) is `data[r * rs + c * cs]`.
+#[derive(Clone, Copy)]
+struct Mat<'a> {
+    data: &'a [f32],
+    rs: usize,
+    cs: usize,
+}
+
+impl<'a> Mat<'a> {
+    /// Row-major `[rows, cols]` starting at `data[0]`.
+    fn rows(data: &'a [f32], cols: usize) -> Self {
+        Mat {
+            data,
+            rs: cols,
+            cs: 1,
+        }
+    }
+
+    /// The transpose of a row-major `[rows, cols]` block.
+    fn transposed(data: &'a [f32], cols: usize) -> Self {
+        Mat {
+            data,
+            rs: 1,
+            cs: cols,
+        }
+    }
+
+    /// Whether an `[m, n]` view stays inside `data`.
+    fn covers(&self, m: usize, n: usize) -> bool {
+        m == 0 || n == 0 || (m - 1) * self.rs + (n - 1) * self.cs < self.data.len()
+    }
+}
+
+/// `c = (accumulate ? c : 0) + beta * a b` for `a` `[m, k]`, `b` `[k, n]` and `c` the
+/// row-major `[m, n]` prefix of `c`, single-threaded.
+fn gemm_into(
+    (m, n, k): (usize, usize, usize),
+    a: Mat,
+    b: Mat,
+    c: &mut [f32],
+    accumulate: bool,
+    beta: f32,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            c[..m * n].fill(0.0);
+        }
+        return;
+    }
+    // Invariant of the callers below: every view lies inside its slice. Checked here so
+    // a wrong extent stops before the unchecked kernel.
+    assert!(a.covers(m, k) && b.covers(k, n) && c.len() >= m * n);
+    // SAFETY: the assertion above bounds every element gemm addresses in a, b and c; c
+    // is a distinct &mut slice, so it aliases neither operand; with read_dst = false
+    // its old contents are never read.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            c.as_mut_ptr(),
+            1,
+            n as isize,
+            accumulate,
+            a.data.as_ptr(),
+            a.cs as isize,
+            a.rs as isize,
+            b.data.as_ptr(),
+            b.cs as isize,
+            b.rs as isize,
+            1.0,
+            beta,
+            false,
+            false,
+            false,
+            Parallelism::None,
+        );
+    }
+}
 
 /// Dot product with 8 independent accumulators (vectorises).
 #[inline]
@@ -34,17 +119,63 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
     s
 }
 
-/// `acc += w * x`.
-#[inline]
-fn axpy(acc: &mut [f32], w: f32, x: &[f32]) {
-    for (a, &b) in acc.iter_mut().zip(x) {
-        *a += w * b;
+/// The (query rows, key rows) tile recomputed by the backward: probabilities and dS.
+struct Tile {
+    /// `[bq, bk]` scores, then probabilities p = exp(s - lse) (0 where masked).
+    p: Vec<f32>,
+    /// `[bq, bk]` dO . v, then dS = p (dp - delta).
+    ds: Vec<f32>,
+}
+
+impl Tile {
+    fn new() -> Self {
+        Tile {
+            p: vec![0.0; BLOCK * BLOCK],
+            ds: vec![0.0; BLOCK * BLOCK],
+        }
     }
 }
 
-/// Whether `work` score evaluations are worth splitting across threads.
-fn parallel(work: usize) -> bool {
-    work >= PARALLEL_WORK && rayon::current_num_threads() > 1
+/// Operands of one head, sliced from the full buffers.
+struct Head<'a> {
+    q: &'a [f32],
+    k: &'a [f32],
+    v: &'a [f32],
+    g: &'a [f32],
+    lse: &'a [f32],
+    delta: &'a [f32],
+}
+
+/// Recomputes `tile` for query rows `i0..i0+bq` and keys `j0..j0+bk` of one head.
+fn backward_tile(
+    spec: &AttentionSpec,
+    h: &Head,
+    (i0, bq): (usize, usize),
+    (j0, bk): (usize, usize),
+    tile: &mut Tile,
+) {
+    let d = spec.head_dim;
+    let q = Mat::rows(&h.q[i0 * d..(i0 + bq) * d], d);
+    let g = Mat::rows(&h.g[i0 * d..(i0 + bq) * d], d);
+    let kt = Mat::transposed(&h.k[j0 * d..(j0 + bk) * d], d);
+    let vt = Mat::transposed(&h.v[j0 * d..(j0 + bk) * d], d);
+    gemm_into((bq, bk, d), q, kt, &mut tile.p, false, spec.scale);
+    gemm_into((bq, bk, d), g, vt, &mut tile.ds, false, 1.0);
+    for r in 0..bq {
+        let visible = spec.keys_for(i0 + r).saturating_sub(j0).min(bk);
+        let (lse, delta) = (h.lse[i0 + r], h.delta[i0 + r]);
+        let p = &mut tile.p[r * bk..(r + 1) * bk];
+        let ds = &mut tile.ds[r * bk..(r + 1) * bk];
+        for j in 0..bk {
+            if j < visible {
+                p[j] = (p[j] - lse).exp();
+                ds[j] = p[j] * (ds[j] - delta);
+            } else {
+                p[j] = 0.0;
+                ds[j] = 0.0;
+            }
+        }
+    }
 }
 
 impl CpuStorage {
@@ -74,55 +205,80 @@ impl CpuStorage {
             return (CpuStorage::from_vec(out), CpuStorage::from_vec(lse));
         }
         let (q, k, v) = (q.as_slice(), k.as_slice(), v.as_slice());
-        let row = |r: usize, (o, l): (&mut [f32], &mut f32)| {
-            let (b, i) = (r / q_len, r % q_len);
-            let q_row = &q[r * d..(r + 1) * d];
-            let kv_base = b * kv_len * d;
-            let n_keys = spec.keys_for(i);
-            let mut scores = [0.0f32; KEY_TILE];
-            let mut m = f32::NEG_INFINITY;
-            let mut sum = 0.0f32;
-            for start in (0..n_keys).step_by(KEY_TILE) {
-                let len = KEY_TILE.min(n_keys - start);
-                let mut tile_max = f32::NEG_INFINITY;
-                for (j, s) in scores[..len].iter_mut().enumerate() {
-                    let kr = kv_base + (start + j) * d;
-                    *s = scale * dot(q_row, &k[kr..kr + d]);
-                    tile_max = tile_max.max(*s);
-                }
-                let new_m = m.max(tile_max);
-                // exp(-inf) = 0 on the first tile: nothing accumulated yet.
-                let correction = (m - new_m).exp();
-                sum *= correction;
-                o.iter_mut().for_each(|x| *x *= correction);
-                for (j, &s) in scores[..len].iter().enumerate() {
-                    let p = (s - new_m).exp();
-                    sum += p;
-                    let vr = kv_base + (start + j) * d;
-                    axpy(o, p, &v[vr..vr + d]);
-                }
-                m = new_m;
+        let blocks = q_len.div_ceil(BLOCK);
+        // One task per (head, query block): its rows of out and lse are disjoint chunks.
+        let mut tasks: Vec<(usize, &mut [f32], &mut [f32])> =
+            Vec::with_capacity(batch_heads * blocks);
+        for (b, (o_head, l_head)) in out
+            .chunks_mut(q_len * d)
+            .zip(lse.chunks_mut(q_len))
+            .enumerate()
+        {
+            for (o, l) in o_head.chunks_mut(BLOCK * d).zip(l_head.chunks_mut(BLOCK)) {
+                tasks.push((b, o, l));
             }
-            let inv = 1.0 / sum;
-            o.iter_mut().for_each(|x| *x *= inv);
-            *l = m + sum.ln();
+        }
+        let run = |block_index: usize, (b, o, l): (usize, &mut [f32], &mut [f32])| {
+            let i0 = (block_index % blocks) * BLOCK;
+            let bq = l.len();
+            let q_blk = Mat::rows(&q[(b * q_len + i0) * d..(b * q_len + i0 + bq) * d], d);
+            let kv = &k[b * kv_len * d..(b + 1) * kv_len * d];
+            let vv = &v[b * kv_len * d..(b + 1) * kv_len * d];
+            let mut s = vec![0.0f32; bq * BLOCK];
+            let mut m = vec![f32::NEG_INFINITY; bq];
+            let mut sum = vec![0.0f32; bq];
+            let block_keys = spec.keys_for(i0 + bq - 1);
+            for j0 in (0..block_keys).step_by(BLOCK) {
+                let bk = BLOCK.min(block_keys - j0);
+                let kt = Mat::transposed(&kv[j0 * d..(j0 + bk) * d], d);
+                gemm_into((bq, bk, d), q_blk, kt, &mut s, false, scale);
+                for r in 0..bq {
+                    let visible = spec.keys_for(i0 + r).saturating_sub(j0).min(bk);
+                    let row = &mut s[r * bk..(r + 1) * bk];
+                    let tile_max = row[..visible]
+                        .iter()
+                        .fold(f32::NEG_INFINITY, |a, &x| a.max(x));
+                    let new_m = m[r].max(tile_max);
+                    // Block 0 shows every row key 0, so new_m is finite from then on;
+                    // exp(-inf) = 0 drops the empty initial accumulator.
+                    let correction = (m[r] - new_m).exp();
+                    if correction != 1.0 {
+                        sum[r] *= correction;
+                        o[r * d..(r + 1) * d]
+                            .iter_mut()
+                            .for_each(|x| *x *= correction);
+                    }
+                    let mut add = 0.0f32;
+                    for x in row[..visible].iter_mut() {
+                        *x = (*x - new_m).exp();
+                        add += *x;
+                    }
+                    row[visible..].fill(0.0);
+                    sum[r] += add;
+                    m[r] = new_m;
+                }
+                let v_blk = Mat::rows(&vv[j0 * d..(j0 + bk) * d], d);
+                gemm_into((bq, d, bk), Mat::rows(&s, bk), v_blk, o, true, 1.0);
+            }
+            for r in 0..bq {
+                let inv = 1.0 / sum[r];
+                o[r * d..(r + 1) * d].iter_mut().for_each(|x| *x *= inv);
+                l[r] = m[r] + sum[r].ln();
+            }
         };
-        if parallel(rows * kv_len * d / 2) {
-            out.par_chunks_mut(d)
-                .zip(lse.par_iter_mut())
+        if tasks.len() > 1 && rows * kv_len * d >= 1 << 16 {
+            tasks
+                .into_par_iter()
                 .enumerate()
-                .for_each(|(r, x)| row(r, x));
+                .for_each(|(i, t)| run(i, t));
         } else {
-            out.chunks_mut(d)
-                .zip(lse.iter_mut())
-                .enumerate()
-                .for_each(|(r, x)| row(r, x));
+            tasks.into_iter().enumerate().for_each(|(i, t)| run(i, t));
         }
         (CpuStorage::from_vec(out), CpuStorage::from_vec(lse))
     }
 
     /// Gradients (dq, dk, dv) of causal attention given the forward's output and
-    /// log-sum-exp and the output gradient; probabilities are recomputed per score.
+    /// log-sum-exp and the output gradient; probabilities are recomputed per tile.
     pub fn attention_backward(
         q: &CpuStorage,
         k: &CpuStorage,
@@ -153,59 +309,84 @@ impl CpuStorage {
         }
         let (q, k, v) = (q.as_slice(), k.as_slice(), v.as_slice());
         let (o, lse, g) = (out.as_slice(), lse.as_slice(), d_out.as_slice());
-        // D_i = dO_i . O_i = sum_j p_ij dp_ij, the softmax-backward correction per row.
+        // delta_i = dO_i . O_i = sum_j p_ij dp_ij, the softmax-backward correction.
         let delta: Vec<f32> = (0..rows)
             .map(|r| dot(&g[r * d..(r + 1) * d], &o[r * d..(r + 1) * d]))
             .collect();
-        let work = rows * kv_len * d;
-        // dq_i = scale sum_j p_ij (dp_ij - D_i) k_j, one query row per task.
-        let dq_row = |r: usize, dst: &mut [f32]| {
-            let (b, i) = (r / q_len, r % q_len);
-            let kv_base = b * kv_len * d;
-            let (q_row, g_row) = (&q[r * d..(r + 1) * d], &g[r * d..(r + 1) * d]);
-            for j in 0..spec.keys_for(i) {
-                let kr = &k[kv_base + j * d..kv_base + (j + 1) * d];
-                let vr = &v[kv_base + j * d..kv_base + (j + 1) * d];
-                let p = (scale * dot(q_row, kr) - lse[r]).exp();
-                let ds = p * (dot(g_row, vr) - delta[r]);
-                axpy(dst, scale * ds, kr);
+        let head = |b: usize| Head {
+            q: &q[b * q_len * d..(b + 1) * q_len * d],
+            k: &k[b * kv_len * d..(b + 1) * kv_len * d],
+            v: &v[b * kv_len * d..(b + 1) * kv_len * d],
+            g: &g[b * q_len * d..(b + 1) * q_len * d],
+            lse: &lse[b * q_len..(b + 1) * q_len],
+            delta: &delta[b * q_len..(b + 1) * q_len],
+        };
+        let parallel = rows * kv_len * d >= 1 << 16;
+        // dq_blk = scale sum_kb dS K_kb, one task per (head, query block).
+        let q_blocks = q_len.div_ceil(BLOCK);
+        let dq_task = |(index, dst): (usize, &mut [f32])| {
+            let (b, i0) = (index / q_blocks, (index % q_blocks) * BLOCK);
+            let bq = dst.len() / d;
+            let h = head(b);
+            let mut tile = Tile::new();
+            let block_keys = spec.keys_for(i0 + bq - 1);
+            for j0 in (0..block_keys).step_by(BLOCK) {
+                let bk = BLOCK.min(block_keys - j0);
+                backward_tile(spec, &h, (i0, bq), (j0, bk), &mut tile);
+                let k_blk = Mat::rows(&h.k[j0 * d..(j0 + bk) * d], d);
+                gemm_into(
+                    (bq, d, bk),
+                    Mat::rows(&tile.ds, bk),
+                    k_blk,
+                    dst,
+                    true,
+                    scale,
+                );
             }
         };
-        if parallel(work) {
-            dq.par_chunks_mut(d)
+        let dq_chunks = dq
+            .chunks_mut(q_len * d)
+            .flat_map(|hd| hd.chunks_mut(BLOCK * d));
+        if parallel {
+            dq_chunks
+                .collect::<Vec<_>>()
+                .into_par_iter()
                 .enumerate()
-                .for_each(|(r, x)| dq_row(r, x));
+                .for_each(dq_task);
         } else {
-            dq.chunks_mut(d).enumerate().for_each(|(r, x)| dq_row(r, x));
+            dq_chunks.enumerate().for_each(dq_task);
         }
-        // dk_j = scale sum_i p_ij (dp_ij - D_i) q_i and dv_j = sum_i p_ij dO_i over the
-        // queries that see key j (i >= j - query_offset), one key row per task.
-        let dkv_row = |kr_index: usize, (dk_row, dv_row): (&mut [f32], &mut [f32])| {
-            let (b, j) = (kr_index / kv_len, kr_index % kv_len);
-            let kr = &k[kr_index * d..(kr_index + 1) * d];
-            let vr = &v[kr_index * d..(kr_index + 1) * d];
-            for i in j.saturating_sub(query_offset)..q_len {
-                let r = b * q_len + i;
-                if j >= spec.keys_for(i) {
-                    continue;
-                }
-                let (q_row, g_row) = (&q[r * d..(r + 1) * d], &g[r * d..(r + 1) * d]);
-                let p = (scale * dot(q_row, kr) - lse[r]).exp();
-                let ds = p * (dot(g_row, vr) - delta[r]);
-                axpy(dk_row, scale * ds, q_row);
-                axpy(dv_row, p, g_row);
+        // dk_blk = scale dS^T Q and dv_blk = P^T dO over the query blocks that see the key
+        // block (queries i >= j0 - query_offset), one task per (head, key block).
+        let k_blocks = kv_len.div_ceil(BLOCK);
+        let dkv_task = |(index, (dk_dst, dv_dst)): (usize, (&mut [f32], &mut [f32]))| {
+            let (b, j0) = (index / k_blocks, (index % k_blocks) * BLOCK);
+            let bk = dk_dst.len() / d;
+            let h = head(b);
+            let mut tile = Tile::new();
+            for i0 in (j0.saturating_sub(query_offset)..q_len).step_by(BLOCK) {
+                let bq = BLOCK.min(q_len - i0);
+                backward_tile(spec, &h, (i0, bq), (j0, bk), &mut tile);
+                let q_blk = Mat::rows(&h.q[i0 * d..(i0 + bq) * d], d);
+                let g_blk = Mat::rows(&h.g[i0 * d..(i0 + bq) * d], d);
+                let pt = Mat::transposed(&tile.p[..bq * bk], bk);
+                let dst = Mat::transposed(&tile.ds[..bq * bk], bk);
+                gemm_into((bk, d, bq), pt, g_blk, dv_dst, true, 1.0);
+                gemm_into((bk, d, bq), dst, q_blk, dk_dst, true, scale);
             }
         };
-        if parallel(work) {
-            dk.par_chunks_mut(d)
-                .zip(dv.par_chunks_mut(d))
+        let dkv_chunks = dk
+            .chunks_mut(kv_len * d)
+            .zip(dv.chunks_mut(kv_len * d))
+            .flat_map(|(a, b)| a.chunks_mut(BLOCK * d).zip(b.chunks_mut(BLOCK * d)));
+        if parallel {
+            dkv_chunks
+                .collect::<Vec<_>>()
+                .into_par_iter()
                 .enumerate()
-                .for_each(|(r, x)| dkv_row(r, x));
+                .for_each(dkv_task);
         } else {
-            dk.chunks_mut(d)
-                .zip(dv.chunks_mut(d))
-                .enumerate()
-                .for_each(|(r, x)| dkv_row(r, x));
+            dkv_chunks.enumerate().for_each(dkv_task);
         }
         (
             CpuStorage::from_vec(dq),
