@@ -286,3 +286,37 @@ fn gpu_adam_tracks_cpu_adam() {
     }
     println!("gpu adam: 2 cases x 200 steps; max |gpu - cpu| = {worst:.2e}");
 }
+
+#[test]
+fn gpu_eigh_gradients_match_cpu() {
+    let Some(dev) = gpu() else { return };
+    let n = 6;
+    let a = with_spectrum(&[-2.0, -0.5, 0.7, 1.9, 3.2, 5.0], 77);
+    let c = random_vec(n, -1.0, 1.0, 78);
+    let run = |d: &Device| {
+        let x = Tensor::var(a.clone(), &[n, n], d).unwrap();
+        let (l, v) = x.eigh().unwrap();
+        let ct = Tensor::from_vec(c.clone(), &[n, 1], d).unwrap();
+        let proj = v
+            .canonicalize_eigenvector_signs()
+            .unwrap()
+            .narrow(1, n - 3, 3)
+            .unwrap()
+            .matmul_ex(&ct, true, false)
+            .unwrap();
+        let loss = l
+            .narrow(0, n - 2, 2)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .add(&proj.square().unwrap().sum_all().unwrap())
+            .unwrap();
+        loss.backward().unwrap().get(&x).unwrap().to_vec().unwrap()
+    };
+    let (g, c_) = (run(&dev), run(&Device::cpu()));
+    assert_close("gpu eigh gradient", &g, &c_, 1e-4, 1e-4);
+    println!(
+        "gpu eigh backward: max |gpu - cpu| = {:.2e}",
+        max_abs_diff(&g, &c_)
+    );
+}

@@ -26,9 +26,10 @@ pub fn jacobi_eigh(a: &[f32], n: usize, w: &mut [f32], vecs: &mut [f32]) {
             m[i * n + j] = 0.5 * (a[i * n + j] as f64 + a[j * n + i] as f64);
         }
     }
-    let mut v = vec![0.0f64; n * n];
+    // Eigenvectors as rows of `vt` (V^T), so each rotation updates two contiguous rows.
+    let mut vt = vec![0.0f64; n * n];
     for i in 0..n {
-        v[i * n + i] = 1.0;
+        vt[i * n + i] = 1.0;
     }
     let norm2: f64 = m.iter().map(|x| x * x).sum();
     let tol2 = JACOBI_REL_TOL * JACOBI_REL_TOL * norm2;
@@ -49,7 +50,8 @@ pub fn jacobi_eigh(a: &[f32], n: usize, w: &mut [f32], vecs: &mut [f32]) {
                     continue;
                 }
                 // Zero a_pq with the rotation of Golub & Van Loan's sym.schur2.
-                let tau = (m[q * n + q] - m[p * n + p]) / (2.0 * apq);
+                let (app, aqq) = (m[p * n + p], m[q * n + q]);
+                let tau = (aqq - app) / (2.0 * apq);
                 let t = if tau.abs() > 1e150 {
                     0.5 / tau
                 } else {
@@ -57,22 +59,33 @@ pub fn jacobi_eigh(a: &[f32], n: usize, w: &mut [f32], vecs: &mut [f32]) {
                 };
                 let c = 1.0 / (1.0 + t * t).sqrt();
                 let s = t * c;
-                for k in 0..n {
-                    let (akp, akq) = (m[k * n + p], m[k * n + q]);
-                    m[k * n + p] = c * akp - s * akq;
-                    m[k * n + q] = s * akp + c * akq;
+                // A is kept symmetric: rotate rows p and q (contiguous), mirror them into
+                // columns p and q, and set the 2x2 block from the closed form.
+                let (head, tail) = m.split_at_mut(q * n);
+                let row_p = &mut head[p * n..(p + 1) * n];
+                let row_q = &mut tail[..n];
+                for (x, y) in row_p.iter_mut().zip(row_q.iter_mut()) {
+                    let (xp, xq) = (*x, *y);
+                    *x = c * xp - s * xq;
+                    *y = s * xp + c * xq;
                 }
                 for k in 0..n {
-                    let (apk, aqk) = (m[p * n + k], m[q * n + k]);
-                    m[p * n + k] = c * apk - s * aqk;
-                    m[q * n + k] = s * apk + c * aqk;
+                    if k != p && k != q {
+                        m[k * n + p] = m[p * n + k];
+                        m[k * n + q] = m[q * n + k];
+                    }
                 }
+                m[p * n + p] = app - t * apq;
+                m[q * n + q] = aqq + t * apq;
                 m[p * n + q] = 0.0;
                 m[q * n + p] = 0.0;
-                for k in 0..n {
-                    let (vkp, vkq) = (v[k * n + p], v[k * n + q]);
-                    v[k * n + p] = c * vkp - s * vkq;
-                    v[k * n + q] = s * vkp + c * vkq;
+                let (head, tail) = vt.split_at_mut(q * n);
+                let vp = &mut head[p * n..(p + 1) * n];
+                let vq = &mut tail[..n];
+                for (x, y) in vp.iter_mut().zip(vq.iter_mut()) {
+                    let (xp, xq) = (*x, *y);
+                    *x = c * xp - s * xq;
+                    *y = s * xp + c * xq;
                 }
             }
         }
@@ -82,7 +95,7 @@ pub fn jacobi_eigh(a: &[f32], n: usize, w: &mut [f32], vecs: &mut [f32]) {
     for (col, &src) in order.iter().enumerate() {
         w[col] = m[src * n + src] as f32;
         for r in 0..n {
-            vecs[r * n + col] = v[r * n + src] as f32;
+            vecs[r * n + col] = vt[src * n + r] as f32;
         }
     }
 }
