@@ -6,5 +6,6 @@ mod attention;
 mod common;
 mod eigh;
 mod gpu_kernels;
+mod gpu_ops;
 mod gradcheck;
 mod sampling;

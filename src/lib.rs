@@ -8,9 +8,12 @@
 
 pub mod backend;
 pub mod checkpoint;
+pub mod cli;
 pub mod data;
 pub mod error;
+pub mod eval;
 pub mod fsutil;
+pub mod model;
 pub mod nn;
 pub mod plot;
 pub mod rng;
