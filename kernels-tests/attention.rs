@@ -68,8 +68,13 @@ fn qkv(shape: &[usize], seed: u64) -> Vec<Vec<f32>> {
 fn attention_matches_materialised_reference_on_ragged_sizes() {
     let dev = Device::cpu();
     let mut worst = 0.0f32;
-    for &t in &[1usize, 2, 7, 63, 64, 65, 129, 300] {
-        for &d in &[16usize, 32, 64] {
+    let grid = [1usize, 2, 7, 63, 64, 65, 129, 300]
+        .iter()
+        .flat_map(|&t| [16usize, 32, 64].map(|d| (t, d)))
+        // Head sizes that are not multiples of the 8-wide accumulators.
+        .chain([(33, 5), (70, 100), (9, 1)]);
+    for (t, d) in grid {
+        {
             let shape = [2, 2, t, d];
             let x = qkv(&shape, (t * 100 + d) as u64);
             let scale = 1.0 / (d as f32).sqrt();

@@ -99,8 +99,13 @@ fn gpu_attention_matches_cpu_forward_backward_and_cache() {
     let Some(dev) = gpu() else { return };
     let cpu = Device::cpu();
     let (mut worst_fwd, mut worst_bwd, mut cases) = (0.0f32, 0.0f32, 0);
-    for &t in &[1usize, 7, 65, 129, 300] {
-        for &d in &[16usize, 32, 64] {
+    let grid = [1usize, 7, 65, 129, 300]
+        .iter()
+        .flat_map(|&t| [16usize, 32, 64].map(|d| (t, d)))
+        // Odd head sizes: tiles of 1536 / d rows that do not divide the time axis.
+        .chain([(33, 5), (70, 100), (9, 128)]);
+    for (t, d) in grid {
+        {
             let shape = [1, 2, t, d];
             let n = 2 * t * d;
             let x: Vec<Vec<f32>> = (0..4)
