@@ -99,8 +99,13 @@ fn gpu_attention_matches_cpu_forward_backward_and_cache() {
     let Some(dev) = gpu() else { return };
     let cpu = Device::cpu();
     let (mut worst_fwd, mut worst_bwd, mut cases) = (0.0f32, 0.0f32, 0);
-    for &t in &[1usize, 7, 65, 129, 300] {
-        for &d in &[16usize, 32, 64] {
+    let grid = [1usize, 7, 65, 129, 300]
+        .iter()
+        .flat_map(|&t| [16usize, 32, 64].map(|d| (t, d)))
+        // Odd head sizes: tiles of 1536 / d rows that do not divide the time axis.
+        .chain([(33, 5), (70, 100), (9, 128)]);
+    for (t, d) in grid {
+        {
             let shape = [1, 2, t, d];
             let n = 2 * t * d;
             let x: Vec<Vec<f32>> = (0..4)
@@ -285,4 +290,38 @@ fn gpu_adam_tracks_cpu_adam() {
         worst = worst.max(max_abs_diff(&g, &c));
     }
     println!("gpu adam: 2 cases x 200 steps; max |gpu - cpu| = {worst:.2e}");
+}
+
+#[test]
+fn gpu_eigh_gradients_match_cpu() {
+    let Some(dev) = gpu() else { return };
+    let n = 6;
+    let a = with_spectrum(&[-2.0, -0.5, 0.7, 1.9, 3.2, 5.0], 77);
+    let c = random_vec(n, -1.0, 1.0, 78);
+    let run = |d: &Device| {
+        let x = Tensor::var(a.clone(), &[n, n], d).unwrap();
+        let (l, v) = x.eigh().unwrap();
+        let ct = Tensor::from_vec(c.clone(), &[n, 1], d).unwrap();
+        let proj = v
+            .canonicalize_eigenvector_signs()
+            .unwrap()
+            .narrow(1, n - 3, 3)
+            .unwrap()
+            .matmul_ex(&ct, true, false)
+            .unwrap();
+        let loss = l
+            .narrow(0, n - 2, 2)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .add(&proj.square().unwrap().sum_all().unwrap())
+            .unwrap();
+        loss.backward().unwrap().get(&x).unwrap().to_vec().unwrap()
+    };
+    let (g, c_) = (run(&dev), run(&Device::cpu()));
+    assert_close("gpu eigh gradient", &g, &c_, 1e-4, 1e-4);
+    println!(
+        "gpu eigh backward: max |gpu - cpu| = {:.2e}",
+        max_abs_diff(&g, &c_)
+    );
 }
