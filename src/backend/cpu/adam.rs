@@ -33,24 +33,35 @@ impl CpuStorage {
         v: &CpuStorage,
         spec: &AdamStepSpec,
     ) -> (CpuStorage, CpuStorage, CpuStorage) {
-        let mut p_out = param.as_slice().to_vec();
-        let mut m_out = m.as_slice().to_vec();
-        let mut v_out = v.as_slice().to_vec();
-        let g = grad.as_slice();
-        let apply = |((p, m), (v, &g)): ((&mut f32, &mut f32), (&mut f32, &f32))| {
-            (*p, *m, *v) = adam_element(*p, g, *m, *v, spec);
+        // One pass: read p, g, m, v and write the three outputs (fresh zeroed pages, not
+        // copies of the inputs: copying first would double the memory traffic, which is
+        // all this op costs).
+        let n = param.len();
+        let (p_in, g, m_in, v_in) = (param.as_slice(), grad.as_slice(), m.as_slice(), v.as_slice());
+        let mut p_out = vec![0.0f32; n];
+        let mut m_out = vec![0.0f32; n];
+        let mut v_out = vec![0.0f32; n];
+        const CHUNK: usize = 1 << 14;
+        let apply = |(i, ((po, mo), vo)): (usize, ((&mut [f32], &mut [f32]), &mut [f32]))| {
+            let base = i * CHUNK;
+            for j in 0..po.len() {
+                let k = base + j;
+                (po[j], mo[j], vo[j]) = adam_element(p_in[k], g[k], m_in[k], v_in[k], spec);
+            }
         };
-        if p_out.len() >= PARALLEL_THRESHOLD {
+        if n >= PARALLEL_THRESHOLD {
             p_out
-                .par_iter_mut()
-                .zip(m_out.par_iter_mut())
-                .zip(v_out.par_iter_mut().zip(g.par_iter()))
+                .par_chunks_mut(CHUNK)
+                .zip(m_out.par_chunks_mut(CHUNK))
+                .zip(v_out.par_chunks_mut(CHUNK))
+                .enumerate()
                 .for_each(apply);
         } else {
             p_out
-                .iter_mut()
-                .zip(m_out.iter_mut())
-                .zip(v_out.iter_mut().zip(g))
+                .chunks_mut(CHUNK)
+                .zip(m_out.chunks_mut(CHUNK))
+                .zip(v_out.chunks_mut(CHUNK))
+                .enumerate()
                 .for_each(apply);
         }
         (
