@@ -490,3 +490,13 @@ impl CycleVae {
         Ok(model)
     }
 }
+
+impl super::synthesis::EmbodimentMap for CycleVae {
+    fn robot_to_human(&self, trajectories: &[Trajectory]) -> Result<Vec<Trajectory>> {
+        CycleVae::robot_to_human(self, trajectories)
+    }
+
+    fn human_to_robot(&self, demos: &[Trajectory]) -> Result<Vec<Trajectory>> {
+        CycleVae::human_to_robot(self, demos)
+    }
+}
