@@ -208,7 +208,7 @@ impl CycleVae {
     fn sample(&self, post: &Posterior, mode: LossMode, stream: u64) -> Result<Tensor> {
         match mode {
             LossMode::Deterministic => Ok(post.mu.clone()),
-            // Distinct streams for the two embodiments: the offset counts latent elements.
+            // Distinct Philox streams (the offset selects a stream) for the two embodiments.
             LossMode::Sampled { seed, offset } => {
                 Tensor::reparameterize(&post.mu, &post.logvar, seed, offset + stream)
             }

@@ -37,7 +37,12 @@ impl CpuStorage {
         // copies of the inputs: copying first would double the memory traffic, which is
         // all this op costs).
         let n = param.len();
-        let (p_in, g, m_in, v_in) = (param.as_slice(), grad.as_slice(), m.as_slice(), v.as_slice());
+        let (p_in, g, m_in, v_in) = (
+            param.as_slice(),
+            grad.as_slice(),
+            m.as_slice(),
+            v.as_slice(),
+        );
         let mut p_out = vec![0.0f32; n];
         let mut m_out = vec![0.0f32; n];
         let mut v_out = vec![0.0f32; n];
