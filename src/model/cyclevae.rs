@@ -208,7 +208,7 @@ impl CycleVae {
     fn sample(&self, post: &Posterior, mode: LossMode, stream: u64) -> Result<Tensor> {
         match mode {
             LossMode::Deterministic => Ok(post.mu.clone()),
-            // Distinct streams for the two embodiments: the offset counts latent elements.
+            // Distinct Philox streams (the offset selects a stream) for the two embodiments.
             LossMode::Sampled { seed, offset } => {
                 Tensor::reparameterize(&post.mu, &post.logvar, seed, offset + stream)
             }
@@ -488,5 +488,15 @@ impl CycleVae {
         )?;
         ck.load_params(&model.params(), device)?;
         Ok(model)
+    }
+}
+
+impl super::synthesis::EmbodimentMap for CycleVae {
+    fn robot_to_human(&self, trajectories: &[Trajectory]) -> Result<Vec<Trajectory>> {
+        CycleVae::robot_to_human(self, trajectories)
+    }
+
+    fn human_to_robot(&self, demos: &[Trajectory]) -> Result<Vec<Trajectory>> {
+        CycleVae::human_to_robot(self, demos)
     }
 }
