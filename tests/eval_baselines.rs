@@ -219,3 +219,46 @@ fn rrt_planner_tosses_through_the_demo_key_points() {
             && plan.release_speed <= rrt::MAX_RELEASE_SPEED
     );
 }
+
+#[test]
+fn behaviour_cloning_learns_and_rolls_out_valid_trajectories() {
+    use xembody::eval::baselines::bc::BcTask;
+    use xembody::train::TrainTask;
+    let (items, _) = expert::generate(3, &[Ball::Light], 21).unwrap();
+    let robot = Dataset::new(
+        items.iter().map(|i| i.trajectory.clone()).collect(),
+        items
+            .iter()
+            .map(|i| ItemInfo::generated(i.index, 21, i.task, true))
+            .collect(),
+    )
+    .unwrap();
+    let config = PolicyConfig {
+        d_model: 16,
+        layers: 1,
+        heads: 2,
+        mlp_width: 32,
+        batch: 3,
+        steps: 40,
+        lr: 3e-3,
+    };
+    let device = xembody::Device::cpu();
+    let fresh = RobotPolicy::new(&config, robot.stats().clone(), 4, &device).unwrap();
+    let before = BcTask::new(fresh, &robot, 3, 4).unwrap().validate().unwrap()[0];
+    let dir = std::env::temp_dir().join(format!("xembody-bc-{}", std::process::id()));
+    let (policy, seconds) = train_bc(&robot, &config, 4, &dir, &device).unwrap();
+    assert!(seconds > 0.0);
+    let after = BcTask::new(policy.clone(), &robot, 3, 4).unwrap().validate().unwrap()[0];
+    assert!(after < 0.5 * before, "next-frame MSE {before} -> {after}");
+    let out = policy.rollout(robot.trajectories()).unwrap();
+    assert_eq!(out.len(), 3);
+    for (t, init) in out.iter().zip(robot.trajectories()) {
+        assert_valid_robot(t);
+        assert_within_limits(t);
+        // The rollout starts at the given initial state.
+        for c in 0..ROBOT_DIM {
+            assert!((t.frame(0)[c] - init.frame(0)[c]).abs() < 1e-4);
+        }
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -5,10 +5,12 @@
 //! The paper's DAMON (code not public) and Vid2Robot (needs video) are not rebuilt: see
 //! [`NOT_REPRODUCED`].
 
+pub mod bc;
 pub mod demo_task;
 pub mod retarget;
 pub mod rrt;
 
+pub use bc::{train_bc, PolicyConfig, RobotPolicy};
 pub use demo_task::{demo_task, DemoTask};
 pub use retarget::{RetargetOptions, Retargeter, WorkspaceMap};
 pub use rrt::{CollisionModel, RrtConfig, RrtPlan, RrtPlanner};
