@@ -121,6 +121,9 @@ pub fn gpu_or_skip(suite: &str) -> Option<Device> {
     }
 }
 
+/// The op a [`GpuCase`] runs on its inputs.
+pub type OpUnderTest = Box<dyn Fn(&[Tensor]) -> Result<Tensor>>;
+
 /// One op checked on the GPU against the CPU: forward values and input gradients of
 /// `sum(f(inputs) * w)`.
 pub struct GpuCase {
@@ -129,7 +132,7 @@ pub struct GpuCase {
     /// Input values and shapes.
     pub inputs: Vec<(Vec<f32>, Vec<usize>)>,
     /// The op under test.
-    pub f: Box<dyn Fn(&[Tensor]) -> Result<Tensor>>,
+    pub f: OpUnderTest,
     /// Absolute and relative tolerance of the forward values.
     pub tol: (f32, f32),
     /// Whether to compare gradients too.
@@ -204,7 +207,7 @@ pub fn compare_on_gpu(cases: &[GpuCase], gpu: &Device) -> (Vec<String>, Vec<(Str
             }
             c = c.max(closeness(g, w, 4.0 * atol, 4.0 * rtol));
         }
-        if !(c <= 1.0) {
+        if c.is_nan() || c > 1.0 {
             failures.push(format!(
                 "{}: closeness {c} > 1 (atol {atol}, rtol {rtol})",
                 case.name

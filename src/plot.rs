@@ -211,6 +211,79 @@ pub fn line_chart(path: &Path, spec: &ChartSpec<'_>, series: &[Series]) -> Resul
     })
 }
 
+/// Draws `groups` as coloured point clouds (e.g. a t-SNE embedding) and writes a PNG.
+pub fn scatter_chart(path: &Path, title: &str, groups: &[Series]) -> Result<()> {
+    let pts: Vec<(f64, f64)> = groups
+        .iter()
+        .flat_map(|s| s.points.iter().copied())
+        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .collect();
+    if pts.is_empty() {
+        return Err(Error::invalid(
+            "scatter_chart",
+            format!("{}: no finite points to draw", path.display()),
+        ));
+    }
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for &(x, y) in &pts {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    let pad = |lo: f64, hi: f64| {
+        let d = (hi - lo).max(1e-9) * 0.05;
+        (lo - d)..(hi + d)
+    };
+    let text = text_available();
+    render_atomic(path, |tmp| {
+        let root = BitMapBackend::new(tmp, (700, 640)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+        let mut builder = ChartBuilder::on(&root);
+        builder.margin(16);
+        if text {
+            builder.caption(title, (FAMILY, 22));
+        }
+        let mut chart = builder
+            .build_cartesian_2d(pad(x0, x1), pad(y0, y1))
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .disable_y_mesh()
+            .x_labels(0)
+            .y_labels(0)
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        for (i, g) in groups.iter().enumerate() {
+            let colour = palette(i);
+            let drawn = chart
+                .draw_series(
+                    g.points
+                        .iter()
+                        .map(|&(x, y)| Circle::new((x, y), 3, colour.mix(0.6).filled())),
+                )
+                .map_err(|e| plot_err(path, e))?;
+            if text {
+                drawn
+                    .label(g.name.clone())
+                    .legend(move |(x, y)| Circle::new((x + 10, y), 4, colour.filled()));
+            }
+        }
+        if text {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font((FAMILY, 14))
+                .draw()
+                .map_err(|e| plot_err(path, e))?;
+        }
+        root.present().map_err(|e| plot_err(path, e))?;
+        Ok(())
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -239,55 +312,4 @@ mod tests {
         assert!(line_chart(&path, &spec, &[empty]).is_err());
         std::fs::remove_dir_all(&dir).unwrap();
     }
-}
-
-/// Draws `groups` as coloured point clouds (e.g. a t-SNE embedding) and writes a PNG.
-pub fn scatter_chart(path: &Path, title: &str, groups: &[Series]) -> Result<()> {
-    let pts: Vec<(f64, f64)> = groups.iter().flat_map(|s| s.points.iter().copied()).filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
-    if pts.is_empty() {
-        return Err(Error::invalid("scatter_chart", format!("{}: no finite points to draw", path.display())));
-    }
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for &(x, y) in &pts {
-        x0 = x0.min(x);
-        x1 = x1.max(x);
-        y0 = y0.min(y);
-        y1 = y1.max(y);
-    }
-    let pad = |lo: f64, hi: f64| {
-        let d = (hi - lo).max(1e-9) * 0.05;
-        (lo - d)..(hi + d)
-    };
-    let text = text_available();
-    render_atomic(path, |tmp| {
-        let root = BitMapBackend::new(tmp, (700, 640)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
-        let mut builder = ChartBuilder::on(&root);
-        builder.margin(16);
-        if text {
-            builder.caption(title, (FAMILY, 22));
-        }
-        let mut chart = builder.build_cartesian_2d(pad(x0, x1), pad(y0, y1)).map_err(|e| plot_err(path, e))?;
-        chart.configure_mesh().disable_x_mesh().disable_y_mesh().x_labels(0).y_labels(0).draw().map_err(|e| plot_err(path, e))?;
-        for (i, g) in groups.iter().enumerate() {
-            let colour = palette(i);
-            let drawn = chart
-                .draw_series(g.points.iter().map(|&(x, y)| Circle::new((x, y), 3, colour.mix(0.6).filled())))
-                .map_err(|e| plot_err(path, e))?;
-            if text {
-                drawn.label(g.name.clone()).legend(move |(x, y)| Circle::new((x + 10, y), 4, colour.filled()));
-            }
-        }
-        if text {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .label_font((FAMILY, 14))
-                .draw()
-                .map_err(|e| plot_err(path, e))?;
-        }
-        root.present().map_err(|e| plot_err(path, e))?;
-        Ok(())
-    })
 }

@@ -244,11 +244,17 @@ fn behaviour_cloning_learns_and_rolls_out_valid_trajectories() {
     };
     let device = xembody::Device::cpu();
     let fresh = RobotPolicy::new(&config, robot.stats().clone(), 4, &device).unwrap();
-    let before = BcTask::new(fresh, &robot, 3, 4).unwrap().validate().unwrap()[0];
+    let before = BcTask::new(fresh, &robot, 3, 4)
+        .unwrap()
+        .validate()
+        .unwrap()[0];
     let dir = std::env::temp_dir().join(format!("xembody-bc-{}", std::process::id()));
     let (policy, seconds) = train_bc(&robot, &config, 4, &dir, &device).unwrap();
     assert!(seconds > 0.0);
-    let after = BcTask::new(policy.clone(), &robot, 3, 4).unwrap().validate().unwrap()[0];
+    let after = BcTask::new(policy.clone(), &robot, 3, 4)
+        .unwrap()
+        .validate()
+        .unwrap()[0];
     assert!(after < 0.5 * before, "next-frame MSE {before} -> {after}");
     let out = policy.rollout(robot.trajectories()).unwrap();
     assert_eq!(out.len(), 3);

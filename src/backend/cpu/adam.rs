@@ -47,7 +47,8 @@ impl CpuStorage {
         let mut m_out = vec![0.0f32; n];
         let mut v_out = vec![0.0f32; n];
         const CHUNK: usize = 1 << 14;
-        let apply = |(i, ((po, mo), vo)): (usize, ((&mut [f32], &mut [f32]), &mut [f32]))| {
+        type Chunks<'a> = (usize, ((&'a mut [f32], &'a mut [f32]), &'a mut [f32]));
+        let apply = |(i, ((po, mo), vo)): Chunks<'_>| {
             let base = i * CHUNK;
             for j in 0..po.len() {
                 let k = base + j;

@@ -1,0 +1,548 @@
+//! The main job: data, models, every method in the simulator, tables and pictures, in one
+//! run folder. Stages whose outputs exist are reused unless `fresh` is set.
+
+use super::behavior_stage::train_behavior;
+use super::cyclevae_stage::{train_variant, variants, TrainingBudget};
+use super::datasets::{DatasetSizes, Datasets};
+use super::figures;
+use crate::data::dataset::Dataset;
+use crate::data::Trajectory;
+use crate::error::{Error, Result};
+use crate::eval::baselines::bc::{train_bc, PolicyConfig};
+use crate::eval::baselines::retarget::{RetargetOptions, Retargeter};
+use crate::eval::baselines::rrt::RrtPlanner;
+use crate::eval::harness::{evaluate_method, MethodEvaluation, MethodResult, TrialInput};
+use crate::eval::mmd::{mmd, Mmd};
+use crate::eval::tables::{table_one, table_two, write_csv};
+use crate::fsutil::write_atomic;
+use crate::model::{
+    synthesize_batch, BehaviorConfig, BehaviorTransformer, CycleVae, CycleVaeConfig, Sampling,
+    SynthesisOptions,
+};
+use crate::sim::{Ball, EpisodeOptions};
+use crate::tensor::Device;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Everything the main job needs to know.
+#[derive(Clone, Debug)]
+pub struct PipelineConfig {
+    /// Run folder.
+    pub out: PathBuf,
+    /// Dataset sizes.
+    pub sizes: DatasetSizes,
+    /// CycleVAE architecture and loss weights.
+    pub cyclevae: CycleVaeConfig,
+    /// CycleVAE optimisation budget (each variant).
+    pub budget: TrainingBudget,
+    /// Behavior transformer sizes.
+    pub behavior: BehaviorConfig,
+    /// Behavior transformer optimisation budget.
+    pub behavior_budget: TrainingBudget,
+    /// The imitation-learning baseline's policy and training budget.
+    pub bc: PolicyConfig,
+    /// Seed of the whole run.
+    pub seed: u64,
+    /// Redo every stage even when its outputs exist.
+    pub fresh: bool,
+    /// Label of the scale ("default", "paper", "tiny").
+    pub scale: String,
+    /// Where models train and generate.
+    pub device: Device,
+}
+
+/// Wall time of each stage, for the report.
+#[derive(Default)]
+struct StageTimes(Vec<(String, f64, bool)>);
+
+impl StageTimes {
+    fn run<T>(&mut self, name: &str, f: impl FnOnce() -> Result<(T, bool)>) -> Result<T> {
+        let t = Instant::now();
+        println!("== {name}");
+        let (value, reused) = f()?;
+        let secs = t.elapsed().as_secs_f64();
+        println!(
+            "   {name}: {secs:.1} s{}",
+            if reused {
+                " (reused existing outputs)"
+            } else {
+                ""
+            }
+        );
+        self.0.push((name.to_string(), secs, reused));
+        Ok(value)
+    }
+}
+
+/// Items of a dataset tossing `ball` (by the metadata's ball), in dataset order.
+fn indices_for_ball(data: &Dataset, ball: Ball) -> Vec<usize> {
+    data.info()
+        .iter()
+        .enumerate()
+        .filter(|(_, i)| i.ball == Some(ball))
+        .map(|(k, _)| k)
+        .collect()
+}
+
+/// Generates robot trajectories from human demos with `model`, timing each one.
+fn cyclevae_trials(
+    model: &CycleVae,
+    demos: &[Trajectory],
+    experts: &[Trajectory],
+) -> Result<Vec<TrialInput>> {
+    demos
+        .iter()
+        .zip(experts)
+        .map(|(d, e)| {
+            let t = Instant::now();
+            let robot = model.human_to_robot(std::slice::from_ref(d))?.remove(0);
+            Ok(TrialInput {
+                trajectory: Ok(robot),
+                expert: Some(e.clone()),
+                gen_seconds: t.elapsed().as_secs_f64(),
+            })
+        })
+        .collect()
+}
+
+/// Frames of a human demonstration given to the behavior transformer as its prefix
+/// (0.16 s: the initial pose and ball, before the toss starts).
+pub const BEHAVIOR_PREFIX: usize = 8;
+
+/// Table II's generated demonstrations: each paired task's first frames continued by the
+/// transformer (its mean, deterministic), then mapped by the CycleVAE.
+fn behavior_trials(
+    model: &CycleVae,
+    bt: &BehaviorTransformer,
+    demos: &[Trajectory],
+    experts: &[Trajectory],
+    seed: u64,
+) -> Result<Vec<TrialInput>> {
+    let t = Instant::now();
+    let prefixes: Vec<Trajectory> = demos
+        .iter()
+        .map(|d| {
+            Trajectory::new(
+                d.embodiment,
+                d.dt,
+                d.values[..BEHAVIOR_PREFIX * d.dim()].to_vec(),
+            )
+        })
+        .collect::<Result<_>>()?;
+    let generated = bt.generate(
+        &prefixes,
+        crate::data::STEPS - BEHAVIOR_PREFIX,
+        Sampling::Mean,
+        seed,
+    )?;
+    let robots = model.human_to_robot(&generated)?;
+    let per = t.elapsed().as_secs_f64() / demos.len() as f64;
+    Ok(robots
+        .into_iter()
+        .zip(experts)
+        .map(|(r, e)| TrialInput {
+            trajectory: Ok(r),
+            expert: Some(e.clone()),
+            gen_seconds: per,
+        })
+        .collect())
+}
+
+/// The no-expert path (paper Fig. 2 ii.b, iii): from each task's initial robot state only.
+fn no_expert_trials(
+    model: &CycleVae,
+    bt: &BehaviorTransformer,
+    experts: &[Trajectory],
+    seed: u64,
+) -> Result<Vec<TrialInput>> {
+    let t = Instant::now();
+    let starts: Vec<Trajectory> = experts
+        .iter()
+        .map(|e| Trajectory::new(e.embodiment, e.dt, e.frame(0).to_vec()))
+        .collect::<Result<_>>()?;
+    let options = SynthesisOptions {
+        sampling: Sampling::Mean,
+        ..SynthesisOptions::default()
+    };
+    let made = synthesize_batch(model, bt, &starts, &options, seed)?;
+    let per = t.elapsed().as_secs_f64() / experts.len() as f64;
+    Ok(made
+        .into_iter()
+        .zip(experts)
+        .map(|(m, e)| TrialInput {
+            trajectory: Ok(m.robot),
+            expert: Some(e.clone()),
+            gen_seconds: per,
+        })
+        .collect())
+}
+
+/// Runs the whole experiment.
+pub fn run(cfg: &PipelineConfig) -> Result<()> {
+    let device = cfg.device.clone();
+    println!(
+        "xembody pipeline: scale {}, device {}, run folder {}",
+        cfg.scale,
+        device.describe(),
+        cfg.out.display()
+    );
+    std::fs::create_dir_all(&cfg.out).map_err(|e| Error::io(&cfg.out, e))?;
+    let mut times = StageTimes::default();
+    let data_dir = cfg.out.join("data");
+
+    let data = times.run("data", || {
+        if !cfg.fresh && Datasets::exist(&data_dir) {
+            return Ok((Datasets::read(&data_dir)?, true));
+        }
+        let d = Datasets::generate_logged(cfg.sizes, cfg.seed)?;
+        d.write(&data_dir)?;
+        Ok((d, false))
+    })?;
+
+    let model_dir = cfg.out.join("cyclevae");
+    if cfg.fresh {
+        let _ = std::fs::remove_dir_all(&model_dir);
+    }
+    let mut models = Vec::new();
+    for v in variants(&cfg.cyclevae) {
+        let model = times.run(&format!("train CycleVAE {}", v.name), || {
+            let (m, report) = train_variant(
+                &v,
+                &data.human,
+                &data.robot,
+                cfg.budget,
+                cfg.seed,
+                &model_dir,
+                &device,
+            )?;
+            Ok((m, report.is_none()))
+        })?;
+        models.push((v, model));
+    }
+    let model = |name: &str| -> Result<&CycleVae> {
+        models
+            .iter()
+            .find(|(v, _)| v.name == name)
+            .map(|(_, m)| m)
+            .ok_or_else(|| Error::invalid("pipeline", format!("no variant {name}")))
+    };
+
+    let behavior = times.run("train behavior transformer", || {
+        train_behavior(
+            cfg.behavior,
+            &data.human,
+            cfg.behavior_budget,
+            cfg.seed,
+            &cfg.out.join("behavior"),
+            &device,
+        )
+    })?;
+
+    let (policy, bc_seconds) = times.run(
+        "train imitation-learning policy (behaviour cloning)",
+        || {
+            Ok((
+                train_bc(&data.robot, &cfg.bc, cfg.seed, &cfg.out.join("bc"), &device)?,
+                false,
+            ))
+        },
+    )?;
+    println!("   behaviour cloning trained in {bc_seconds:.1} s");
+
+    // Latent alignment: MMD between M_HR(mu_H) and mu_R, before (unaligned) and after.
+    let (mmd_before, mmd_after) = times.run("latent alignment (MMD, t-SNE)", || {
+        let n = 400;
+        let humans: Vec<Trajectory> = data.human.trajectories().iter().take(n).cloned().collect();
+        let robots: Vec<Trajectory> = data.robot.trajectories().iter().take(n).cloned().collect();
+        type Rows = Vec<Vec<f32>>;
+        let latents = |m: &CycleVae| -> Result<(Rows, Rows)> {
+            Ok((m.human_latents(&humans, true)?, m.robot_latents(&robots)?))
+        };
+        let (hb, rb) = latents(model("unaligned")?)?;
+        let (ha, ra) = latents(model("full")?)?;
+        let before = mmd(&hb, &rb, None)?;
+        let after = mmd(&ha, &ra, None)?;
+        figures::tsne_pair(&cfg.out.join("tsne.png"), (&hb, &rb), (&ha, &ra), cfg.seed)?;
+        Ok(((before, after), false))
+    })?;
+
+    // Every method on the paired evaluation tasks, per ball.
+    let options = EpisodeOptions::default();
+    let dev_name = device.describe();
+    let mut evaluations: Vec<MethodEvaluation> = Vec::new();
+    times.run("evaluate methods in the simulator", || {
+        let humans = data.paired_human.trajectories();
+        let experts = data.paired_robot.trajectories();
+        for ball in Ball::ALL {
+            let idx = indices_for_ball(&data.paired_robot, ball);
+            let demos: Vec<Trajectory> = idx.iter().map(|&i| humans[i].clone()).collect();
+            let exp: Vec<Trajectory> = idx.iter().map(|&i| experts[i].clone()).collect();
+            if demos.is_empty() {
+                continue;
+            }
+            let expert_inputs: Vec<TrialInput> = exp
+                .iter()
+                .map(|e| TrialInput {
+                    trajectory: Ok(e.clone()),
+                    expert: Some(e.clone()),
+                    gen_seconds: 0.0,
+                })
+                .collect();
+            evaluations.push(evaluate_method(
+                "Scripted expert (reference)",
+                ball,
+                &expert_inputs,
+                "cpu",
+                &options,
+            )?);
+            for (v, m) in &models {
+                if v.name == "unaligned" {
+                    continue;
+                }
+                let label = if v.name == "full" {
+                    "Ours (CycleVAE)".to_string()
+                } else {
+                    format!("Ours {}", v.description.trim_start_matches("ablation: "))
+                };
+                let trials = cyclevae_trials(m, &demos, &exp)?;
+                evaluations.push(evaluate_method(&label, ball, &trials, &dev_name, &options)?);
+            }
+            let full = model("full")?;
+            evaluations.push(evaluate_method(
+                "Ours (behavior transformer demos -> CycleVAE)",
+                ball,
+                &behavior_trials(full, &behavior, &demos, &exp, cfg.seed)?,
+                &dev_name,
+                &options,
+            )?);
+            evaluations.push(evaluate_method(
+                "Ours (behavior transformer, no human)",
+                ball,
+                &no_expert_trials(full, &behavior, &exp, cfg.seed)?,
+                &dev_name,
+                &options,
+            )?);
+            // Baselines.
+            let retargeter =
+                Retargeter::calibrate(&data.human, &data.robot, RetargetOptions::default())?;
+            let timed = |f: &dyn Fn(&Trajectory) -> Result<Trajectory>| -> Vec<TrialInput> {
+                demos
+                    .iter()
+                    .zip(&exp)
+                    .map(|(d, e)| {
+                        let t = Instant::now();
+                        let trajectory = f(d).map_err(|err| err.to_string());
+                        TrialInput {
+                            trajectory,
+                            expert: Some(e.clone()),
+                            gen_seconds: t.elapsed().as_secs_f64(),
+                        }
+                    })
+                    .collect()
+            };
+            evaluations.push(evaluate_method(
+                "Kinematic retargeting (DLS IK)",
+                ball,
+                &timed(&|d| retargeter.retarget(d)),
+                "cpu, 1 thread",
+                &options,
+            )?);
+            let planner = RrtPlanner::default();
+            evaluations.push(evaluate_method(
+                "Dynamic RRT*",
+                ball,
+                &timed(&|d| Ok(planner.plan(d, ball, cfg.seed)?.trajectory)),
+                "cpu, 1 thread",
+                &options,
+            )?);
+            let starts: Vec<Trajectory> = exp
+                .iter()
+                .map(|e| Trajectory::new(e.embodiment, e.dt, e.frame(0).to_vec()))
+                .collect::<Result<_>>()?;
+            let t = Instant::now();
+            let rolled = policy.rollout(&starts)?;
+            let per = t.elapsed().as_secs_f64() / starts.len() as f64;
+            let bc_trials: Vec<TrialInput> = rolled
+                .into_iter()
+                .zip(&exp)
+                .map(|(r, e)| TrialInput {
+                    trajectory: Ok(r),
+                    expert: Some(e.clone()),
+                    gen_seconds: per,
+                })
+                .collect();
+            evaluations.push(evaluate_method(
+                "Imitation learning (transformer BC)",
+                ball,
+                &bc_trials,
+                &dev_name,
+                &options,
+            )?);
+            for not in [
+                (
+                    "DAMON",
+                    "the authors' latent-space planner: code not public, not rebuilt",
+                ),
+                (
+                    "Vid2Robot",
+                    "needs video demonstrations: not applicable to keypoint data",
+                ),
+                (
+                    "Decision Transformer",
+                    "not built yet in this version (see the issue notes)",
+                ),
+            ] {
+                let row = MethodResult::not_reproduced(not.0, ball, false, not.1);
+                evaluations.push(MethodEvaluation {
+                    filtered: MethodResult {
+                        limit_filter: true,
+                        ..row.clone()
+                    },
+                    raw: row,
+                    raw_trials: vec![],
+                    filtered_trials: vec![],
+                });
+            }
+        }
+        Ok(((), false))
+    })?;
+
+    let results: Vec<MethodResult> = evaluations
+        .iter()
+        .flat_map(|e| [e.raw.clone(), e.filtered.clone()])
+        .collect();
+    times.run("report and figures", || {
+        write_csv(&cfg.out.join("results.csv"), &results)?;
+        figures::loss_curves(&cfg.out.join("loss_curves.png"), &model_dir)?;
+        if let Some(e) = evaluations
+            .iter()
+            .find(|e| e.raw.method == "Ours (CycleVAE)")
+        {
+            figures::ball_heights(&cfg.out, e)?;
+        }
+        if let (Some(demo), Some(expert)) = (
+            data.paired_human.trajectories().first(),
+            data.paired_robot.trajectories().first(),
+        ) {
+            let generated = model("full")?
+                .human_to_robot(std::slice::from_ref(demo))?
+                .remove(0);
+            figures::joints(
+                &cfg.out.join("joints_expert_vs_generated.png"),
+                expert,
+                &generated,
+            )?;
+        }
+        Ok(((), false))
+    })?;
+    let report = report_text(cfg, &device, &results, (mmd_before, mmd_after), &times)?;
+    write_atomic(&cfg.out.join("report.md"), report.as_bytes())?;
+    println!("report: {}", cfg.out.join("report.md").display());
+    Ok(())
+}
+
+fn report_text(
+    cfg: &PipelineConfig,
+    device: &Device,
+    results: &[MethodResult],
+    (before, after): (Mmd, Mmd),
+    times: &StageTimes,
+) -> Result<String> {
+    let mut s = String::new();
+    let date = std::process::Command::new("date")
+        .arg("-u")
+        .arg("+%Y-%m-%d %H:%M UTC")
+        .output()
+        .ok()
+        .and_then(|o| String::from_utf8(o.stdout).ok())
+        .unwrap_or_default();
+    let _ = writeln!(s, "# xembody run report\n");
+    let _ = writeln!(s, "- date: {}", date.trim());
+    let _ = writeln!(
+        s,
+        "- scale: {} ({} human / {} robot training trajectories, {} paired tasks per ball)",
+        cfg.scale, cfg.sizes.human, cfg.sizes.robot, cfg.sizes.paired_per_ball
+    );
+    let _ = writeln!(s, "- device: {}", device.describe());
+    let _ = writeln!(
+        s,
+        "- CycleVAE: hidden {:?}, latent {}, {} steps at batch {} per embodiment, peak lr {}",
+        cfg.cyclevae.hidden, cfg.cyclevae.latent, cfg.budget.steps, cfg.budget.batch, cfg.budget.lr
+    );
+    let _ = writeln!(
+        s,
+        "- behavior transformer: {:?}, {} steps at batch {}",
+        cfg.behavior, cfg.behavior_budget.steps, cfg.behavior_budget.batch
+    );
+    let _ = writeln!(s, "- seed: {}\n", cfg.seed);
+    let _ = writeln!(
+        s,
+        "## Table I: methods on the paired evaluation tasks (A = light ball, B = tennis ball)\n"
+    );
+    let _ = writeln!(
+        s,
+        "Executed as generated:\n\n{}",
+        table_one(results, false)?
+    );
+    let _ = writeln!(
+        s,
+        "After the limit filter (time-scaling into the Panda's limits):\n\n{}",
+        table_one(results, true)?
+    );
+    let table2: Vec<MethodResult> = results
+        .iter()
+        .filter(|r| {
+            r.method == "Ours (CycleVAE)"
+                || r.method.starts_with("Ours (behavior transformer demos")
+        })
+        .cloned()
+        .collect();
+    let _ = writeln!(s, "## Table II: expert (held-out human) demonstrations vs behavior-transformer demonstrations, both mapped by the CycleVAE\n\n{}", table_two(&table2, false)?);
+    let _ = writeln!(s, "## Latent alignment\n");
+    let _ = writeln!(s, "MMD^2 between M_HR(mu_H) and mu_R (Gaussian kernel, median-heuristic bandwidth, 400 + 400 training trajectories):\n");
+    let _ = writeln!(s, "| model | MMD^2 | bandwidth |\n|---|---|---|");
+    let _ = writeln!(
+        s,
+        "| before alignment (lambda1 = lambda2 = 0) | {:.4} | {:.3} |",
+        before.mmd2, before.bandwidth
+    );
+    let _ = writeln!(
+        s,
+        "| after alignment (full loss) | {:.4} | {:.3} |\n",
+        after.mmd2, after.bandwidth
+    );
+    let _ = writeln!(s, "(The paper reports 7.78 -> 1.06 on its own, unnormalised scale; compare the ratio, not the values.)\n");
+    let _ = writeln!(s, "## Paired-set errors and limits\n");
+    let _ = writeln!(s, "| method | ball | joint RMSE (rad) | hand error (m) | pass limit check unchanged | mean time scale of the filter |\n|---|---|---|---|---|---|");
+    for r in results.iter().filter(|r| r.reproduced && !r.limit_filter) {
+        let f = |v: Option<f64>| v.map_or("—".to_string(), |x| format!("{x:.3}"));
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {:.0} % | {:.2} |",
+            r.method,
+            r.ball.name(),
+            f(r.joint_rmse),
+            f(r.hand_error),
+            100.0 * r.limit_pass_fraction,
+            r.time_scale_mean
+        );
+    }
+    let _ = writeln!(s, "\n## Stages\n\n| stage | wall time (s) |\n|---|---|");
+    for (name, secs, reused) in &times.0 {
+        let _ = writeln!(
+            s,
+            "| {name} | {secs:.1}{} |",
+            if *reused { " (reused)" } else { "" }
+        );
+    }
+    let _ = writeln!(s, "\n## Pictures\n\n- `tsne_before.png`, `tsne_after.png`: t-SNE of human (M_HR(mu_H)) and robot (mu_R) latents before and after alignment");
+    let _ = writeln!(
+        s,
+        "- `loss_curves.png`: training curves of the CycleVAE variants"
+    );
+    let _ = writeln!(s, "- `joints_expert_vs_generated.png`: arm joints of the expert and of the CycleVAE for one paired task");
+    let _ = writeln!(s, "- `ball_height_success.png`, `ball_height_failure.png`: ball height over time for a successful and a failed trial");
+    let _ = writeln!(s, "\nRaw numbers: `results.csv`.");
+    Ok(s)
+}
