@@ -16,7 +16,8 @@ use xembody::data::human::{generate, HumanOptions};
 use xembody::data::mcap::{read_dataset, write_dataset};
 use xembody::data::{Dataset, Embodiment, ItemInfo, Trajectory, STEPS};
 use xembody::model::{
-    drift_report, synthesize_batch, BehaviorTransformer, EmbodimentMap, Sampling, SynthesisOptions,
+    drift_report, synthesize_batch, BehaviorTransformer, CycleVae, EmbodimentMap, Sampling,
+    SynthesisOptions,
 };
 use xembody::{Device, Error, Result};
 
@@ -147,26 +148,8 @@ fn main() -> Result<()> {
 }
 
 /// The CycleVAE of the no-expert path, from its checkpoint.
-fn load_cyclevae(path: &std::path::Path, _device: &Device) -> Result<impl EmbodimentMap> {
-    // The CycleVAE (src/model/cyclevae.rs) is not yet merged into this branch; once it is,
-    // this becomes `CycleVae::from_checkpoint(&Checkpoint::load(path)?, device)`.
-    let _ = Checkpoint::load(path)?;
-    Err::<NoMap, _>(Error::invalid(
-        "--to-robot",
-        "this build has no CycleVAE yet (src/model/cyclevae.rs)",
-    ))
-}
-
-/// Placeholder type until the CycleVAE is merged.
-struct NoMap;
-
-impl EmbodimentMap for NoMap {
-    fn robot_to_human(&self, _: &[Trajectory]) -> Result<Vec<Trajectory>> {
-        Err(Error::invalid("--to-robot", "no CycleVAE"))
-    }
-    fn human_to_robot(&self, _: &[Trajectory]) -> Result<Vec<Trajectory>> {
-        Err(Error::invalid("--to-robot", "no CycleVAE"))
-    }
+fn load_cyclevae(path: &std::path::Path, device: &Device) -> Result<CycleVae> {
+    CycleVae::from_checkpoint(&Checkpoint::load(path)?, device)
 }
 
 /// The no-expert path for `count` robot starts (first frames of the --robot dataset).

@@ -639,3 +639,54 @@ fn the_wgpu_device_gives_the_cpu_results() {
         assert!(max_abs_diff(&u.values, &v.values) < 1e-3);
     }
 }
+
+#[test]
+fn training_resumes_exactly_from_its_checkpoint() {
+    let dev = Device::cpu();
+    let data = periodic_dataset(8, 6);
+    let config = tiny_config(16);
+    let run = |steps: usize, dir: &std::path::Path| -> Vec<u32> {
+        let model = BehaviorTransformer::new(config, data.stats().clone(), 2, &dev).unwrap();
+        let mut task = BehaviorTask::new(model, &data, &data, 4, BehaviorLoss::Nll, 5).unwrap();
+        let cfg = TrainConfig {
+            steps,
+            schedule: LrSchedule::WarmupCosine {
+                peak: 1e-3,
+                warmup: 2,
+                total: 6,
+                floor: 0.1,
+            },
+            clip_norm: Some(1.0),
+            log_every: 1,
+            val_every: 3,
+            out_dir: dir.to_path_buf(),
+            resume: true,
+            progress: false,
+        };
+        train(
+            &mut task,
+            &mut Adam::new(AdamConfig::adam(1e-3)).unwrap(),
+            &cfg,
+        )
+        .unwrap();
+        task.params()
+            .iter()
+            .flat_map(|p| p.get().to_vec().unwrap())
+            .map(f32::to_bits)
+            .collect()
+    };
+    let base = std::env::temp_dir().join(format!("xembody-behavior-resume-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let full = run(6, &base.join("full"));
+    run(3, &base.join("split"));
+    let resumed = run(6, &base.join("split"));
+    assert_eq!(
+        resumed, full,
+        "resumed run differs from the uninterrupted one"
+    );
+    // The checkpoint carries what rebuilding the model needs.
+    let ck = Checkpoint::load(&base.join("split").join("checkpoint.safetensors")).unwrap();
+    assert!(ck.meta("behavior.config").is_some() && ck.meta("behavior.train").is_some());
+    assert_eq!(ck.meta("train.step"), Some("6"));
+    std::fs::remove_dir_all(&base).unwrap();
+}
