@@ -3,7 +3,7 @@
 
 use crate::checkpoint::Checkpoint;
 use crate::data::dataset::Dataset;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::model::cyclevae_task::CycleVaeTask;
 use crate::model::{CycleVae, CycleVaeConfig};
 use crate::nn::adam::{Adam, AdamConfig};
@@ -86,6 +86,13 @@ pub fn train_variant(
     let ck_path = checkpoint_path(&out_dir);
     if ck_path.exists() {
         let ck = Checkpoint::load(&ck_path)?;
+        let wanted = serde_json::to_string(&variant.config).map_err(|e| Error::invalid("CycleVaeConfig", e.to_string()))?;
+        if ck.meta("cyclevae.config") != Some(wanted.as_str()) {
+            return Err(Error::invalid(
+                format!("checkpoint {}", ck_path.display()),
+                "was trained with another CycleVAE configuration; rerun with --fresh or another --out",
+            ));
+        }
         if ck.meta("train.step").and_then(|s| s.parse::<usize>().ok()) == Some(budget.steps) {
             return Ok((CycleVae::from_checkpoint(&ck, device)?, None));
         }
