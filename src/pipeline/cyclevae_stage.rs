@@ -86,7 +86,8 @@ pub fn train_variant(
     let ck_path = checkpoint_path(&out_dir);
     if ck_path.exists() {
         let ck = Checkpoint::load(&ck_path)?;
-        let wanted = serde_json::to_string(&variant.config).map_err(|e| Error::invalid("CycleVaeConfig", e.to_string()))?;
+        let wanted = serde_json::to_string(&variant.config)
+            .map_err(|e| Error::invalid("CycleVaeConfig", e.to_string()))?;
         if ck.meta("cyclevae.config") != Some(wanted.as_str()) {
             return Err(Error::invalid(
                 format!("checkpoint {}", ck_path.display()),
