@@ -514,18 +514,23 @@ fn report_text(
     );
     let _ = writeln!(s, "(The paper reports 7.78 -> 1.06 on its own, unnormalised scale; compare the ratio, not the values.)\n");
     let _ = writeln!(s, "## Paired-set errors and limits\n");
-    let _ = writeln!(s, "| method | ball | joint RMSE (rad) | hand error (m) | pass limit check unchanged | mean time scale of the filter |\n|---|---|---|---|---|---|");
+    let _ = writeln!(s, "| method | ball | T_gen per trajectory (ms) | joint RMSE (rad) | hand error (m) | pass limit check unchanged | mean slow-down by the filter |\n|---|---|---|---|---|---|---|");
     for r in results.iter().filter(|r| r.reproduced && !r.limit_filter) {
         let f = |v: Option<f64>| v.map_or("—".to_string(), |x| format!("{x:.3}"));
+        let slow = results
+            .iter()
+            .find(|q| q.limit_filter && q.method == r.method && q.ball == r.ball)
+            .map_or(f64::NAN, |q| q.time_scale_mean);
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {:.0} % | {:.2} |",
+            "| {} | {} | {:.3} | {} | {} | {:.0} % | {:.2}x |",
             r.method,
             r.ball.name(),
+            1e3 * r.t_gen_seconds,
             f(r.joint_rmse),
             f(r.hand_error),
             100.0 * r.limit_pass_fraction,
-            r.time_scale_mean
+            slow
         );
     }
     let _ = writeln!(s, "\n## Stages\n\n| stage | wall time (s) |\n|---|---|");
