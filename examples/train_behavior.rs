@@ -9,7 +9,7 @@ use xembody::cli::Args;
 use xembody::data::human::{generate, HumanOptions};
 use xembody::data::mcap::read_dataset;
 use xembody::model::{BehaviorConfig, BehaviorLoss, BehaviorTask, BehaviorTransformer};
-use xembody::train::{train, LrSchedule, TrainConfig};
+use xembody::train::{train, TrainConfig};
 use xembody::{Adam, AdamConfig, Device, Result};
 
 const FLAGS: &[(&str, &str)] = &[
@@ -85,19 +85,8 @@ fn main() -> Result<()> {
     let mut adam = Adam::new(AdamConfig::adam(peak))?;
     let out = args.path("out", "runs/behavior")?;
     let cfg = TrainConfig {
-        steps,
-        schedule: LrSchedule::WarmupCosine {
-            peak,
-            warmup: (steps / 20).max(1),
-            total: steps,
-            floor: 0.05,
-        },
-        clip_norm: Some(1.0),
-        log_every: 10,
-        val_every: (steps / 10).max(1),
-        out_dir: out.clone(),
         resume: !args.flag("fresh"),
-        progress: true,
+        ..TrainConfig::warmup_cosine(steps, peak, 1.0, out.clone())
     };
     let report = train(&mut task, &mut adam, &cfg)?;
     let ms = 1e3 * report.seconds / (report.steps - report.start_step).max(1) as f64;

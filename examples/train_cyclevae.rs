@@ -9,7 +9,7 @@ use xembody::cli::Args;
 use xembody::data::mcap::read_dataset;
 use xembody::model::cyclevae_task::CycleVaeTask;
 use xembody::model::{CycleVae, CycleVaeConfig};
-use xembody::train::{train, LrSchedule, TrainConfig};
+use xembody::train::{train, TrainConfig};
 use xembody::{Adam, AdamConfig, Device, Result};
 
 const FLAGS: &[(&str, &str)] = &[
@@ -88,19 +88,8 @@ fn main() -> Result<()> {
     let mut adam = Adam::new(AdamConfig::adam(peak))?;
     let out = args.path("out", "runs/cyclevae")?;
     let cfg = TrainConfig {
-        steps,
-        schedule: LrSchedule::WarmupCosine {
-            peak,
-            warmup: (steps / 20).max(1),
-            total: steps,
-            floor: 0.05,
-        },
-        clip_norm: Some(5.0),
-        log_every: 10,
-        val_every: (steps / 20).max(1),
-        out_dir: out.clone(),
         resume: !args.flag("fresh"),
-        progress: true,
+        ..TrainConfig::warmup_cosine(steps, peak, 5.0, out.clone())
     };
     let report = train(&mut task, &mut adam, &cfg)?;
     println!("{}", summary(&report, &out));

@@ -8,7 +8,7 @@ use crate::error::Result;
 use crate::model::{BehaviorConfig, BehaviorLoss, BehaviorTask, BehaviorTransformer};
 use crate::nn::adam::{Adam, AdamConfig};
 use crate::tensor::Device;
-use crate::train::{checkpoint_path, train, LrSchedule, TrainConfig};
+use crate::train::{checkpoint_path, train, TrainConfig};
 use std::path::Path;
 
 /// Trains (or resumes, or loads when finished) the transformer in `dir`.
@@ -33,21 +33,7 @@ pub fn train_behavior(
     let batch = budget.batch.min(train_set.len()).max(1);
     let mut task = BehaviorTask::new(model, &train_set, &val_set, batch, BehaviorLoss::Nll, seed)?;
     let mut adam = Adam::new(AdamConfig::adam(budget.lr))?;
-    let cfg = TrainConfig {
-        steps: budget.steps,
-        schedule: LrSchedule::WarmupCosine {
-            peak: budget.lr,
-            warmup: (budget.steps / 20).max(1),
-            total: budget.steps,
-            floor: 0.05,
-        },
-        clip_norm: Some(1.0),
-        log_every: 5,
-        val_every: (budget.steps / 10).max(1),
-        out_dir: dir.to_path_buf(),
-        resume: true,
-        progress: true,
-    };
+    let cfg = TrainConfig::warmup_cosine(budget.steps, budget.lr, 1.0, dir.to_path_buf());
     train(&mut task, &mut adam, &cfg)?;
     Ok((task.model().clone(), false))
 }

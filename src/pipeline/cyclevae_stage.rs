@@ -8,7 +8,7 @@ use crate::model::cyclevae_task::CycleVaeTask;
 use crate::model::{CycleVae, CycleVaeConfig};
 use crate::nn::adam::{Adam, AdamConfig};
 use crate::tensor::Device;
-use crate::train::{checkpoint_path, train, LrSchedule, TrainConfig, TrainReport};
+use crate::train::{checkpoint_path, train, TrainConfig, TrainReport};
 use std::path::Path;
 
 /// A named CycleVAE configuration trained by the pipeline.
@@ -118,21 +118,7 @@ pub fn train_variant(
         seed,
     )?;
     let mut adam = Adam::new(AdamConfig::adam(budget.lr))?;
-    let cfg = TrainConfig {
-        steps: budget.steps,
-        schedule: LrSchedule::WarmupCosine {
-            peak: budget.lr,
-            warmup: (budget.steps / 20).max(1),
-            total: budget.steps,
-            floor: 0.05,
-        },
-        clip_norm: Some(5.0),
-        log_every: 5,
-        val_every: (budget.steps / 10).max(1),
-        out_dir,
-        resume: true,
-        progress: true,
-    };
+    let cfg = TrainConfig::warmup_cosine(budget.steps, budget.lr, 5.0, out_dir);
     let report = train(&mut task, &mut adam, &cfg)?;
     Ok((task.model, Some(report)))
 }

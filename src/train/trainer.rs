@@ -60,6 +60,29 @@ pub struct TrainConfig {
     pub progress: bool,
 }
 
+impl TrainConfig {
+    /// The usual run: linear warm-up over 5 % of the steps, cosine decay to 5 % of `peak`,
+    /// the global gradient norm clipped to `clip_norm`, a curve row every 5 steps, ten
+    /// validations (each writing a checkpoint), resuming from `out_dir`, a progress bar.
+    pub fn warmup_cosine(steps: usize, peak: f32, clip_norm: f32, out_dir: PathBuf) -> TrainConfig {
+        TrainConfig {
+            steps,
+            schedule: LrSchedule::WarmupCosine {
+                peak,
+                warmup: (steps / 20).max(1),
+                total: steps,
+                floor: 0.05,
+            },
+            clip_norm: Some(clip_norm),
+            log_every: 5,
+            val_every: (steps / 10).max(1),
+            out_dir,
+            resume: true,
+            progress: true,
+        }
+    }
+}
+
 /// What a run did.
 #[derive(Clone, Debug)]
 pub struct TrainReport {
