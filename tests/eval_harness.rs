@@ -115,19 +115,19 @@ fn tables_and_csv_have_the_papers_layout_and_values() {
     let lines: Vec<&str> = t1.lines().collect();
     assert_eq!(lines.len(), 4);
     assert!(lines[0].starts_with(
-        "| Method | R_success A (%) | R_success B (%) | S_r A (rad) | S_r B (rad) | T_gen avg (s)"
+        "| Method | R_success A (%) | R_success B (%) | S_r A (rad) | S_r B (rad) | T_gen avg (ms)"
     ));
     // T_gen weighted by trials: (10 * 0.5 + 30 * 1.5) / 40 = 1.25 s.
     assert_eq!(
         lines[2],
-        "| Ours | 90.0 | 50.0 | 1.25 | 2.50 | 1.250 | cpu, 2 threads |"
+        "| Ours | 90.0 | 50.0 | 1.25 | 2.50 | 1250.00 | cpu, 2 threads |"
     );
     assert!(lines[3].starts_with("| DAMON | not reproduced |"));
     // No rows for the other condition.
     assert_eq!(table_one(&results, true).unwrap().lines().count(), 2);
     let t2 = table_two(&results, false).unwrap();
     // Pooled: 24 / 40 = 60 %, S_r (10 * 1.25 + 30 * 2.5) / 40 = 2.1875.
-    assert!(t2.contains("| Ours | 60.0 | 2.19 | 1.250 |"), "{t2}");
+    assert!(t2.contains("| Ours | 60.0 | 2.19 | 1250.00 |"), "{t2}");
     assert!(t2.contains("| DAMON | not reproduced |"));
     let csv = csv_text(&results);
     let lines: Vec<&str> = csv.lines().collect();

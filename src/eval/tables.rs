@@ -114,7 +114,7 @@ fn cell(v: f64, digits: usize) -> String {
     }
 }
 
-/// Table I in the paper's layout: method | R_success (%) A, B | S_r (rad) A, B | T_gen avg (s),
+/// Table I in the paper's layout: method | R_success (%) A, B | S_r (rad) A, B | T_gen avg (ms),
 /// with A the light and B the tennis ball, for the rows with `limit_filter` as given.
 /// T_gen is averaged over the balls weighted by trials; the device is listed per method.
 /// Rows of methods that are not reproduced say so instead of numbers.
@@ -125,7 +125,7 @@ pub fn table_one(results: &[MethodResult], limit_filter: bool) -> Result<String>
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "| Method | R_success A (%) | R_success B (%) | S_r A (rad) | S_r B (rad) | T_gen avg (s) | device |"
+        "| Method | R_success A (%) | R_success B (%) | S_r A (rad) | S_r B (rad) | T_gen avg (ms) | device |"
     );
     let _ = writeln!(out, "|---|---|---|---|---|---|---|");
     for method in methods(results) {
@@ -160,13 +160,13 @@ pub fn table_one(results: &[MethodResult], limit_filter: bool) -> Result<String>
             ratio(b),
             sr(a),
             sr(b),
-            cell(t_gen, 3)
+            cell(1e3 * t_gen, 2)
         );
     }
     Ok(out)
 }
 
-/// Table II in the paper's layout: method | R_success (%) | S_r (rad) | T_gen (s), each method
+/// Table II in the paper's layout: method | R_success (%) | S_r (rad) | T_gen (ms), each method
 /// pooled over the balls it was run on (successes and trials summed, S_r and T_gen
 /// averaged weighted by trials), for the rows with `limit_filter` as given.
 pub fn table_two(results: &[MethodResult], limit_filter: bool) -> Result<String> {
@@ -174,7 +174,7 @@ pub fn table_two(results: &[MethodResult], limit_filter: bool) -> Result<String>
         return Err(Error::invalid("table_two", "no results"));
     }
     let mut out = String::new();
-    let _ = writeln!(out, "| Method | R_success (%) | S_r (rad) | T_gen (s) |");
+    let _ = writeln!(out, "| Method | R_success (%) | S_r (rad) | T_gen (ms) |");
     let _ = writeln!(out, "|---|---|---|---|");
     for method in methods(results) {
         let rows: Vec<&MethodResult> = results
@@ -195,7 +195,7 @@ pub fn table_two(results: &[MethodResult], limit_filter: bool) -> Result<String>
             "| {method} | {} | {} | {} |",
             cell(100.0 * s as f64 / n as f64, 1),
             cell(weighted(&|r| r.smoothness_mean), 2),
-            cell(weighted(&|r| r.t_gen_seconds), 3)
+            cell(1e3 * weighted(&|r| r.t_gen_seconds), 2)
         );
     }
     Ok(out)
