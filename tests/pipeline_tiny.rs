@@ -101,8 +101,9 @@ fn tiny_pipeline_writes_every_promised_file() {
     run(&cfg).unwrap();
     let again = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(
-        again.contains("(reused)"),
+        again.contains("outputs reused in this run"),
         "second run did not reuse stages"
     );
+    assert!(out.join("stages.json").exists());
     std::fs::remove_dir_all(&out).unwrap();
 }

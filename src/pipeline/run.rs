@@ -52,9 +52,16 @@ pub struct PipelineConfig {
     pub device: Device,
 }
 
-/// Wall time of each stage, for the report.
-#[derive(Default)]
-struct StageTimes(Vec<(String, f64, bool)>);
+/// Wall time of each stage, for the report. Times of stages that did their work are kept
+/// in `stages.json` in the run folder, so a later run that reuses a stage's outputs can
+/// still report what the stage originally cost.
+struct StageTimes {
+    /// (stage, seconds this run, reused, seconds when the work was done if known).
+    rows: Vec<(String, f64, bool, Option<f64>)>,
+    /// Seconds of each stage the last time it did its work.
+    computed: std::collections::BTreeMap<String, f64>,
+    file: PathBuf,
+}
 
 impl StageTimes {
     fn run<T>(&mut self, name: &str, f: impl FnOnce() -> Result<(T, bool)>) -> Result<T> {
@@ -70,8 +77,30 @@ impl StageTimes {
                 ""
             }
         );
-        self.0.push((name.to_string(), secs, reused));
+        let original = if reused {
+            self.computed.get(name).copied()
+        } else {
+            self.computed.insert(name.to_string(), secs);
+            Some(secs)
+        };
+        self.rows.push((name.to_string(), secs, reused, original));
+        if let Ok(text) = serde_json::to_string_pretty(&self.computed) {
+            write_atomic(&self.file, text.as_bytes())?;
+        }
         Ok(value)
+    }
+
+    fn load(out: &std::path::Path) -> StageTimes {
+        let file = out.join("stages.json");
+        let computed = std::fs::read_to_string(&file)
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or_default();
+        StageTimes {
+            rows: Vec::new(),
+            computed,
+            file,
+        }
     }
 }
 
@@ -188,7 +217,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
         cfg.out.display()
     );
     std::fs::create_dir_all(&cfg.out).map_err(|e| Error::io(&cfg.out, e))?;
-    let mut times = StageTimes::default();
+    let mut times = StageTimes::load(&cfg.out);
     let data_dir = cfg.out.join("data");
 
     let data = times.run("data", || {
@@ -533,13 +562,17 @@ fn report_text(
             slow
         );
     }
-    let _ = writeln!(s, "\n## Stages\n\n| stage | wall time (s) |\n|---|---|");
-    for (name, secs, reused) in &times.0 {
-        let _ = writeln!(
-            s,
-            "| {name} | {secs:.1}{} |",
-            if *reused { " (reused)" } else { "" }
-        );
+    let _ = writeln!(
+        s,
+        "\n## Stages\n\n| stage | wall time when computed (s) |\n|---|---|"
+    );
+    for (name, secs, reused, original) in &times.rows {
+        let cell = match (reused, original) {
+            (false, _) => format!("{secs:.1}"),
+            (true, Some(o)) => format!("{o:.1} (outputs reused in this run: {secs:.1})"),
+            (true, None) => format!("{secs:.1} (outputs reused; original time unknown)"),
+        };
+        let _ = writeln!(s, "| {name} | {cell} |");
     }
     let _ = writeln!(s, "\n## Pictures\n\n- `tsne_before.png`, `tsne_after.png`: t-SNE of human (M_HR(mu_H)) and robot (mu_R) latents before and after alignment");
     let _ = writeln!(
