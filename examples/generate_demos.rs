@@ -56,10 +56,7 @@ fn main() -> Result<()> {
     if args.help_requested() {
         return Ok(());
     }
-    if let Some(d) = args.opt::<String>("device")? {
-        std::env::set_var("XEMBODY_DEVICE", d);
-    }
-    let device = Device::from_env()?;
+    let device = args.device()?;
     let model = BehaviorTransformer::load(
         &args.path("checkpoint", "runs/behavior/checkpoint.safetensors")?,
         &device,

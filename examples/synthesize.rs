@@ -11,7 +11,7 @@ use xembody::data::dataset::Dataset;
 use xembody::data::mcap::{read_dataset, write_dataset};
 use xembody::model::CycleVae;
 use xembody::sim::{Ball, Episode, EpisodeOptions};
-use xembody::{Device, Result};
+use xembody::Result;
 
 const FLAGS: &[(&str, &str)] = &[
     (
@@ -45,10 +45,7 @@ fn run() -> Result<()> {
     if args.help_requested() {
         return Ok(());
     }
-    if let Some(d) = args.opt::<String>("device")? {
-        std::env::set_var("XEMBODY_DEVICE", d);
-    }
-    let device = Device::from_env()?;
+    let device = args.device()?;
     let ck = Checkpoint::load(&args.path(
         "checkpoint",
         "runs/latest/cyclevae/full/checkpoint.safetensors",

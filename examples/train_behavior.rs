@@ -10,7 +10,7 @@ use xembody::data::human::{generate, HumanOptions};
 use xembody::data::mcap::read_dataset;
 use xembody::model::{BehaviorConfig, BehaviorLoss, BehaviorTask, BehaviorTransformer};
 use xembody::train::{train, TrainConfig};
-use xembody::{Adam, AdamConfig, Device, Result};
+use xembody::{Adam, AdamConfig, Result};
 
 const FLAGS: &[(&str, &str)] = &[
     ("human", "human dataset MCAP (default data/human.mcap)"),
@@ -51,10 +51,7 @@ fn main() -> Result<()> {
     if args.help_requested() {
         return Ok(());
     }
-    if let Some(d) = args.opt::<String>("device")? {
-        std::env::set_var("XEMBODY_DEVICE", d);
-    }
-    let device = Device::from_env()?;
+    let device = args.device()?;
     let seed: u64 = args.get("seed", 0)?;
     let data = match args.opt::<usize>("synthetic")? {
         Some(n) => generate(n, seed, &HumanOptions::default())?,

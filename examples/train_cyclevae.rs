@@ -10,7 +10,7 @@ use xembody::data::mcap::read_dataset;
 use xembody::model::cyclevae_task::CycleVaeTask;
 use xembody::model::{CycleVae, CycleVaeConfig};
 use xembody::train::{train, TrainConfig};
-use xembody::{Adam, AdamConfig, Device, Result};
+use xembody::{Adam, AdamConfig, Result};
 
 const FLAGS: &[(&str, &str)] = &[
     ("human", "human dataset MCAP (default data/human.mcap)"),
@@ -46,10 +46,7 @@ fn main() -> Result<()> {
     if args.help_requested() {
         return Ok(());
     }
-    if let Some(d) = args.opt::<String>("device")? {
-        std::env::set_var("XEMBODY_DEVICE", d);
-    }
-    let device = Device::from_env()?;
+    let device = args.device()?;
     let human = read_dataset(&args.path("human", "data/human.mcap")?)?;
     let robot = read_dataset(&args.path("robot", "data/robot.mcap")?)?;
     let seed: u64 = args.get("seed", 0)?;

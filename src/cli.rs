@@ -4,6 +4,7 @@
 //! silently falls back to a default.
 
 use crate::error::{Error, Result};
+use crate::tensor::Device;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::str::FromStr;
@@ -94,6 +95,14 @@ impl Args {
     /// The value of `--name`, parsed, or `default` when absent.
     pub fn get<T: FromStr>(&self, name: &str, default: T) -> Result<T> {
         Ok(self.opt(name)?.unwrap_or(default))
+    }
+
+    /// The device named by `--device`, else by `XEMBODY_DEVICE` (see [`Device::from_env`]).
+    pub fn device(&self) -> Result<Device> {
+        match self.opt::<String>("device")? {
+            Some(choice) => Device::from_choice(&choice),
+            None => Device::from_env(),
+        }
     }
 
     /// The value of `--name` as a path, or `default`.

@@ -58,13 +58,19 @@ impl Device {
     /// also accepts a software adapter such as Mesa's lavapipe.
     pub fn from_env() -> Result<Device> {
         let choice = std::env::var("XEMBODY_DEVICE").unwrap_or_else(|_| "auto".to_string());
+        Device::from_choice(&choice)
+    }
+
+    /// The device named by `choice`: `cpu` | `gpu` | `gpu-soft` | `auto` (the values of
+    /// `XEMBODY_DEVICE`, also accepted by the examples' `--device` flag).
+    pub fn from_choice(choice: &str) -> Result<Device> {
         match choice.trim() {
             "cpu" => Ok(Device::cpu()),
             "gpu" => Device::gpu(),
             "gpu-soft" => Device::gpu_soft(),
             "auto" | "" => Ok(Device::gpu().unwrap_or(Device::Cpu)),
             other => Err(Error::DeviceUnavailable(format!(
-                "XEMBODY_DEVICE={other:?} is not one of cpu, gpu, gpu-soft, auto"
+                "device {other:?} is not one of cpu, gpu, gpu-soft, auto"
             ))),
         }
     }
