@@ -33,9 +33,21 @@ fn step_flops(model: &CycleVae) -> f64 {
             .sum::<f64>()
     };
     let big = weights(&model.human.encoder)
-        + weights(&model.human.decoder)
+        + weights(
+            model
+                .human
+                .decoder
+                .as_flat()
+                .expect("the default decoder is flat"),
+        )
         + weights(&model.robot.encoder)
-        + weights(&model.robot.decoder);
+        + weights(
+            model
+                .robot
+                .decoder
+                .as_flat()
+                .expect("the default decoder is flat"),
+        );
     let maps = weights(&model.map_hr) + weights(&model.map_rh);
     let forward = 2.0 * BATCH as f64 * (3.0 * big + 3.0 * maps);
     3.0 * forward

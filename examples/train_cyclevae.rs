@@ -8,7 +8,7 @@ use std::path::Path;
 use xembody::cli::Args;
 use xembody::data::mcap::read_dataset;
 use xembody::model::cyclevae_task::CycleVaeTask;
-use xembody::model::{CycleVae, CycleVaeConfig};
+use xembody::model::{CycleVae, CycleVaeConfig, DecoderKind, TemporalDecoderConfig};
 use xembody::train::{train, TrainConfig};
 use xembody::{Adam, AdamConfig, Result};
 
@@ -25,6 +25,16 @@ const FLAGS: &[(&str, &str)] = &[
         "trajectories per embodiment per step (default 128)",
     ),
     ("lr", "peak learning rate (default 1e-3)"),
+    (
+        "hidden",
+        "encoder hidden widths, comma separated (default 1024,512)",
+    ),
+    ("latent", "latent size (default 32)"),
+    (
+        "decoder",
+        "flat (the paper's MLP) | temporal (convolutions over time) (default flat)",
+    ),
+    ("kl-weight", "weight of the KL terms (default 0.01)"),
     ("lambda-cycle", "weight of the cycle loss (default 1)"),
     ("lambda-align", "weight of the alignment losses (default 1)"),
     (
@@ -52,7 +62,25 @@ fn main() -> Result<()> {
     let seed: u64 = args.get("seed", 0)?;
     let steps: usize = args.get("steps", 2000)?;
     let batch: usize = args.get("batch", 128)?;
+    let defaults = CycleVaeConfig::default();
+    let hidden = match args.opt::<String>("hidden")? {
+        Some(list) => parse_widths(&list)?,
+        None => defaults.hidden.clone(),
+    };
     let config = CycleVaeConfig {
+        hidden,
+        latent: args.get("latent", defaults.latent)?,
+        kl_weight: args.get("kl-weight", defaults.kl_weight)?,
+        decoder: match args.get("decoder", "flat".to_string())?.as_str() {
+            "flat" => DecoderKind::Flat,
+            "temporal" => DecoderKind::Temporal(TemporalDecoderConfig::default()),
+            other => {
+                return Err(xembody::Error::invalid(
+                    "--decoder",
+                    format!("'{other}' is not flat or temporal"),
+                ))
+            }
+        },
         lambda_cycle: args.get("lambda-cycle", 1.0)?,
         lambda_align: args.get("lambda-align", 1.0)?,
         ..CycleVaeConfig::default()
@@ -91,6 +119,24 @@ fn main() -> Result<()> {
     let report = train(&mut task, &mut adam, &cfg)?;
     println!("{}", summary(&report, &out));
     Ok(())
+}
+
+/// "1024,512" -> [1024, 512].
+fn parse_widths(list: &str) -> Result<Vec<usize>> {
+    list.split(',')
+        .map(|w| {
+            w.trim()
+                .parse::<usize>()
+                .ok()
+                .filter(|&w| w > 0)
+                .ok_or_else(|| {
+                    xembody::Error::invalid(
+                        "--hidden",
+                        format!("'{w}' in '{list}' is not a positive width"),
+                    )
+                })
+        })
+        .collect()
 }
 
 fn summary(report: &xembody::train::TrainReport, out: &Path) -> String {

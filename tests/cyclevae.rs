@@ -26,6 +26,7 @@ fn tiny_config() -> CycleVaeConfig {
         cov_weight: 1.0,
         top_k: 2,
         cycle_through_maps: true,
+        decoder: xembody::model::DecoderKind::Flat,
     }
 }
 
@@ -153,18 +154,20 @@ fn top_k_vectors(x: &[Vec<f64>], k: usize) -> DMatrix<f64> {
 
 fn reference_terms(model: &CycleVae, xh: &[Vec<f64>], xr: &[Vec<f64>]) -> Vec<f64> {
     let c = &model.config;
+    let dec_h = model.human.decoder.as_flat().expect("flat decoder");
+    let dec_r = model.robot.decoder.as_flat().expect("flat decoder");
     let l = c.latent;
     let (mu_h, lv_h) = split(&mlp(&model.human.encoder, xh), l);
     let (mu_r, lv_r) = split(&mlp(&model.robot.encoder, xr), l);
-    let recon_h = mse(&mlp(&model.human.decoder, &mu_h), xh);
-    let recon_r = mse(&mlp(&model.robot.decoder, &mu_r), xr);
+    let recon_h = mse(&mlp(dec_h, &mu_h), xh);
+    let recon_r = mse(&mlp(dec_r, &mu_r), xr);
     let (kl_h, kl_r) = (kl(&mu_h, &lv_h), kl(&mu_r, &lv_r));
-    let r_from_h = mlp(&model.robot.decoder, &mlp(&model.map_hr, &mu_h));
+    let r_from_h = mlp(dec_r, &mlp(&model.map_hr, &mu_h));
     let mu_rh = split(&mlp(&model.robot.encoder, &r_from_h), l).0;
-    let cycle_h = mse(&mlp(&model.human.decoder, &mlp(&model.map_rh, &mu_rh)), xh);
-    let h_from_r = mlp(&model.human.decoder, &mlp(&model.map_rh, &mu_r));
+    let cycle_h = mse(&mlp(dec_h, &mlp(&model.map_rh, &mu_rh)), xh);
+    let h_from_r = mlp(dec_h, &mlp(&model.map_rh, &mu_r));
     let mu_hr = split(&mlp(&model.human.encoder, &h_from_r), l).0;
-    let cycle_r = mse(&mlp(&model.robot.decoder, &mlp(&model.map_hr, &mu_hr)), xr);
+    let cycle_r = mse(&mlp(dec_r, &mlp(&model.map_hr, &mu_hr)), xr);
     let mapped = mlp(&model.map_hr, &mu_h);
     let (ma, mb) = (col_mean(&mapped), col_mean(&mu_r));
     let mean: f64 = ma.iter().zip(&mb).map(|(a, b)| (a - b).powi(2)).sum();
@@ -347,4 +350,43 @@ fn checkpoint_round_trip_gives_identical_outputs() {
         "robot input to human_to_robot is an error"
     );
     std::fs::remove_file(&path).unwrap();
+}
+
+/// A CycleVAE with the temporal decoder (4 frames from 2 coarse ones) rebuilds from its
+/// checkpoint's config and weights exactly.
+#[test]
+fn temporal_decoder_checkpoint_round_trip() {
+    let config = CycleVaeConfig {
+        decoder: xembody::model::DecoderKind::Temporal(xembody::model::TemporalDecoderConfig {
+            base_frames: 2,
+            widths: vec![5, 3],
+            kernel: 3,
+        }),
+        ..tiny_config()
+    };
+    let model = CycleVae::new(
+        config,
+        unit_stats(Embodiment::Human),
+        unit_stats(Embodiment::Robot),
+        4,
+        &Device::cpu(),
+    )
+    .unwrap();
+    assert!(model.robot.decoder.as_flat().is_none());
+    let demos = trajectories(&random_rows(2, STEPS * HUMAN_DIM, 13), Embodiment::Human);
+    let mut ck = Checkpoint::new();
+    model.save_into(&mut ck).unwrap();
+    let path = std::env::temp_dir().join(format!(
+        "xembody-cvae-temporal-{}.safetensors",
+        std::process::id()
+    ));
+    ck.save(&path).unwrap();
+    let back =
+        CycleVae::from_checkpoint(&Checkpoint::load(&path).unwrap(), &Device::cpu()).unwrap();
+    std::fs::remove_file(&path).unwrap();
+    assert_eq!(back.config, model.config);
+    assert_eq!(
+        model.human_to_robot(&demos).unwrap(),
+        back.human_to_robot(&demos).unwrap()
+    );
 }

@@ -2,6 +2,7 @@
 //! Algorithm 1): VAE-H and VAE-R coupled by latent maps M_HR and M_RH, trained on
 //! unpaired batches with reconstruction + KL, cycle consistency and latent alignment.
 
+use super::decoder::DecoderKind;
 use super::losses::{covariance_eigenvector_matching, kl_to_standard_normal, mean_matching};
 use super::vae::{Posterior, Vae};
 use crate::checkpoint::Checkpoint;
@@ -40,6 +41,10 @@ pub struct CycleVaeConfig {
     /// Route the cycle through the latent maps (true), or use the paper's literal
     /// D_H(E_R(D_R(E_H(s)))) with the maps as identity (false).
     pub cycle_through_maps: bool,
+    /// Decoder of both VAEs (flat MLP by default; configs saved before this field existed
+    /// read as flat).
+    #[serde(default)]
+    pub decoder: DecoderKind,
 }
 
 impl Default for CycleVaeConfig {
@@ -56,6 +61,7 @@ impl Default for CycleVaeConfig {
             cov_weight: 1.0,
             top_k: 8,
             cycle_through_maps: true,
+            decoder: DecoderKind::Flat,
         }
     }
 }
@@ -163,8 +169,9 @@ impl CycleVae {
         }
         let mut rng = Rng::new(seed);
         let (t, l) = (config.steps, config.latent);
-        let human = Vae::new("vae_h", t * HUMAN_DIM, &config.hidden, l, &mut rng, device)?;
-        let robot = Vae::new("vae_r", t * ROBOT_DIM, &config.hidden, l, &mut rng, device)?;
+        let (hidden, decoder) = (&config.hidden, &config.decoder);
+        let human = Vae::new("vae_h", t, HUMAN_DIM, hidden, l, decoder, &mut rng, device)?;
+        let robot = Vae::new("vae_r", t, ROBOT_DIM, hidden, l, decoder, &mut rng, device)?;
         let map_hr = Mlp::new(
             "map_hr",
             &[l, config.map_hidden, l],

@@ -4,6 +4,7 @@ pub mod behavior;
 pub mod behavior_task;
 pub mod cyclevae;
 pub mod cyclevae_task;
+pub mod decoder;
 pub mod drift;
 pub mod losses;
 pub mod synthesis;
@@ -12,6 +13,7 @@ pub mod vae;
 pub use behavior::{BehaviorConfig, BehaviorTransformer, NextFrame, Sampling};
 pub use behavior_task::{BehaviorLoss, BehaviorTask};
 pub use cyclevae::{CycleVae, CycleVaeConfig, CycleVaeTerms, LossMode};
+pub use decoder::{Decoder, DecoderKind, TemporalDecoderConfig};
 pub use drift::{drift_report, DriftReport};
 pub use synthesis::{
     synthesize_batch, synthesize_without_expert, EmbodimentMap, SynthesisOptions, Synthesized,

@@ -1,18 +1,21 @@
-//! One embodiment's VAE: an MLP encoder to a diagonal Gaussian latent and an MLP decoder.
+//! One embodiment's VAE: an MLP encoder to a diagonal Gaussian latent and a decoder (flat
+//! MLP or temporal, see `decoder.rs`).
 
+use super::decoder::{Decoder, DecoderKind};
 use crate::error::{Error, Result};
 use crate::nn::{Activation, Mlp, Param};
 use crate::rng::Rng;
 use crate::tensor::{Device, Tensor};
 
-/// Encoder `input -> hidden.. -> 2 * latent` (mean and log-variance) and decoder
-/// `latent -> reversed hidden.. -> input`, over flattened normalised trajectories.
+/// Encoder `input -> hidden.. -> 2 * latent` (mean and log-variance) and a decoder
+/// `latent -> input` (by default the MLP `latent -> reversed hidden.. -> input`), over
+/// flattened normalised trajectories of `frames x channels`.
 #[derive(Clone, Debug)]
 pub struct Vae {
     /// Maps `[batch, input]` to `[batch, 2 * latent]`: the mean, then the log-variance.
     pub encoder: Mlp,
     /// Maps `[batch, latent]` to `[batch, input]`.
-    pub decoder: Mlp,
+    pub decoder: Decoder,
     input: usize,
     latent: usize,
 }
@@ -27,21 +30,23 @@ pub struct Posterior {
 }
 
 impl Vae {
-    /// A VAE named `name` (parameter prefix) with GELU MLPs of the given hidden widths.
+    /// A VAE named `name` (parameter prefix) over `frames x channels` trajectories: a GELU
+    /// MLP encoder of the given hidden widths and a decoder of `decoder` kind.
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         name: &str,
-        input: usize,
+        frames: usize,
+        channels: usize,
         hidden: &[usize],
         latent: usize,
+        decoder: &DecoderKind,
         rng: &mut Rng,
         device: &Device,
     ) -> Result<Vae> {
+        let input = frames * channels;
         let mut enc = vec![input];
         enc.extend_from_slice(hidden);
         enc.push(2 * latent);
-        let mut dec = vec![latent];
-        dec.extend(hidden.iter().rev());
-        dec.push(input);
         Ok(Vae {
             encoder: Mlp::new(
                 &format!("{name}.encoder"),
@@ -50,10 +55,13 @@ impl Vae {
                 rng,
                 device,
             )?,
-            decoder: Mlp::new(
+            decoder: Decoder::new(
+                decoder,
                 &format!("{name}.decoder"),
-                &dec,
-                Activation::Gelu,
+                latent,
+                hidden,
+                frames,
+                channels,
                 rng,
                 device,
             )?,

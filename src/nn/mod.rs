@@ -2,6 +2,7 @@
 
 pub mod adam;
 pub mod attention;
+pub mod conv1d;
 pub mod init;
 pub mod layer_norm;
 pub mod linear;
@@ -13,6 +14,7 @@ pub mod transformer;
 
 pub use adam::{Adam, AdamConfig};
 pub use attention::{CausalSelfAttention, KvCache};
+pub use conv1d::Conv1d;
 pub use layer_norm::LayerNorm;
 pub use linear::Linear;
 pub use mlp::{Activation, Mlp};
