@@ -3,7 +3,7 @@
 //! present, beside PyTorch's figure for the same model; and generation throughput
 //! (128-step demonstrations per second at batch 1 and 1,000, time of one demonstration).
 //!
-//! cargo bench --bench behavior [-- --quick]
+//! cargo bench --bench behavior [-- --quick] [--train-only]
 
 use std::time::Instant;
 use xembody::data::{Embodiment, NormStats, Trajectory, DT, HUMAN_DIM, STEPS};
@@ -98,7 +98,7 @@ fn generation_s(device: &Device, n: usize, reps: usize) -> Result<f64> {
     Ok(median(times))
 }
 
-fn report(device: &Device, quick: bool) -> Result<()> {
+fn report(device: &Device, quick: bool, train_only: bool) -> Result<()> {
     let name = device.describe();
     let (ms, cpu_ms) = train_step_ms(device, if quick { 2 } else { 5 })?;
     println!(
@@ -106,6 +106,9 @@ fn report(device: &Device, quick: bool) -> Result<()> {
         ms / PYTORCH_MS_PER_STEP,
         if ms < PYTORCH_MS_PER_STEP { "faster" } else { "slower" }
     );
+    if train_only {
+        return Ok(());
+    }
     let one = generation_s(device, 1, if quick { 1 } else { 3 })?;
     println!(
         "generation, batch 1: {:.1} ms per 128-step demo, {:.1} demos/s ({name})",
@@ -128,9 +131,11 @@ fn main() -> Result<()> {
         println!("load average before the run: {}", load.trim());
     }
     let quick = std::env::args().any(|a| a == "--quick");
-    report(&Device::cpu(), quick)?;
+    // Only the training step (for profiling it without the generation runs).
+    let train_only = std::env::args().any(|a| a == "--train-only");
+    report(&Device::cpu(), quick, train_only)?;
     match Device::gpu() {
-        Ok(gpu) => report(&gpu, quick)?,
+        Ok(gpu) => report(&gpu, quick, train_only)?,
         Err(e) => println!("no hardware GPU ({e}); GPU figures skipped"),
     }
     Ok(())

@@ -249,7 +249,7 @@ fn bench_adam(dev: &Device, label: &str) -> Result<()> {
     let m = Tensor::from_vec(random(n, 52), &[n], dev)?;
     let v = m.abs()?;
     let t = time(5, || {
-        let (np, _, _) = Tensor::adam_step(&p, &g, &m, &v, &adam_spec())?;
+        let (np, _, _) = Tensor::adam_step(&p, &g, m.clone(), v.clone(), &adam_spec())?;
         np.to_vec()?;
         Ok(())
     })?;

@@ -182,12 +182,13 @@ impl Storage {
         }
     }
 
-    /// One fused Adam update: the new (param, m, v).
+    /// One fused Adam update: the new (param, m, v). The moments are consumed so that a
+    /// backend may update their buffers in place.
     pub fn adam_step(
         param: &Storage,
         grad: &Storage,
-        m: &Storage,
-        v: &Storage,
+        m: Storage,
+        v: Storage,
         spec: &AdamStepSpec,
     ) -> Result<(Storage, Storage, Storage)> {
         match (param, grad, m, v) {
@@ -196,10 +197,10 @@ impl Storage {
                 Ok((Storage::Cpu(p), Storage::Cpu(m), Storage::Cpu(v)))
             }
             (Storage::Gpu(p), Storage::Gpu(g), Storage::Gpu(m), Storage::Gpu(v)) => {
-                let (p, m, v) = super::gpu::GpuStorage::adam_step(p, g, m, v, spec)?;
+                let (p, m, v) = super::gpu::GpuStorage::adam_step(p, g, &m, &v, spec)?;
                 Ok((Storage::Gpu(p), Storage::Gpu(m), Storage::Gpu(v)))
             }
-            (p, g, m, v) => Err(first_mismatch("adam_step", &[p, g, m, v])),
+            (p, g, m, v) => Err(first_mismatch("adam_step", &[p, g, &m, &v])),
         }
     }
 }

@@ -169,7 +169,7 @@ impl Adam {
                     }
                     None => (value.zeros_like()?, value.zeros_like()?),
                 };
-                let (p, m, v) = Tensor::adam_step(&value, grad, &m, &v, &spec)?;
+                let (p, m, v) = Tensor::adam_step(&value, grad, m, v, &spec)?;
                 param.set(p)?;
                 self.moments.insert(param.name().to_string(), (m, v));
             }

@@ -164,7 +164,7 @@ impl Tensor {
                                 continue;
                             }
                             let sum = match pending.remove(&input.id()) {
-                                Some(prev) => prev.add(&grad)?,
+                                Some(prev) => prev.accumulate(&grad)?,
                                 None => grad,
                             };
                             pending.insert(input.id(), sum);

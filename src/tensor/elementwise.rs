@@ -4,6 +4,7 @@ use super::backprop::Op;
 use super::shape::broadcast_layout;
 use super::Tensor;
 use crate::backend::ops::{BinaryOp, UnaryOp};
+use crate::backend::Storage;
 use crate::error::Result;
 
 impl Tensor {
@@ -34,6 +35,23 @@ impl Tensor {
             &[self, rhs],
             || Op::Binary(self.clone(), rhs.clone(), op),
         ))
+    }
+
+    /// `self + rhs` for a running gradient sum: when `rhs` has the same shape and `self`
+    /// is the only holder of a host buffer (and records no graph), the sum is written
+    /// into that buffer instead of a new one.
+    pub(crate) fn accumulate(mut self, rhs: &Tensor) -> Result<Tensor> {
+        if self.shape() == rhs.shape() && self.op().is_none() && !self.is_var() {
+            if let Some(inner) = std::sync::Arc::get_mut(&mut self.0) {
+                if let (Some(Storage::Cpu(acc)), Storage::Cpu(r)) =
+                    (std::sync::Arc::get_mut(&mut inner.storage), rhs.storage())
+                {
+                    acc.add_assign(r);
+                    return Ok(self);
+                }
+            }
+        }
+        self.add(rhs)
     }
 
     /// `self + rhs`, broadcast.

@@ -309,6 +309,17 @@ impl Tensor {
         &self.0.storage
     }
 
+    /// The storage itself, without a copy when this tensor is its only holder.
+    pub(crate) fn into_storage(self) -> Result<Storage> {
+        match Arc::try_unwrap(self.0) {
+            Ok(inner) => match Arc::try_unwrap(inner.storage) {
+                Ok(storage) => Ok(storage),
+                Err(shared) => shared.to_device(&inner.device),
+            },
+            Err(shared) => shared.storage.to_device(&shared.device),
+        }
+    }
+
     pub(crate) fn op(&self) -> Option<&Op> {
         self.0.op.as_ref()
     }

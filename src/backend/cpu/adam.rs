@@ -1,11 +1,16 @@
-//! The fused Adam/AdamW update on the CPU: one pass over a parameter tensor.
+//! The fused Adam/AdamW update on the CPU: one pass over a parameter tensor, with the
+//! moment buffers updated in place.
 
-use super::{CpuStorage, PARALLEL_THRESHOLD};
+use super::simd::has_avx512;
+use super::{pool, CpuStorage, PARALLEL_THRESHOLD};
 use crate::backend::fused::AdamStepSpec;
 use rayon::prelude::*;
 
+/// Elements per rayon task.
+const CHUNK: usize = 1 << 14;
+
 /// One element of the update: returns the new (param, m, v).
-#[inline]
+#[inline(always)]
 pub fn adam_element(p: f32, g: f32, m: f32, v: f32, s: &AdamStepSpec) -> (f32, f32, f32) {
     let g = if s.decoupled {
         g
@@ -24,56 +29,79 @@ pub fn adam_element(p: f32, g: f32, m: f32, v: f32, s: &AdamStepSpec) -> (f32, f
     (p - s.lr * m_hat / (v_hat.sqrt() + s.eps), m, v)
 }
 
+/// One chunk: `p_out` from `p_in`, `g`; `m` and `v` overwritten with their new values.
+#[inline(always)]
+fn update_body(
+    p_out: &mut [f32],
+    p_in: &[f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+    s: &AdamStepSpec,
+) {
+    for ((((po, &p), &g), m), v) in p_out.iter_mut().zip(p_in).zip(g).zip(m).zip(v) {
+        (*po, *m, *v) = adam_element(p, g, *m, *v, s);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+unsafe fn update_avx512(
+    p_out: &mut [f32],
+    p_in: &[f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+    s: &AdamStepSpec,
+) {
+    update_body(p_out, p_in, g, m, v, s)
+}
+
+/// One chunk, through the AVX-512 copy when the CPU has it (same bits either way).
+fn update(
+    p_out: &mut [f32],
+    p_in: &[f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+    s: &AdamStepSpec,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx512() {
+        // SAFETY: the CPU supports every feature the copy was compiled for.
+        unsafe { update_avx512(p_out, p_in, g, m, v, s) };
+        return;
+    }
+    update_body(p_out, p_in, g, m, v, s)
+}
+
 impl CpuStorage {
-    /// New (param, m, v) after one Adam step with gradient `grad`.
+    /// The new parameter after one Adam step with gradient `grad`; `m` and `v` are
+    /// consumed and returned updated (in place: the step is memory-bound, and fresh
+    /// buffers would add page faults to the 7 streams it must move anyway).
     pub fn adam_step(
         param: &CpuStorage,
         grad: &CpuStorage,
-        m: &CpuStorage,
-        v: &CpuStorage,
+        mut m: CpuStorage,
+        mut v: CpuStorage,
         spec: &AdamStepSpec,
     ) -> (CpuStorage, CpuStorage, CpuStorage) {
-        // One pass: read p, g, m, v and write the three outputs (fresh zeroed pages, not
-        // copies of the inputs: copying first would double the memory traffic, which is
-        // all this op costs).
         let n = param.len();
-        let (p_in, g, m_in, v_in) = (
-            param.as_slice(),
-            grad.as_slice(),
-            m.as_slice(),
-            v.as_slice(),
-        );
-        let mut p_out = vec![0.0f32; n];
-        let mut m_out = vec![0.0f32; n];
-        let mut v_out = vec![0.0f32; n];
-        const CHUNK: usize = 1 << 14;
-        type Chunks<'a> = (usize, ((&'a mut [f32], &'a mut [f32]), &'a mut [f32]));
-        let apply = |(i, ((po, mo), vo)): Chunks<'_>| {
-            let base = i * CHUNK;
-            for j in 0..po.len() {
-                let k = base + j;
-                (po[j], mo[j], vo[j]) = adam_element(p_in[k], g[k], m_in[k], v_in[k], spec);
-            }
-        };
+        let (p_in, g) = (param.as_slice(), grad.as_slice());
+        // Every element is written by the update.
+        let mut p_out = pool::buffer(n);
+        let (ms, vs) = (m.as_mut_slice(), v.as_mut_slice());
         if n >= PARALLEL_THRESHOLD {
             p_out
                 .par_chunks_mut(CHUNK)
-                .zip(m_out.par_chunks_mut(CHUNK))
-                .zip(v_out.par_chunks_mut(CHUNK))
-                .enumerate()
-                .for_each(apply);
+                .zip(p_in.par_chunks(CHUNK))
+                .zip(g.par_chunks(CHUNK))
+                .zip(ms.par_chunks_mut(CHUNK))
+                .zip(vs.par_chunks_mut(CHUNK))
+                .for_each(|((((po, p), g), m), v)| update(po, p, g, m, v, spec));
         } else {
-            p_out
-                .chunks_mut(CHUNK)
-                .zip(m_out.chunks_mut(CHUNK))
-                .zip(v_out.chunks_mut(CHUNK))
-                .enumerate()
-                .for_each(apply);
+            update(&mut p_out, p_in, g, ms, vs, spec);
         }
-        (
-            CpuStorage::from_vec(p_out),
-            CpuStorage::from_vec(m_out),
-            CpuStorage::from_vec(v_out),
-        )
+        (CpuStorage::from_vec(p_out), m, v)
     }
 }

@@ -9,7 +9,7 @@
 //! O(rows x head_dim + BLOCK^2) per task, never O(time^2). Tasks are (head, query block)
 //! for the forward and dq, and (head, key block) for dk and dv, run in parallel by rayon.
 
-use super::CpuStorage;
+use super::{pool, CpuStorage};
 use crate::backend::fused::AttentionSpec;
 use gemm::Parallelism;
 use rayon::prelude::*;
@@ -195,8 +195,9 @@ impl CpuStorage {
             ..
         } = spec;
         let rows = batch_heads * q_len;
-        let mut out = vec![0.0f32; rows * d];
-        let mut lse = vec![0.0f32; rows];
+        // out accumulates per key block; every lse element is written.
+        let mut out = pool::zeroed(rows * d);
+        let mut lse = pool::buffer(rows);
         if rows == 0 || d == 0 {
             // d = 0: every score is 0, so the softmax is uniform over the visible keys.
             for (r, l) in lse.iter_mut().enumerate() {
@@ -297,9 +298,10 @@ impl CpuStorage {
             query_offset,
         } = spec;
         let rows = batch_heads * q_len;
-        let mut dq = vec![0.0f32; rows * d];
-        let mut dk = vec![0.0f32; batch_heads * kv_len * d];
-        let mut dv = vec![0.0f32; batch_heads * kv_len * d];
+        // Accumulated over blocks.
+        let mut dq = pool::zeroed(rows * d);
+        let mut dk = pool::zeroed(batch_heads * kv_len * d);
+        let mut dv = pool::zeroed(batch_heads * kv_len * d);
         if rows == 0 || d == 0 {
             return (
                 CpuStorage::from_vec(dq),

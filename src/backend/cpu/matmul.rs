@@ -1,6 +1,6 @@
 //! Batched matrix products on the CPU through the `gemm` crate.
 
-use super::CpuStorage;
+use super::{pool, CpuStorage};
 use crate::backend::ops::MatmulSpec;
 use gemm::Parallelism;
 use rayon::prelude::*;
@@ -13,7 +13,8 @@ impl CpuStorage {
     /// `out[b] = op(self[b]) @ op(rhs[b])` as described by `spec`.
     pub fn matmul(&self, rhs: &CpuStorage, spec: &MatmulSpec) -> CpuStorage {
         let &MatmulSpec { batch, m, n, k, .. } = spec;
-        let mut out = vec![0.0f32; batch * m * n];
+        // Every element is written (gemm with read_dst = false, or the k = 0 fill).
+        let mut out = pool::buffer(batch * m * n);
         if m == 0 || n == 0 {
             return CpuStorage::from_vec(out);
         }
@@ -76,7 +77,7 @@ fn product(
         // into a column-major one (measured: 49 vs 102 GFLOP/s for 128x1024 @ (3968x1024)^T),
         // so compute C column-major and transpose the m*n result, which is cheap next to
         // the m*n*k product.
-        let mut col_major = vec![0.0f32; m * n];
+        let mut col_major = pool::buffer(m * n);
         // SAFETY: as below; col_major holds the m*n elements addressed by rs = 1, cs = m.
         unsafe {
             gemm::gemm(
@@ -102,6 +103,7 @@ fn product(
             );
         }
         transpose_into(&col_major, n, m, dst);
+        pool::recycle(col_major);
         return;
     }
     // SAFETY: the slices above hold exactly the m*k, k*n and m*n elements that these

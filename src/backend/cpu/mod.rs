@@ -8,9 +8,12 @@ mod adam;
 mod attention;
 mod eigh;
 mod elementwise;
+mod fast_math;
 mod matmul;
+pub(crate) mod pool;
 mod rows;
 mod sample;
+mod simd;
 
 pub use adam::adam_element;
 pub use eigh::{jacobi_eigh, JACOBI_REL_TOL};
@@ -20,10 +23,24 @@ use super::ops::StridedLayout;
 /// Below this many elements an op runs on the calling thread (a rayon fork costs ~µs).
 pub(crate) const PARALLEL_THRESHOLD: usize = 1 << 15;
 
-/// Dense f32 values in host memory.
-#[derive(Clone, Debug, PartialEq)]
+/// Dense f32 values in host memory (large buffers return to [`pool`] when dropped).
+#[derive(Debug, PartialEq)]
 pub struct CpuStorage {
     data: Vec<f32>,
+}
+
+impl Clone for CpuStorage {
+    fn clone(&self) -> Self {
+        let mut data = pool::buffer(self.data.len());
+        data.copy_from_slice(&self.data);
+        CpuStorage { data }
+    }
+}
+
+impl Drop for CpuStorage {
+    fn drop(&mut self) {
+        pool::recycle(std::mem::take(&mut self.data));
+    }
 }
 
 impl CpuStorage {
@@ -34,9 +51,14 @@ impl CpuStorage {
 
     /// `len` copies of `value`.
     pub fn full(len: usize, value: f32) -> Self {
-        Self {
-            data: vec![value; len],
-        }
+        let data = if value == 0.0 && value.is_sign_positive() {
+            pool::zeroed(len)
+        } else {
+            let mut data = pool::buffer(len);
+            data.fill(value);
+            data
+        };
+        Self { data }
     }
 
     /// Number of values.
@@ -55,14 +77,20 @@ impl CpuStorage {
     }
 
     /// Takes the values out.
-    pub fn into_vec(self) -> Vec<f32> {
-        self.data
+    pub fn into_vec(mut self) -> Vec<f32> {
+        std::mem::take(&mut self.data)
+    }
+
+    /// The values, writable.
+    pub(crate) fn as_mut_slice(&mut self) -> &mut [f32] {
+        &mut self.data
     }
 
     /// Gathers a strided view into a contiguous buffer.
     pub fn copy_strided(&self, layout: &StridedLayout) -> CpuStorage {
         let len: usize = layout.shape.iter().product();
-        let mut out = vec![0.0f32; len];
+        // Every element is written below.
+        let mut out = pool::buffer(len);
         if len == 0 {
             return CpuStorage::from_vec(out);
         }
@@ -107,10 +135,14 @@ impl CpuStorage {
     /// Places `[rows, cols_i]` blocks side by side.
     pub fn cat_columns(parts: &[(&CpuStorage, usize)], rows: usize) -> CpuStorage {
         let total: usize = parts.iter().map(|(_, c)| c).sum();
-        let mut out = Vec::with_capacity(rows * total);
-        for r in 0..rows {
-            for (part, cols) in parts {
-                out.extend_from_slice(&part.data[r * cols..(r + 1) * cols]);
+        let mut out = pool::buffer(rows * total);
+        if total > 0 {
+            for (r, dst) in out.chunks_mut(total).enumerate() {
+                let mut start = 0;
+                for (part, cols) in parts {
+                    dst[start..start + cols].copy_from_slice(&part.data[r * cols..(r + 1) * cols]);
+                    start += cols;
+                }
             }
         }
         CpuStorage::from_vec(out)

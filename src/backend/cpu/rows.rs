@@ -1,6 +1,6 @@
 //! Row-wise ops on the CPU: axis reductions, softmax and layer normalisation.
 
-use super::{CpuStorage, PARALLEL_THRESHOLD};
+use super::{pool, CpuStorage, PARALLEL_THRESHOLD};
 use crate::backend::ops::{ReduceDims, ReduceOp};
 use rayon::prelude::*;
 
@@ -57,7 +57,8 @@ impl CpuStorage {
     pub fn reduce(&self, op: ReduceOp, dims: ReduceDims) -> CpuStorage {
         let ReduceDims { outer, len, inner } = dims;
         let src = self.as_slice();
-        let mut out = vec![reduce_init(op); outer * inner];
+        let mut out = pool::buffer(outer * inner);
+        out.fill(reduce_init(op));
         if out.is_empty() {
             // Nothing to reduce into (and chunks of `inner` = 0 elements are invalid).
             return CpuStorage::from_vec(out);
@@ -103,7 +104,8 @@ impl CpuStorage {
     /// Softmax, or log-softmax, of each row of `[rows, cols]` (max-subtracted for range).
     pub fn softmax(&self, rows: usize, cols: usize, log: bool) -> CpuStorage {
         let src = self.as_slice();
-        let mut out = vec![0.0f32; rows * cols];
+        // Every element is written below (cols = 0 leaves an empty buffer).
+        let mut out = pool::buffer(rows * cols);
         if cols == 0 {
             return CpuStorage::from_vec(out);
         }
@@ -144,7 +146,8 @@ impl CpuStorage {
         eps: f32,
     ) -> CpuStorage {
         let (src, w, b) = (self.as_slice(), weight.as_slice(), bias.as_slice());
-        let mut out = vec![0.0f32; rows * cols];
+        // Every element is written below (cols = 0 leaves an empty buffer).
+        let mut out = pool::buffer(rows * cols);
         if cols == 0 {
             return CpuStorage::from_vec(out);
         }

@@ -1,6 +1,6 @@
 //! Counter-based normal draws and the fused reparameterisation on the CPU.
 
-use super::{CpuStorage, PARALLEL_THRESHOLD};
+use super::{pool, CpuStorage, PARALLEL_THRESHOLD};
 use crate::backend::fused::SampleSpec;
 use crate::backend::philox::normals_block;
 use rayon::prelude::*;
@@ -31,14 +31,14 @@ fn fill_normals(out: &mut [f32], sample: SampleSpec) {
 impl CpuStorage {
     /// `len` standard normals of stream `sample` (element i from Philox block i / 4).
     pub fn randn(len: usize, sample: SampleSpec) -> CpuStorage {
-        let mut out = vec![0.0f32; len];
+        let mut out = pool::buffer(len);
         fill_normals(&mut out, sample);
         CpuStorage::from_vec(out)
     }
 
     /// `mu + exp(0.5 logvar) * eps` element-wise, eps drawn from stream `sample`.
     pub fn reparameterize(mu: &CpuStorage, logvar: &CpuStorage, sample: SampleSpec) -> CpuStorage {
-        let mut out = vec![0.0f32; mu.len()];
+        let mut out = pool::buffer(mu.len());
         fill_normals(&mut out, sample);
         let apply = |(z, (&m, &lv)): (&mut f32, (&f32, &f32))| {
             *z = m + (0.5 * lv).exp() * *z;
