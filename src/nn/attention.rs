@@ -96,18 +96,20 @@ impl CausalSelfAttention {
     /// Queries, keys and values `[batch, heads, time, head_dim]` of `x` `[batch, time, width]`.
     fn project(&self, x: &Tensor) -> Result<(Tensor, Tensor, Tensor)> {
         let (b, t) = self.check_input(x)?;
-        let (h, d) = (self.heads, self.head_dim());
-        // [b, t, 3h, d] -> [b, 3h, t, d]: one gather, then each third is a contiguous slab.
-        let qkv = self
-            .qkv
-            .forward(x)?
-            .reshape(&[b, t, 3 * h, d])?
-            .transpose(1, 2)?;
-        Ok((
-            qkv.narrow(1, 0, h)?,
-            qkv.narrow(1, h, h)?,
-            qkv.narrow(1, 2 * h, h)?,
-        ))
+        let (h, d, width) = (self.heads, self.head_dim(), self.width());
+        let rows = x.reshape(&[b * t, width])?;
+        let (w, bias) = (self.qkv.weight.get(), self.qkv.bias.get());
+        // One product per third of the fused weight rather than one product and three
+        // narrows of its output: the weight slices are small, while narrowing the
+        // [b, 3h, t, d] output would copy it and, in backward, pad each third back to the
+        // full size and sum the three.
+        let part = |i: usize| -> Result<Tensor> {
+            rows.matmul(&w.narrow(1, i * width, width)?)?
+                .add(&bias.narrow(0, i * width, width)?)?
+                .reshape(&[b, t, h, d])?
+                .transpose(1, 2)
+        };
+        Ok((part(0)?, part(1)?, part(2)?))
     }
 
     /// Merges heads `[batch, heads, time, head_dim]` back to `[batch, time, width]` and

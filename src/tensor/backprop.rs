@@ -362,6 +362,13 @@ fn input_grads(node: &Tensor, op: &Op, g: &Tensor) -> Result<Vec<(Tensor, Tensor
             bias,
             eps,
         } => {
+            if let Some((dx, dw, db)) = Tensor::layer_norm_backward_fused(input, weight, g, *eps)? {
+                return Ok(vec![
+                    (input.clone(), dx),
+                    (weight.clone(), dw),
+                    (bias.clone(), db),
+                ]);
+            }
             let last = input.rank() - 1;
             let mean = input.mean(last, true)?;
             let centred = input.sub(&mean)?;

@@ -2,6 +2,7 @@
 
 use super::backprop::Op;
 use super::Tensor;
+use crate::backend::Storage;
 use crate::error::{Error, Result};
 
 impl Tensor {
@@ -72,6 +73,36 @@ impl Tensor {
                 eps,
             },
         ))
+    }
+
+    /// The gradients (d input, d weight, d bias) of [`Tensor::layer_norm`] from the fused
+    /// CPU kernel, or `None` on other devices (whose backward is composed of tensor ops).
+    pub(crate) fn layer_norm_backward_fused(
+        input: &Tensor,
+        weight: &Tensor,
+        g: &Tensor,
+        eps: f32,
+    ) -> Result<Option<(Tensor, Tensor, Tensor)>> {
+        let (rows, cols) = input.last_axis_rows("layer_norm backward")?;
+        let (Storage::Cpu(x), Storage::Cpu(w), Storage::Cpu(gs)) =
+            (input.storage(), weight.storage(), g.storage())
+        else {
+            return Ok(None);
+        };
+        let (dx, dw, db) = x.layer_norm_backward(w, gs, rows, cols, eps);
+        let plain = |s, like: &Tensor| {
+            Tensor::from_storage(
+                Storage::Cpu(s),
+                like.shape().to_vec(),
+                like.device().clone(),
+                None,
+            )
+        };
+        Ok(Some((
+            plain(dx, input),
+            plain(dw, weight),
+            plain(db, weight),
+        )))
     }
 
     /// Mean squared error between two tensors of the same shape, as a scalar.

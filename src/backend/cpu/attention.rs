@@ -7,9 +7,12 @@
 //! The forward keeps per-row running max and sum and rescales its output accumulator once
 //! per key block (the FlashAttention-2 recurrence, Dao 2023); memory is
 //! O(rows x head_dim + BLOCK^2) per task, never O(time^2). Tasks are (head, query block)
-//! for the forward and dq, and (head, key block) for dk and dv, run in parallel by rayon.
+//! for the forward and one head for the backward (which computes each tile once for dq,
+//! dk and dv together), run in parallel by rayon.
 
-use super::{pool, CpuStorage};
+use super::rows::sum_contiguous;
+use super::simd::apply_serial;
+use super::{fast_math, pool, CpuStorage};
 use crate::backend::fused::AttentionSpec;
 use gemm::Parallelism;
 use rayon::prelude::*;
@@ -119,6 +122,21 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
     s
 }
 
+/// Largest element (-inf for an empty slice), with 8 independent lanes (vectorises).
+fn row_max(xs: &[f32]) -> f32 {
+    let mut acc = [f32::NEG_INFINITY; 8];
+    let chunks = xs.chunks_exact(8);
+    let tail = chunks.remainder();
+    for c in chunks {
+        for i in 0..8 {
+            acc[i] = acc[i].max(c[i]);
+        }
+    }
+    tail.iter()
+        .chain(&acc)
+        .fold(f32::NEG_INFINITY, |a, &x| a.max(x))
+}
+
 /// The (query rows, key rows) tile recomputed by the backward: probabilities and dS.
 struct Tile {
     /// `[bq, bk]` scores, then probabilities p = exp(s - lse) (0 where masked).
@@ -166,15 +184,14 @@ fn backward_tile(
         let (lse, delta) = (h.lse[i0 + r], h.delta[i0 + r]);
         let p = &mut tile.p[r * bk..(r + 1) * bk];
         let ds = &mut tile.ds[r * bk..(r + 1) * bk];
-        for j in 0..bk {
-            if j < visible {
-                p[j] = (p[j] - lse).exp();
-                ds[j] = p[j] * (ds[j] - delta);
-            } else {
-                p[j] = 0.0;
-                ds[j] = 0.0;
-            }
+        let (p_seen, p_masked) = p.split_at_mut(visible);
+        let (ds_seen, ds_masked) = ds.split_at_mut(visible);
+        apply_serial(p_seen, |s| fast_math::exp(s - lse));
+        for (p, ds) in p_seen.iter().zip(ds_seen.iter_mut()) {
+            *ds = *p * (*ds - delta);
         }
+        p_masked.fill(0.0);
+        ds_masked.fill(0.0);
     }
 }
 
@@ -236,24 +253,19 @@ impl CpuStorage {
                 for r in 0..bq {
                     let visible = spec.keys_for(i0 + r).saturating_sub(j0).min(bk);
                     let row = &mut s[r * bk..(r + 1) * bk];
-                    let tile_max = row[..visible]
-                        .iter()
-                        .fold(f32::NEG_INFINITY, |a, &x| a.max(x));
+                    let tile_max = row_max(&row[..visible]);
                     let new_m = m[r].max(tile_max);
                     // Block 0 shows every row key 0, so new_m is finite from then on;
                     // exp(-inf) = 0 drops the empty initial accumulator.
-                    let correction = (m[r] - new_m).exp();
+                    let correction = fast_math::exp(m[r] - new_m);
                     if correction != 1.0 {
                         sum[r] *= correction;
                         o[r * d..(r + 1) * d]
                             .iter_mut()
                             .for_each(|x| *x *= correction);
                     }
-                    let mut add = 0.0f32;
-                    for x in row[..visible].iter_mut() {
-                        *x = (*x - new_m).exp();
-                        add += *x;
-                    }
+                    apply_serial(&mut row[..visible], |x| fast_math::exp(x - new_m));
+                    let add = sum_contiguous(&row[..visible]);
                     row[visible..].fill(0.0);
                     sum[r] += add;
                     m[r] = new_m;
@@ -295,7 +307,7 @@ impl CpuStorage {
             kv_len,
             head_dim: d,
             scale,
-            query_offset,
+            ..
         } = spec;
         let rows = batch_heads * q_len;
         // Accumulated over blocks.
@@ -312,9 +324,10 @@ impl CpuStorage {
         let (q, k, v) = (q.as_slice(), k.as_slice(), v.as_slice());
         let (o, lse, g) = (out.as_slice(), lse.as_slice(), d_out.as_slice());
         // delta_i = dO_i . O_i = sum_j p_ij dp_ij, the softmax-backward correction.
-        let delta: Vec<f32> = (0..rows)
-            .map(|r| dot(&g[r * d..(r + 1) * d], &o[r * d..(r + 1) * d]))
-            .collect();
+        let mut delta = pool::buffer(rows);
+        for (r, dl) in delta.iter_mut().enumerate() {
+            *dl = dot(&g[r * d..(r + 1) * d], &o[r * d..(r + 1) * d]);
+        }
         let head = |b: usize| Head {
             q: &q[b * q_len * d..(b + 1) * q_len * d],
             k: &k[b * kv_len * d..(b + 1) * kv_len * d],
@@ -323,72 +336,55 @@ impl CpuStorage {
             lse: &lse[b * q_len..(b + 1) * q_len],
             delta: &delta[b * q_len..(b + 1) * q_len],
         };
-        let parallel = rows * kv_len * d >= 1 << 16;
-        // dq_blk = scale sum_kb dS K_kb, one task per (head, query block).
-        let q_blocks = q_len.div_ceil(BLOCK);
-        let dq_task = |(index, dst): (usize, &mut [f32])| {
-            let (b, i0) = (index / q_blocks, (index % q_blocks) * BLOCK);
-            let bq = dst.len() / d;
+        // One task per head: each (query block, key block) tile is recomputed once and
+        // feeds all three gradients, dq_blk += scale dS K_kb, dk_kb += scale dS^T Q_blk
+        // and dv_kb += P^T dO_blk; a head's dq, dk and dv are its own chunks, so tasks
+        // never share an output.
+        let head_task = |(b, ((dq_head, dk_head), dv_head)): (
+            usize,
+            ((&mut [f32], &mut [f32]), &mut [f32]),
+        )| {
             let h = head(b);
             let mut tile = Tile::new();
-            let block_keys = spec.keys_for(i0 + bq - 1);
-            for j0 in (0..block_keys).step_by(BLOCK) {
-                let bk = BLOCK.min(block_keys - j0);
-                backward_tile(spec, &h, (i0, bq), (j0, bk), &mut tile);
-                let k_blk = Mat::rows(&h.k[j0 * d..(j0 + bk) * d], d);
-                gemm_into(
-                    (bq, d, bk),
-                    Mat::rows(&tile.ds, bk),
-                    k_blk,
-                    dst,
-                    true,
-                    scale,
-                );
-            }
-        };
-        let dq_chunks = dq
-            .chunks_mut(q_len * d)
-            .flat_map(|hd| hd.chunks_mut(BLOCK * d));
-        if parallel {
-            dq_chunks
-                .collect::<Vec<_>>()
-                .into_par_iter()
-                .enumerate()
-                .for_each(dq_task);
-        } else {
-            dq_chunks.enumerate().for_each(dq_task);
-        }
-        // dk_blk = scale dS^T Q and dv_blk = P^T dO over the query blocks that see the key
-        // block (queries i >= j0 - query_offset), one task per (head, key block).
-        let k_blocks = kv_len.div_ceil(BLOCK);
-        let dkv_task = |(index, (dk_dst, dv_dst)): (usize, (&mut [f32], &mut [f32]))| {
-            let (b, j0) = (index / k_blocks, (index % k_blocks) * BLOCK);
-            let bk = dk_dst.len() / d;
-            let h = head(b);
-            let mut tile = Tile::new();
-            for i0 in (j0.saturating_sub(query_offset)..q_len).step_by(BLOCK) {
+            for i0 in (0..q_len).step_by(BLOCK) {
                 let bq = BLOCK.min(q_len - i0);
-                backward_tile(spec, &h, (i0, bq), (j0, bk), &mut tile);
                 let q_blk = Mat::rows(&h.q[i0 * d..(i0 + bq) * d], d);
                 let g_blk = Mat::rows(&h.g[i0 * d..(i0 + bq) * d], d);
-                let pt = Mat::transposed(&tile.p[..bq * bk], bk);
-                let dst = Mat::transposed(&tile.ds[..bq * bk], bk);
-                gemm_into((bk, d, bq), pt, g_blk, dv_dst, true, 1.0);
-                gemm_into((bk, d, bq), dst, q_blk, dk_dst, true, scale);
+                let block_keys = spec.keys_for(i0 + bq - 1);
+                for j0 in (0..block_keys).step_by(BLOCK) {
+                    let bk = BLOCK.min(block_keys - j0);
+                    backward_tile(spec, &h, (i0, bq), (j0, bk), &mut tile);
+                    let k_blk = Mat::rows(&h.k[j0 * d..(j0 + bk) * d], d);
+                    let dq_dst = &mut dq_head[i0 * d..(i0 + bq) * d];
+                    gemm_into(
+                        (bq, d, bk),
+                        Mat::rows(&tile.ds, bk),
+                        k_blk,
+                        dq_dst,
+                        true,
+                        scale,
+                    );
+                    let pt = Mat::transposed(&tile.p[..bq * bk], bk);
+                    let dst = Mat::transposed(&tile.ds[..bq * bk], bk);
+                    let dv_dst = &mut dv_head[j0 * d..(j0 + bk) * d];
+                    gemm_into((bk, d, bq), pt, g_blk, dv_dst, true, 1.0);
+                    let dk_dst = &mut dk_head[j0 * d..(j0 + bk) * d];
+                    gemm_into((bk, d, bq), dst, q_blk, dk_dst, true, scale);
+                }
             }
         };
-        let dkv_chunks = dk
-            .chunks_mut(kv_len * d)
-            .zip(dv.chunks_mut(kv_len * d))
-            .flat_map(|(a, b)| a.chunks_mut(BLOCK * d).zip(b.chunks_mut(BLOCK * d)));
-        if parallel {
-            dkv_chunks
+        let per_head = dq
+            .chunks_mut(q_len * d)
+            .zip(dk.chunks_mut(kv_len * d))
+            .zip(dv.chunks_mut(kv_len * d));
+        if batch_heads > 1 && rows * kv_len * d >= 1 << 16 {
+            per_head
                 .collect::<Vec<_>>()
                 .into_par_iter()
                 .enumerate()
-                .for_each(dkv_task);
+                .for_each(head_task);
         } else {
-            dkv_chunks.enumerate().for_each(dkv_task);
+            per_head.enumerate().for_each(head_task);
         }
         (
             CpuStorage::from_vec(dq),

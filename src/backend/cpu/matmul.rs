@@ -73,10 +73,23 @@ fn product(
     let (lhs_rs, lhs_cs) = if spec.lhs_transposed { (1, m) } else { (k, 1) };
     let (rhs_rs, rhs_cs) = if spec.rhs_transposed { (1, k) } else { (n, 1) };
     if spec.rhs_transposed && m > 1 && n > 1 {
-        // gemm runs a transposed rhs at half speed into a row-major dst but at full speed
-        // into a column-major one (measured: 49 vs 102 GFLOP/s for 128x1024 @ (3968x1024)^T),
-        // so compute C column-major and transpose the m*n result, which is cheap next to
-        // the m*n*k product.
+        // gemm runs a transposed rhs at half speed into a row-major dst (measured: 49 vs
+        // 102 GFLOP/s for 128x1024 @ (3968x1024)^T), so make one side row-major first:
+        // either transpose rhs ([n, k], cheap for a weight under a tall activation) and
+        // run the plain product, or compute C column-major and transpose the m*n result
+        // (cheap for a short batch against a wide weight). Copy whichever is smaller.
+        if n * k <= m * n {
+            let mut rhs_rows = pool::buffer(k * n);
+            transpose_into(rhs, n, k, &mut rhs_rows);
+            let plain = MatmulSpec {
+                rhs_transposed: false,
+                rhs_batch_stride: k * n,
+                ..*spec
+            };
+            product(&plain, lhs, &rhs_rows, 0, dst, par);
+            pool::recycle(rhs_rows);
+            return;
+        }
         let mut col_major = pool::buffer(m * n);
         // SAFETY: as below; col_major holds the m*n elements addressed by rs = 1, cs = m.
         unsafe {

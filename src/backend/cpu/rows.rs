@@ -36,7 +36,7 @@ fn reduce_step(op: ReduceOp, acc: f32, x: f32) -> f32 {
 
 /// Sum of a contiguous slice with 8 independent accumulators (vectorises, and the
 /// pairwise-ish split keeps the rounding error of long sums small).
-fn sum_contiguous(xs: &[f32]) -> f32 {
+pub(super) fn sum_contiguous(xs: &[f32]) -> f32 {
     let mut acc = [0.0f32; 8];
     let chunks = xs.chunks_exact(8);
     let tail = chunks.remainder();
@@ -166,5 +166,82 @@ impl CpuStorage {
             out.chunks_mut(cols).enumerate().for_each(one);
         }
         CpuStorage::from_vec(out)
+    }
+
+    /// Gradients (dx, dweight, dbias) of [`CpuStorage::layer_norm`] for output gradient
+    /// `g`, in one pass per row: with xhat the normalised row and dxhat = g weight,
+    /// dx = rstd (dxhat - mean(dxhat) - xhat mean(dxhat xhat)), dweight = sum_rows g xhat,
+    /// dbias = sum_rows g. The column sums are taken per fixed block of rows and the
+    /// blocks added in order, so the result does not depend on the thread count.
+    pub fn layer_norm_backward(
+        &self,
+        weight: &CpuStorage,
+        g: &CpuStorage,
+        rows: usize,
+        cols: usize,
+        eps: f32,
+    ) -> (CpuStorage, CpuStorage, CpuStorage) {
+        const ROWS_PER_TASK: usize = 64;
+        let (x, w, g) = (self.as_slice(), weight.as_slice(), g.as_slice());
+        // Every element is written below.
+        let mut dx = pool::buffer(rows * cols);
+        let mut dw = vec![0.0f32; cols];
+        let mut db = vec![0.0f32; cols];
+        if cols == 0 || rows == 0 {
+            return (
+                CpuStorage::from_vec(dx),
+                CpuStorage::from_vec(dw),
+                CpuStorage::from_vec(db),
+            );
+        }
+        let n = cols as f32;
+        let block = |(blk, dst): (usize, &mut [f32])| -> (Vec<f32>, Vec<f32>) {
+            let mut dw = vec![0.0f32; cols];
+            let mut db = vec![0.0f32; cols];
+            let mut xhat = vec![0.0f32; cols];
+            for (i, dx_row) in dst.chunks_mut(cols).enumerate() {
+                let r = blk * ROWS_PER_TASK + i;
+                let xr = &x[r * cols..(r + 1) * cols];
+                let gr = &g[r * cols..(r + 1) * cols];
+                let mean = sum_contiguous(xr) / n;
+                let var = xr.iter().map(|&v| (v - mean) * (v - mean)).sum::<f32>() / n;
+                let rstd = 1.0 / (var + eps).sqrt();
+                let (mut sum_dxhat, mut sum_dxhat_xhat) = (0.0f32, 0.0f32);
+                for j in 0..cols {
+                    let xh = (xr[j] - mean) * rstd;
+                    xhat[j] = xh;
+                    let dxh = gr[j] * w[j];
+                    sum_dxhat += dxh;
+                    sum_dxhat_xhat += dxh * xh;
+                    dw[j] += gr[j] * xh;
+                    db[j] += gr[j];
+                }
+                let (a, c) = (sum_dxhat / n, sum_dxhat_xhat / n);
+                for j in 0..cols {
+                    dx_row[j] = (gr[j] * w[j] - a - xhat[j] * c) * rstd;
+                }
+            }
+            (dw, db)
+        };
+        let partials: Vec<(Vec<f32>, Vec<f32>)> = if rows * cols >= PARALLEL_THRESHOLD {
+            dx.par_chunks_mut(ROWS_PER_TASK * cols)
+                .enumerate()
+                .map(block)
+                .collect()
+        } else {
+            dx.chunks_mut(ROWS_PER_TASK * cols)
+                .enumerate()
+                .map(block)
+                .collect()
+        };
+        for (pw, pb) in &partials {
+            dw.iter_mut().zip(pw).for_each(|(a, b)| *a += b);
+            db.iter_mut().zip(pb).for_each(|(a, b)| *a += b);
+        }
+        (
+            CpuStorage::from_vec(dx),
+            CpuStorage::from_vec(dw),
+            CpuStorage::from_vec(db),
+        )
     }
 }

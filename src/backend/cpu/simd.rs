@@ -40,6 +40,19 @@ unsafe fn update1_avx512(acc: &mut [f32], a: &[f32], f: impl Fn(f32, f32) -> f32
     update1_body(acc, a, f)
 }
 
+#[inline(always)]
+fn apply_body(xs: &mut [f32], f: impl Fn(f32) -> f32) {
+    for x in xs.iter_mut() {
+        *x = f(*x);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+unsafe fn apply_avx512(xs: &mut [f32], f: impl Fn(f32) -> f32) {
+    apply_body(xs, f)
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
 unsafe fn map1_avx512(dst: &mut [f32], a: &[f32], f: impl Fn(f32) -> f32) {
@@ -91,6 +104,18 @@ pub(crate) fn map2_serial(dst: &mut [f32], a: &[f32], b: &[f32], f: impl Fn(f32,
         return;
     }
     map2_body(dst, a, b, f)
+}
+
+/// `xs[i] = f(xs[i])` in place on the calling thread.
+#[inline]
+pub(crate) fn apply_serial(xs: &mut [f32], f: impl Fn(f32) -> f32) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx512() {
+        // SAFETY: as in map1_serial.
+        unsafe { apply_avx512(xs, f) };
+        return;
+    }
+    apply_body(xs, f)
 }
 
 /// `acc[i] = f(acc[i], a[i])` on the calling thread.
