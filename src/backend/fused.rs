@@ -29,6 +29,10 @@ pub struct AttentionSpec {
     pub scale: f32,
     /// Absolute position of query row 0.
     pub query_offset: usize,
+    /// Rows allotted to each head in the k and v buffers (`>= kv_len`): `kv_len` for
+    /// dense tensors, more for a KV cache with spare capacity (CPU only; the GPU kernels
+    /// take dense buffers).
+    pub kv_stride: usize,
 }
 
 impl AttentionSpec {

@@ -35,10 +35,12 @@ const LOGVAR_CENTER: f32 = -5.0;
 const LOGVAR_HALF_RANGE: f32 = 9.0;
 
 /// Demonstrations generated together on the CPU inside one [`BehaviorTransformer::generate`]
-/// call. Immutable tensors make every step copy the growing key/value caches; past a few
-/// megabytes per cache the allocator hands out fresh pages each step and the kernel's page
-/// faults dominate (300 demos of 128 steps, 2 threads: 1.6 s system time at 32 per batch,
-/// 5.9 s at 1,024, with the same 4.3 s of user time), while larger batches gain nothing.
+/// call. Measured when every step copied the growing key/value caches (before the
+/// in-place [`KvCache`] and the host buffer pool): past a few megabytes per cache the
+/// kernel's page faults dominated (300 demos of 128 steps, 2 threads: 1.6 s system time at
+/// 32 per batch, 5.9 s at 1,024, with the same 4.3 s of user time). With appends in place,
+/// 256 per batch measured within noise of 32 on a loaded 2-core machine, so the smaller,
+/// lighter-on-memory chunk stays.
 const CPU_GENERATION_CHUNK: usize = 32;
 /// The same on a GPU, where a batch costs one dispatch per op however large it is.
 const GPU_GENERATION_CHUNK: usize = 1024;

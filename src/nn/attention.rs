@@ -1,47 +1,12 @@
 //! Multi-head causal self-attention with a fused query/key/value projection, run through
 //! the fused `causal_attention` kernel, and its incremental form over a key/value cache.
 
+pub use super::kv_cache::KvCache;
 use super::linear::Linear;
 use super::param::Param;
 use crate::error::{Error, Result};
 use crate::rng::Rng;
 use crate::tensor::{Device, Tensor};
-
-/// Keys and values of the positions one attention layer has seen so far, `[batch, heads,
-/// time, head_dim]` each; empty before the first call.
-#[derive(Clone, Debug, Default)]
-pub struct KvCache {
-    keys: Option<Tensor>,
-    values: Option<Tensor>,
-}
-
-impl KvCache {
-    /// An empty cache.
-    pub fn new() -> KvCache {
-        KvCache::default()
-    }
-
-    /// Number of cached positions.
-    pub fn len(&self) -> usize {
-        self.keys.as_ref().map_or(0, |k| k.shape()[2])
-    }
-
-    /// Whether nothing is cached yet.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
-    /// Appends the keys and values of new positions and returns the whole cache.
-    fn append(&mut self, k: Tensor, v: Tensor) -> Result<(Tensor, Tensor)> {
-        let (k_all, v_all) = match (self.keys.take(), self.values.take()) {
-            (Some(k0), Some(v0)) => (Tensor::cat(&[&k0, &k], 2)?, Tensor::cat(&[&v0, &v], 2)?),
-            _ => (k, v),
-        };
-        self.keys = Some(k_all.clone());
-        self.values = Some(v_all.clone());
-        Ok((k_all, v_all))
-    }
-}
 
 /// `heads`-head causal self-attention over `[batch, time, width]`: one `[width, 3 width]`
 /// projection gives queries, keys and values, an output projection mixes the heads.
@@ -147,20 +112,20 @@ impl CausalSelfAttention {
     pub fn forward_cached(&self, x: &Tensor, cache: &mut KvCache) -> Result<Tensor> {
         let (q, k, v) = self.project(x)?;
         let offset = cache.len();
-        if let Some(cached) = &cache.keys {
-            if cached.shape()[0] != q.shape()[0] {
+        if let Some(batch) = cache.batch() {
+            if batch != q.shape()[0] {
                 return Err(Error::shape(
                     "CausalSelfAttention::forward_cached",
                     format!(
-                        "batch of {} new rows against a cache of batch {}",
-                        q.shape()[0],
-                        cached.shape()[0]
+                        "batch of {} new rows against a cache of batch {batch}",
+                        q.shape()[0]
                     ),
                 ));
             }
         }
-        let (k_all, v_all) = cache.append(k, v)?;
-        self.merge(&q.attention_with_cache(&k_all, &v_all, self.scale(), offset)?)
+        let (k_buf, v_buf) = cache.append(&k, &v)?;
+        let y = q.attention_with_cache_rows(&k_buf, &v_buf, cache.len(), self.scale(), offset)?;
+        self.merge(&y)
     }
 
     /// The layer's parameters.

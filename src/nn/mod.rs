@@ -3,6 +3,7 @@
 pub mod adam;
 pub mod attention;
 pub mod init;
+pub mod kv_cache;
 pub mod layer_norm;
 pub mod linear;
 pub mod mlp;

@@ -53,6 +53,35 @@ impl Tensor {
         self.attention_op(k_cache, v_cache, spec)
     }
 
+    /// [`Tensor::attention_with_cache`] against cache buffers with spare rows:
+    /// `k_buf`, `v_buf` are `[batch, heads, capacity, head_dim]` of which the first
+    /// `kv_len` rows of each head are the cached keys and values (the rest is ignored).
+    /// This lets a cache grow in place instead of being copied per step; CPU only (the
+    /// GPU kernels take dense caches).
+    pub fn attention_with_cache_rows(
+        &self,
+        k_buf: &Tensor,
+        v_buf: &Tensor,
+        kv_len: usize,
+        scale: f32,
+        query_offset: usize,
+    ) -> Result<Tensor> {
+        const OP: &str = "attention_with_cache_rows";
+        let mut spec = self.attention_spec(OP, k_buf, v_buf, scale, query_offset)?;
+        if kv_len > spec.kv_stride || query_offset + spec.q_len > kv_len {
+            return Err(Error::shape(
+                OP,
+                format!(
+                    "query rows {query_offset}..{} and {kv_len} cached keys do not fit buffers {:?}",
+                    query_offset + spec.q_len,
+                    k_buf.shape()
+                ),
+            ));
+        }
+        spec.kv_len = kv_len;
+        self.attention_op(k_buf, v_buf, spec)
+    }
+
     fn attention_spec(
         &self,
         op: &'static str,
@@ -88,6 +117,7 @@ impl Tensor {
             head_dim: qs[3],
             scale,
             query_offset,
+            kv_stride: ks[2],
         })
     }
 

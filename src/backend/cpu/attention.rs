@@ -209,6 +209,7 @@ impl CpuStorage {
             kv_len,
             head_dim: d,
             scale,
+            kv_stride,
             ..
         } = spec;
         let rows = batch_heads * q_len;
@@ -240,8 +241,8 @@ impl CpuStorage {
             let i0 = (block_index % blocks) * BLOCK;
             let bq = l.len();
             let q_blk = Mat::rows(&q[(b * q_len + i0) * d..(b * q_len + i0 + bq) * d], d);
-            let kv = &k[b * kv_len * d..(b + 1) * kv_len * d];
-            let vv = &v[b * kv_len * d..(b + 1) * kv_len * d];
+            let kv = &k[b * kv_stride * d..][..kv_len * d];
+            let vv = &v[b * kv_stride * d..][..kv_len * d];
             let mut s = vec![0.0f32; bq * BLOCK];
             let mut m = vec![f32::NEG_INFINITY; bq];
             let mut sum = vec![0.0f32; bq];
@@ -307,13 +308,14 @@ impl CpuStorage {
             kv_len,
             head_dim: d,
             scale,
+            kv_stride,
             ..
         } = spec;
         let rows = batch_heads * q_len;
         // Accumulated over blocks.
         let mut dq = pool::zeroed(rows * d);
-        let mut dk = pool::zeroed(batch_heads * kv_len * d);
-        let mut dv = pool::zeroed(batch_heads * kv_len * d);
+        let mut dk = pool::zeroed(batch_heads * kv_stride * d);
+        let mut dv = pool::zeroed(batch_heads * kv_stride * d);
         if rows == 0 || d == 0 {
             return (
                 CpuStorage::from_vec(dq),
@@ -330,8 +332,8 @@ impl CpuStorage {
         }
         let head = |b: usize| Head {
             q: &q[b * q_len * d..(b + 1) * q_len * d],
-            k: &k[b * kv_len * d..(b + 1) * kv_len * d],
-            v: &v[b * kv_len * d..(b + 1) * kv_len * d],
+            k: &k[b * kv_stride * d..][..kv_len * d],
+            v: &v[b * kv_stride * d..][..kv_len * d],
             g: &g[b * q_len * d..(b + 1) * q_len * d],
             lse: &lse[b * q_len..(b + 1) * q_len],
             delta: &delta[b * q_len..(b + 1) * q_len],
@@ -375,8 +377,8 @@ impl CpuStorage {
         };
         let per_head = dq
             .chunks_mut(q_len * d)
-            .zip(dk.chunks_mut(kv_len * d))
-            .zip(dv.chunks_mut(kv_len * d));
+            .zip(dk.chunks_mut(kv_stride * d))
+            .zip(dv.chunks_mut(kv_stride * d));
         if batch_heads > 1 && rows * kv_len * d >= 1 << 16 {
             per_head
                 .collect::<Vec<_>>()

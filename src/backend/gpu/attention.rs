@@ -57,6 +57,15 @@ fn check(spec: &AttentionSpec, q: &GpuStorage, k: &GpuStorage, v: &GpuStorage) -
             ),
         ));
     }
+    if spec.kv_stride != spec.kv_len {
+        return Err(Error::invalid(
+            "causal_attention",
+            format!(
+                "the GPU kernel needs dense keys and values, got {} rows per head for {} keys",
+                spec.kv_stride, spec.kv_len
+            ),
+        ));
+    }
     let q_need = spec.batch_heads * spec.q_len * spec.head_dim;
     let kv_need = spec.batch_heads * spec.kv_len * spec.head_dim;
     if q.len() != q_need || k.len() != kv_need || v.len() != kv_need {

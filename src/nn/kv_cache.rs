@@ -1,0 +1,195 @@
+//! The key/value cache of one attention layer for incremental (autoregressive) decoding.
+//!
+//! On the CPU the cache is a buffer `[batch, heads, capacity, head_dim]` whose first
+//! `len` rows per head are filled: an append writes the new rows in place and the
+//! capacity doubles when full, so appends cost amortised O(new rows) instead of copying
+//! the whole cache every step, and attention reads the filled prefix directly (see
+//! [`Tensor::attention_with_cache_rows`]). On other devices the cache is a dense tensor
+//! extended by concatenation.
+
+use crate::error::{Error, Result};
+use crate::tensor::Tensor;
+
+/// Smallest capacity (rows per head) a CPU cache starts with.
+const MIN_CAPACITY: usize = 16;
+
+/// Keys and values of the positions one attention layer has seen so far, `[batch, heads,
+/// time, head_dim]` each (plus spare rows on the CPU); empty before the first call.
+#[derive(Clone, Debug, Default)]
+pub struct KvCache {
+    keys: Option<Tensor>,
+    values: Option<Tensor>,
+    len: usize,
+}
+
+impl KvCache {
+    /// An empty cache.
+    pub fn new() -> KvCache {
+        KvCache::default()
+    }
+
+    /// Number of cached positions.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether nothing is cached yet.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Batch size of the cached rows, if any.
+    pub(crate) fn batch(&self) -> Option<usize> {
+        self.keys.as_ref().map(|k| k.shape()[0])
+    }
+
+    /// Appends the keys and values `[batch, heads, t_new, head_dim]` of new positions and
+    /// returns the key and value buffers, whose first [`len`](Self::len) rows per head are
+    /// the whole cache.
+    pub(crate) fn append(&mut self, k: &Tensor, v: &Tensor) -> Result<(Tensor, Tensor)> {
+        if k.rank() != 4 || k.shape() != v.shape() {
+            return Err(Error::shape(
+                "KvCache::append",
+                format!(
+                    "keys {:?} and values {:?} must be one [batch, heads, time, head_dim] shape",
+                    k.shape(),
+                    v.shape()
+                ),
+            ));
+        }
+        let added = k.shape()[2];
+        let (keys, values) = if k.device().is_cpu() {
+            (
+                append_rows(self.keys.take(), self.len, k)?,
+                append_rows(self.values.take(), self.len, v)?,
+            )
+        } else {
+            match (self.keys.take(), self.values.take()) {
+                (Some(k0), Some(v0)) => (Tensor::cat(&[&k0, k], 2)?, Tensor::cat(&[&v0, v], 2)?),
+                _ => (k.clone(), v.clone()),
+            }
+        };
+        self.len += added;
+        self.keys = Some(keys.clone());
+        self.values = Some(values.clone());
+        Ok((keys, values))
+    }
+}
+
+/// `buf` (`len` filled rows per head, or none) with the rows of `new` written after
+/// them: in place when `buf` has room and nothing else holds it, else in a new buffer of
+/// doubled capacity.
+fn append_rows(buf: Option<Tensor>, len: usize, new: &Tensor) -> Result<Tensor> {
+    const OP: &str = "KvCache::append";
+    let (b, h, n, d) = (
+        new.shape()[0],
+        new.shape()[1],
+        new.shape()[2],
+        new.shape()[3],
+    );
+    let need = len + n;
+    let fits = |t: &Tensor| t.shape()[..2] == [b, h] && t.shape()[3] == d && t.shape()[2] >= need;
+    let mut buf = match buf {
+        Some(t) if fits(&t) => t,
+        Some(t) if t.shape()[..2] != [b, h] || t.shape()[3] != d => {
+            return Err(Error::shape(
+                OP,
+                format!(
+                    "new rows {:?} against a cache of {:?}",
+                    new.shape(),
+                    t.shape()
+                ),
+            ))
+        }
+        old => {
+            let cap = need
+                .max(2 * old.as_ref().map_or(0, |t| t.shape()[2]))
+                .max(MIN_CAPACITY);
+            regrow(old.as_ref(), len, cap, [b, h, d], new)?
+        }
+    };
+    if buf.host_values_mut().is_none() {
+        // Shared (a clone of the cache, or a recorded graph holds it): copy on write.
+        let cap = buf.shape()[2];
+        buf = regrow(Some(&buf), len, cap, [b, h, d], new)?;
+    }
+    let cap = buf.shape()[2];
+    let src = new
+        .host_values()
+        .ok_or_else(|| Error::invalid(OP, "new rows are not on the CPU"))?;
+    let dst = buf
+        .host_values_mut()
+        .ok_or_else(|| Error::invalid(OP, "cache buffer is not writable"))?;
+    for head in 0..b * h {
+        dst[(head * cap + len) * d..][..n * d].copy_from_slice(&src[head * n * d..][..n * d]);
+    }
+    Ok(buf)
+}
+
+/// A fresh `[b, h, cap, d]` CPU buffer holding the first `len` rows per head of `old`.
+fn regrow(
+    old: Option<&Tensor>,
+    len: usize,
+    cap: usize,
+    [b, h, d]: [usize; 3],
+    like: &Tensor,
+) -> Result<Tensor> {
+    let mut values = vec![0.0f32; b * h * cap * d];
+    if let Some(old) = old {
+        let old_cap = old.shape()[2];
+        let src = old
+            .host_values()
+            .ok_or_else(|| Error::invalid("KvCache::append", "cache is not on the CPU"))?;
+        for head in 0..b * h {
+            values[head * cap * d..][..len * d]
+                .copy_from_slice(&src[head * old_cap * d..][..len * d]);
+        }
+    }
+    Tensor::from_vec(values, &[b, h, cap, d], like.device())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tensor::Device;
+
+    /// `[1, 2, n, 1]` rows numbered from `first`: head 0 gets first.., head 1 gets 100 + first...
+    fn rows(first: usize, n: usize) -> Tensor {
+        let v: Vec<f32> = (0..2)
+            .flat_map(|h| (0..n).map(move |i| (100 * h + first + i) as f32))
+            .collect();
+        Tensor::from_vec(v, &[1, 2, n, 1], &Device::cpu()).unwrap()
+    }
+
+    #[test]
+    fn appends_in_place_and_doubles_capacity_keeping_every_row() {
+        let mut cache = KvCache::new();
+        let mut seen_caps = Vec::new();
+        for step in 0..40 {
+            let (k, _) = cache.append(&rows(step, 1), &rows(step, 1)).unwrap();
+            seen_caps.push(k.shape()[2]);
+        }
+        assert_eq!(cache.len(), 40);
+        // 16 rows, then 32, then 64: three buffers for 40 appends.
+        assert_eq!(seen_caps[0], 16);
+        assert_eq!(seen_caps[16], 32);
+        assert_eq!(seen_caps[39], 64);
+        let k = cache.keys.clone().unwrap().to_vec().unwrap();
+        for h in 0..2 {
+            for i in 0..40 {
+                assert_eq!(k[h * 64 + i], (100 * h + i) as f32);
+            }
+        }
+        // A clone shares the buffer: appending to it copies, the original is unchanged.
+        let mut other = cache.clone();
+        other.append(&rows(1000, 1), &rows(1000, 1)).unwrap();
+        assert_eq!(cache.keys.clone().unwrap().to_vec().unwrap()[40], 0.0);
+        assert_eq!(other.keys.clone().unwrap().to_vec().unwrap()[40], 1000.0);
+        assert!(cache
+            .append(
+                &rows(0, 1).reshape(&[2, 1, 1, 1]).unwrap(),
+                &rows(0, 1).reshape(&[2, 1, 1, 1]).unwrap()
+            )
+            .is_err());
+    }
+}
