@@ -22,9 +22,11 @@ fn unit(e: Embodiment) -> NormStats {
     }
 }
 
-/// Matmul FLOPs of one step: each of the four encoder/decoder MLPs runs three times per
-/// step (reconstruction and the two cycles) on a batch of 128, the maps a few times on
-/// 32-wide latents (counted too); backward costs twice the forward.
+/// Matmul FLOPs of one step, counted from `loss_terms`: each encoder runs twice (its own
+/// batch, and the other side's decoded batch in a cycle), each decoder three times
+/// (reconstruction and both cycles), M_HR three times and M_RH twice, all on batches of
+/// 128. Backward costs two products per forward product, except the input gradient of
+/// each encoder's first layer on the raw data batch (no gradient needed there).
 fn step_flops(model: &CycleVae) -> f64 {
     let weights = |m: &xembody::nn::Mlp| {
         m.layers
@@ -32,13 +34,19 @@ fn step_flops(model: &CycleVae) -> f64 {
             .map(|l| (l.inputs() * l.outputs()) as f64)
             .sum::<f64>()
     };
-    let big = weights(&model.human.encoder)
-        + weights(&model.human.decoder)
-        + weights(&model.robot.encoder)
-        + weights(&model.robot.decoder);
-    let maps = weights(&model.map_hr) + weights(&model.map_rh);
-    let forward = 2.0 * BATCH as f64 * (3.0 * big + 3.0 * maps);
-    3.0 * forward
+    let first = |m: &xembody::nn::Mlp| {
+        m.layers
+            .first()
+            .map_or(0.0, |l| (l.inputs() * l.outputs()) as f64)
+    };
+    let encoders = weights(&model.human.encoder) + weights(&model.robot.encoder);
+    let decoders = weights(&model.human.decoder) + weights(&model.robot.decoder);
+    let maps = 3.0 * weights(&model.map_hr) + 2.0 * weights(&model.map_rh);
+    // Multiply-adds per batch row: forward, then backward (two products per forward
+    // one, less the skipped input gradients).
+    let forward = 2.0 * encoders + 3.0 * decoders + maps;
+    let skipped = first(&model.human.encoder) + first(&model.robot.encoder);
+    2.0 * BATCH as f64 * (3.0 * forward - skipped)
 }
 
 fn bench(device: &Device) -> Option<(f64, f64)> {

@@ -164,6 +164,9 @@ struct Head<'a> {
     delta: &'a [f32],
 }
 
+/// One head's task in the backward: its index and its (dq, dk) and dv output chunks.
+type HeadGrads<'a> = (usize, ((&'a mut [f32], &'a mut [f32]), &'a mut [f32]));
+
 /// Recomputes `tile` for query rows `i0..i0+bq` and keys `j0..j0+bk` of one head.
 fn backward_tile(
     spec: &AttentionSpec,
@@ -342,10 +345,7 @@ impl CpuStorage {
         // feeds all three gradients, dq_blk += scale dS K_kb, dk_kb += scale dS^T Q_blk
         // and dv_kb += P^T dO_blk; a head's dq, dk and dv are its own chunks, so tasks
         // never share an output.
-        let head_task = |(b, ((dq_head, dk_head), dv_head)): (
-            usize,
-            ((&mut [f32], &mut [f32]), &mut [f32]),
-        )| {
+        let head_task = |(b, ((dq_head, dk_head), dv_head)): HeadGrads<'_>| {
             let h = head(b);
             let mut tile = Tile::new();
             for i0 in (0..q_len).step_by(BLOCK) {

@@ -48,14 +48,8 @@ fn exp_tail(r: f32) -> f32 {
 /// e^x (NaN stays NaN, overflow gives +inf, results below `f32::MIN_POSITIVE` give 0).
 #[inline(always)]
 pub fn exp(x: f32) -> f32 {
-    // Selects rather than min/max: a NaN must pass through (f32::max would replace it).
-    let xc = if x > EXP_HI {
-        EXP_HI
-    } else if x < EXP_LO {
-        EXP_LO
-    } else {
-        x
-    };
+    // clamp keeps a NaN (f32::max/min would replace it).
+    let xc = x.clamp(EXP_LO, EXP_HI);
     let t = xc * LOG2E + ROUND_MAGIC;
     let n_f = t - ROUND_MAGIC;
     // The integer n sits in the low mantissa bits of t; wrapping keeps NaN inputs harmless.
