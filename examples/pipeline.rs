@@ -7,10 +7,11 @@
 
 use xembody::cli::Args;
 use xembody::eval::baselines::bc::PolicyConfig;
+use xembody::eval::baselines::decision::DecisionConfig;
 use xembody::model::{BehaviorConfig, CycleVaeConfig};
 use xembody::pipeline::cyclevae_stage::TrainingBudget;
 use xembody::pipeline::run::{run, PipelineConfig};
-use xembody::pipeline::DatasetSizes;
+use xembody::pipeline::{DatasetSizes, PairedBaseline};
 use xembody::{Device, Result};
 
 const FLAGS: &[(&str, &str)] = &[
@@ -141,6 +142,18 @@ fn main_result() -> Result<()> {
     };
     budget.steps = args.get("steps", budget.steps)?;
     sizes.paired_per_ball = args.get("trials", sizes.paired_per_ball)?;
+    // The Decision Transformer gets the behaviour-cloning policy's sizes and budget, and
+    // one simulated, return-labelled perturbed copy of each expert trajectory.
+    let decision = DecisionConfig {
+        policy: bc,
+        copies: 1,
+    };
+    // The paired upper bound: as many paired training tasks as the robot set holds, and
+    // the CycleVAE's budget.
+    let paired = PairedBaseline {
+        per_ball: (sizes.robot / 2).max(1),
+        budget,
+    };
     let cfg = PipelineConfig {
         out: args.path("out", "runs/latest")?,
         sizes,
@@ -151,6 +164,8 @@ fn main_result() -> Result<()> {
         behavior,
         behavior_budget,
         bc,
+        decision,
+        paired,
         scale: scale.to_string(),
         device: Device::from_env()?,
     };

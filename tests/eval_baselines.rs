@@ -268,3 +268,198 @@ fn behaviour_cloning_learns_and_rolls_out_valid_trajectories() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+fn expert_dataset(n: usize, seed: u64) -> Dataset {
+    let (items, _) = expert::generate(n, &Ball::ALL, seed).unwrap();
+    Dataset::new(
+        items.iter().map(|i| i.trajectory.clone()).collect(),
+        items
+            .iter()
+            .map(|i| ItemInfo::generated(i.index, seed, i.task, true))
+            .collect(),
+    )
+    .unwrap()
+}
+
+#[test]
+fn return_of_an_expert_episode_matches_its_outcome_by_hand() {
+    use xembody::sim::{Episode, EpisodeOptions};
+    let robot = expert_dataset(1, 31);
+    let options = EpisodeOptions::default();
+    let out = Episode::run(&robot.trajectories()[0], Ball::Light, &options).unwrap();
+    assert!(out.success, "{:?}", out.failure);
+    let apex = out.apex_above_release.unwrap();
+    let err = out.catch_position_error.unwrap();
+    // R = 1 + 0.5 min(apex / 0.06 m, 1) + 0.5 (1 - err / 0.05 m).
+    let by_hand = 1.0 + 0.5 * (apex / 0.06).min(1.0) + 0.5 * (1.0 - err / 0.05);
+    let r = episode_return(&out, &options);
+    assert!((r - by_hand).abs() < 1e-12, "{r} vs {by_hand}");
+    assert!(r > 1.0 && r <= MAX_RETURN);
+}
+
+#[test]
+fn decision_transformer_trains_on_labelled_perturbations_and_rolls_out_valid_trajectories() {
+    use xembody::eval::baselines::bc::BcTask;
+    use xembody::rng::Rng;
+    use xembody::sim::{Episode, EpisodeOptions};
+    use xembody::train::TrainTask;
+    let robot = expert_dataset(3, 41);
+    let options = EpisodeOptions::default();
+    let labelled = LabelledSet::generate(&robot, 2, 9, &options).unwrap();
+    assert_eq!(labelled.data.len() + labelled.refused, 6);
+    // Item k is copy k % 2 of expert k / 2, perturbed with the stream (9, k): rerunning it
+    // gives the stored return (and the first frame is the expert's).
+    let k = 3;
+    let stored = labelled
+        .data
+        .info()
+        .iter()
+        .position(|i| i.index == k as u64)
+        .unwrap();
+    let again = Perturbation::sample(&mut Rng::for_item(9, k as u64))
+        .apply(&robot.trajectories()[k / 2])
+        .unwrap();
+    assert_eq!(again.frame(0), robot.trajectories()[k / 2].frame(0));
+    let ball = robot.info()[k / 2].ball.unwrap();
+    let out = Episode::run(&again, ball, &options).unwrap();
+    assert_eq!(episode_return(&out, &options), labelled.returns[stored]);
+    assert_eq!(out.success, labelled.data.info()[stored].success);
+
+    let config = DecisionConfig {
+        policy: PolicyConfig {
+            d_model: 16,
+            layers: 1,
+            heads: 2,
+            mlp_width: 32,
+            batch: 4,
+            steps: 40,
+            lr: 3e-3,
+        },
+        copies: 2,
+    };
+    let device = xembody::Device::cpu();
+    let conditions: Vec<f32> = labelled
+        .returns
+        .iter()
+        .map(|r| (r / MAX_RETURN) as f32)
+        .collect();
+    let loss = |policy: RobotPolicy| {
+        BcTask::conditioned(policy, &labelled.data, conditions.clone(), 4, 4)
+            .unwrap()
+            .validate()
+            .unwrap()[0]
+    };
+    let fresh = RobotPolicy::conditioned(
+        "dt",
+        &config.policy,
+        labelled.data.stats().clone(),
+        1,
+        4,
+        &device,
+    )
+    .unwrap();
+    let before = loss(fresh);
+    let dir = std::env::temp_dir().join(format!("xembody-dt-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (dt, reused) = train_decision(&labelled, &config, 4, &dir, &device).unwrap();
+    assert!(!reused);
+    let after = loss(dt.policy.clone());
+    assert!(after < 0.5 * before, "next-frame MSE {before} -> {after}");
+    // The target is the best return of the labelled set.
+    let best = labelled.returns.iter().copied().fold(0.0, f64::max);
+    assert_eq!(dt.target_return, best);
+    let out = dt.generate(robot.trajectories()).unwrap();
+    assert_eq!(out.len(), 3);
+    for (t, init) in out.iter().zip(robot.trajectories()) {
+        assert_valid_robot(t);
+        assert_within_limits(t);
+        for c in 0..ROBOT_DIM {
+            assert!((t.frame(0)[c] - init.frame(0)[c]).abs() < 1e-4);
+        }
+    }
+    // The return conditions the rollout.
+    let low = dt.generate_for_return(robot.trajectories(), 0.0).unwrap();
+    assert_ne!(low[0].values, out[0].values);
+    // A finished checkpoint is reloaded, not retrained, and generates the same frames.
+    let (again, reused) = train_decision(&labelled, &config, 4, &dir, &device).unwrap();
+    assert!(reused);
+    assert_eq!(again.target_return, dt.target_return);
+    assert_eq!(
+        again.generate(robot.trajectories()).unwrap()[1].values,
+        out[1].values
+    );
+    // A policy without a return is refused by the conditioned rollout.
+    assert!(dt.policy.rollout(robot.trajectories()).is_err());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn paired_mapping_fits_its_pairs_and_maps_to_valid_trajectories() {
+    use xembody::pipeline::PairedSet;
+    let pairs = PairedSet::generate(2, 51, 52).unwrap();
+    assert_eq!(pairs.human.len(), 4);
+    let config = PairedConfig {
+        hidden: vec![32],
+        latent: 6,
+        map_hidden: 8,
+        steps: 60,
+        batch: 4,
+        lr: 3e-3,
+    };
+    let device = xembody::Device::cpu();
+    let dir = std::env::temp_dir().join(format!("xembody-paired-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (model, reused) =
+        train_paired(&pairs.human, &pairs.robot, &config, 6, &dir, &device).unwrap();
+    assert!(!reused);
+    // Joint RMSE against the paired expert, trained vs freshly initialised (same widths).
+    let fresh = PairedMapping::new(
+        config.clone(),
+        model.human_stats.clone(),
+        model.robot_stats.clone(),
+        6,
+        &device,
+    )
+    .unwrap();
+    let rmse = |m: &PairedMapping| {
+        let out = m.human_to_robot(pairs.human.trajectories()).unwrap();
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        for (o, e) in out.iter().zip(pairs.robot.trajectories()) {
+            assert_valid_robot(o);
+            for t in 0..STEPS {
+                for j in 0..7 {
+                    sum += ((o.frame(t)[j] - e.frame(t)[j]) as f64).powi(2);
+                    n += 1;
+                }
+            }
+        }
+        (sum / n as f64).sqrt()
+    };
+    let (before, after) = (rmse(&fresh), rmse(&model));
+    assert!(after < 0.5 * before, "joint RMSE {before} -> {after} rad");
+    // Reloaded from its finished checkpoint: the same outputs.
+    let (again, reused) =
+        train_paired(&pairs.human, &pairs.robot, &config, 6, &dir, &device).unwrap();
+    assert!(reused);
+    assert_eq!(
+        again
+            .human_to_robot(&pairs.human.trajectories()[..1])
+            .unwrap()[0]
+            .values,
+        model
+            .human_to_robot(&pairs.human.trajectories()[..1])
+            .unwrap()[0]
+            .values
+    );
+    // Unpaired data is refused.
+    assert!(train_paired(
+        &pairs.human,
+        &pairs.robot.subset(&[0]).unwrap(),
+        &config,
+        6,
+        &dir,
+        &device
+    )
+    .is_err());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

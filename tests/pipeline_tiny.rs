@@ -1,11 +1,14 @@
 //! The main job end to end at a tiny scale: every promised file is written, the tables
 //! name every method, and a second run reuses the finished stages.
 
+use xembody::data::mcap::read_dataset;
 use xembody::eval::baselines::bc::PolicyConfig;
+use xembody::eval::baselines::decision::DecisionConfig;
+use xembody::eval::baselines::{LabelledSet, MAX_RETURN};
 use xembody::model::{BehaviorConfig, CycleVaeConfig};
 use xembody::pipeline::cyclevae_stage::TrainingBudget;
 use xembody::pipeline::run::{run, PipelineConfig};
-use xembody::pipeline::DatasetSizes;
+use xembody::pipeline::{DatasetSizes, PairedBaseline, PairedSet};
 use xembody::Device;
 
 #[test]
@@ -52,6 +55,26 @@ fn tiny_pipeline_writes_every_promised_file() {
             steps: 3,
             lr: 1e-3,
         },
+        decision: DecisionConfig {
+            policy: PolicyConfig {
+                d_model: 16,
+                layers: 1,
+                heads: 2,
+                mlp_width: 32,
+                batch: 4,
+                steps: 3,
+                lr: 1e-3,
+            },
+            copies: 1,
+        },
+        paired: PairedBaseline {
+            per_ball: 2,
+            budget: TrainingBudget {
+                steps: 4,
+                batch: 4,
+                lr: 1e-3,
+            },
+        },
         seed: 5,
         fresh: false,
         scale: "tiny".into(),
@@ -69,6 +92,12 @@ fn tiny_pipeline_writes_every_promised_file() {
         "data/robot.mcap",
         "data/paired_human.mcap",
         "data/paired_robot.mcap",
+        "data/paired_train_human.mcap",
+        "data/paired_train_robot.mcap",
+        "paired/checkpoint.safetensors",
+        "decision_transformer/checkpoint.safetensors",
+        "decision_transformer/labelled/labelled.mcap",
+        "decision_transformer/labelled/returns.json",
         "cyclevae/full/checkpoint.safetensors",
         "cyclevae/unaligned/checkpoint.safetensors",
         "behavior/checkpoint.safetensors",
@@ -91,11 +120,46 @@ fn tiny_pipeline_writes_every_promised_file() {
         "Kinematic retargeting",
         "Dynamic RRT*",
         "Imitation learning",
+        "Decision Transformer (return-conditioned)",
+        "Supervised paired mapping (upper bound)",
         "not reproduced",
         "MMD^2",
         "cpu, ",
     ] {
         assert!(report.contains(needle), "report lacks {needle:?}");
+    }
+    // The new baselines have numbers in results.csv (both conditions, both balls).
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    for method in [
+        "Decision Transformer (return-conditioned)",
+        "Supervised paired mapping (upper bound)",
+    ] {
+        let rows: Vec<&str> = csv.lines().filter(|l| l.starts_with(method)).collect();
+        assert_eq!(rows.len(), 4, "{method}: {rows:?}");
+        for row in rows {
+            let cells: Vec<&str> = row.split(',').collect();
+            assert_eq!(cells[3], "true", "{method} not reproduced: {row}");
+            assert_eq!(cells[4], "2", "{method}: 2 trials per ball: {row}");
+        }
+    }
+    assert!(!report.contains("Decision Transformer | not reproduced"));
+    // The labelled set: one return in [0, 2] per simulated copy of the 16 experts.
+    let labelled = LabelledSet::read(&out.join("decision_transformer/labelled")).unwrap();
+    assert_eq!(labelled.data.len() + labelled.refused, 16);
+    assert!(labelled
+        .returns
+        .iter()
+        .all(|r| (0.0..=MAX_RETURN).contains(r)));
+    // The paired training split shares no task with the evaluation set.
+    let train = PairedSet::read_training(&out.join("data")).unwrap();
+    let eval = read_dataset(&out.join("data/paired_robot.mcap")).unwrap();
+    assert_eq!(train.human.len(), 4);
+    for t in train.robot.info() {
+        assert!(
+            eval.info().iter().all(|e| e.task != t.task),
+            "evaluation task {:?} in the paired training set",
+            t.task
+        );
     }
     // A second run reuses data and trained models.
     run(&cfg).unwrap();

@@ -1,5 +1,7 @@
-//! The datasets of an experiment: unpaired human and robot sets for training, and a
-//! paired set (the same tasks performed by both bodies) for scoring only.
+//! The datasets of an experiment: unpaired human and robot sets for training, a paired
+//! set (the same tasks performed by both bodies) for scoring only, and a separate paired
+//! training set for the supervised upper bound (other seeds, so it shares no task with
+//! the evaluation set).
 
 use crate::data::dataset::{Dataset, ItemInfo};
 use crate::data::human::{self, HumanOptions};
@@ -90,28 +92,79 @@ pub fn generate(sizes: DatasetSizes, seed: u64, log: &mut dyn FnMut(String)) -> 
         human.len() as f64 / secs.max(1e-9)
     ));
 
-    // Paired set: the expert performs each task first (only its successes are kept),
-    // then the human model performs exactly those tasks.
     let t = Instant::now();
-    let (paired_items, _) = expert::generate(
-        sizes.paired_per_ball * balls.len(),
-        &balls,
+    let paired = PairedSet::generate(
+        sizes.paired_per_ball,
         seed.wrapping_add(2),
+        seed.wrapping_add(3),
     )?;
-    let tasks: Vec<_> = paired_items.iter().map(|i| i.task).collect();
-    let paired_human = human::generate_paired(&tasks, seed.wrapping_add(3), &opts)?;
-    let paired_robot = robot_dataset(&paired_items, seed.wrapping_add(2))?;
     log(format!(
         "paired evaluation set: {} tasks in {:.1} s",
-        tasks.len(),
+        paired.robot.len(),
         t.elapsed().as_secs_f64()
     ));
     Ok(Datasets {
         human,
         robot,
-        paired_human,
-        paired_robot,
+        paired_human: paired.human,
+        paired_robot: paired.robot,
     })
+}
+
+/// The same tasks performed by both bodies, in the same order.
+pub struct PairedSet {
+    /// Human demonstrations of the tasks.
+    pub human: Dataset,
+    /// Expert robot trajectories of the same tasks.
+    pub robot: Dataset,
+}
+
+impl PairedSet {
+    /// `per_ball` tasks of each ball: the expert performs each task first (tasks drawn from
+    /// `expert_seed`; only its successes are kept), then the human model performs exactly
+    /// those tasks (its own variation drawn from `human_seed`).
+    pub fn generate(per_ball: usize, expert_seed: u64, human_seed: u64) -> Result<PairedSet> {
+        let balls = [Ball::Light, Ball::Tennis];
+        let (items, _) = expert::generate(per_ball * balls.len(), &balls, expert_seed)?;
+        let tasks: Vec<_> = items.iter().map(|i| i.task).collect();
+        Ok(PairedSet {
+            human: human::generate_paired(&tasks, human_seed, &HumanOptions::default())?,
+            robot: robot_dataset(&items, expert_seed)?,
+        })
+    }
+
+    /// The paired TRAINING set of a run seeded with `seed` (the supervised upper bound's
+    /// data): seeds `seed + 4` and `seed + 5`, which no other dataset of the run uses, so
+    /// none of its tasks is an evaluation task.
+    pub fn training(per_ball: usize, seed: u64) -> Result<PairedSet> {
+        Self::generate(per_ball, seed.wrapping_add(4), seed.wrapping_add(5))
+    }
+
+    /// The two files of the paired training set inside a data folder.
+    pub fn training_paths(dir: &Path) -> [PathBuf; 2] {
+        ["paired_train_human.mcap", "paired_train_robot.mcap"].map(|f| dir.join(f))
+    }
+
+    /// Writes the set as the paired training set of `dir` (each file atomically).
+    pub fn write_training(&self, dir: &Path) -> Result<()> {
+        let [h, r] = Self::training_paths(dir);
+        write_dataset(&h, &self.human)?;
+        write_dataset(&r, &self.robot)
+    }
+
+    /// Reads the paired training set of `dir`.
+    pub fn read_training(dir: &Path) -> Result<PairedSet> {
+        let [h, r] = Self::training_paths(dir);
+        Ok(PairedSet {
+            human: read_dataset(&h)?,
+            robot: read_dataset(&r)?,
+        })
+    }
+
+    /// Whether both files of the paired training set exist in `dir`.
+    pub fn training_exists(dir: &Path) -> bool {
+        Self::training_paths(dir).iter().all(|p| p.exists())
+    }
 }
 
 impl Datasets {

@@ -1,6 +1,7 @@
 //! The main job: data, models, every method in the simulator, tables and pictures, in one
 //! run folder. Stages whose outputs exist are reused unless `fresh` is set.
 
+use super::baselines_stage::{labelled_set, paired_training_set, PairedBaseline};
 use super::behavior_stage::train_behavior;
 use super::cyclevae_stage::{train_variant, variants, TrainingBudget};
 use super::datasets::{DatasetSizes, Datasets};
@@ -9,6 +10,8 @@ use crate::data::dataset::Dataset;
 use crate::data::Trajectory;
 use crate::error::{Error, Result};
 use crate::eval::baselines::bc::{train_bc, PolicyConfig};
+use crate::eval::baselines::decision::{train_decision, DecisionConfig};
+use crate::eval::baselines::paired::{train_paired, PairedConfig};
 use crate::eval::baselines::retarget::{RetargetOptions, Retargeter};
 use crate::eval::baselines::rrt::RrtPlanner;
 use crate::eval::harness::{evaluate_method, MethodEvaluation, MethodResult, TrialInput};
@@ -42,6 +45,10 @@ pub struct PipelineConfig {
     pub behavior_budget: TrainingBudget,
     /// The imitation-learning baseline's policy and training budget.
     pub bc: PolicyConfig,
+    /// The Decision Transformer baseline: sizes, budget, labelled copies per expert.
+    pub decision: DecisionConfig,
+    /// The paired supervised upper bound: training tasks per ball and budget.
+    pub paired: PairedBaseline,
     /// Seed of the whole run.
     pub seed: u64,
     /// Redo every stage even when its outputs exist.
@@ -279,6 +286,47 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
     )?;
     println!("   behaviour cloning trained in {bc_seconds:.1} s");
 
+    // The paired supervised upper bound: its own paired tasks, the CycleVAE's widths.
+    let paired_dir = cfg.out.join("paired");
+    let dt_dir = cfg.out.join("decision_transformer");
+    if cfg.fresh {
+        let _ = std::fs::remove_dir_all(&paired_dir);
+        let _ = std::fs::remove_dir_all(&dt_dir);
+    }
+    let paired_train = times.run("paired training data (supervised upper bound)", || {
+        paired_training_set(&data_dir, cfg.paired.per_ball, cfg.seed, cfg.fresh)
+    })?;
+    let paired_config = PairedConfig::like_cyclevae(
+        &cfg.cyclevae,
+        cfg.paired.budget.steps,
+        cfg.paired.budget.batch,
+        cfg.paired.budget.lr,
+    );
+    let paired_model = times.run("train paired supervised mapping", || {
+        train_paired(
+            &paired_train.human,
+            &paired_train.robot,
+            &paired_config,
+            cfg.seed,
+            &paired_dir,
+            &device,
+        )
+    })?;
+
+    // The Decision Transformer: perturbed experts labelled with returns in the simulator.
+    let labelled = times.run("label returns (perturbed experts in the simulator)", || {
+        labelled_set(
+            &data.robot,
+            cfg.decision.copies,
+            cfg.seed,
+            &dt_dir.join("labelled"),
+            cfg.fresh,
+        )
+    })?;
+    let decision = times.run("train Decision Transformer", || {
+        train_decision(&labelled, &cfg.decision, cfg.seed, &dt_dir, &device)
+    })?;
+
     // Latent alignment: MMD between M_HR(mu_H) and mu_R, before (unaligned) and after.
     let (mmd_before, mmd_after) = times.run("latent alignment (MMD, t-SNE)", || {
         let n = 400;
@@ -408,6 +456,32 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
                 &dev_name,
                 &options,
             )?);
+            let t = Instant::now();
+            let generated = decision.generate(&starts)?;
+            let per = t.elapsed().as_secs_f64() / starts.len() as f64;
+            let dt_trials: Vec<TrialInput> = generated
+                .into_iter()
+                .zip(&exp)
+                .map(|(r, e)| TrialInput::new(r, Some(e.clone()), per))
+                .collect();
+            evaluations.push(evaluate_method(
+                "Decision Transformer (return-conditioned)",
+                ball,
+                &dt_trials,
+                &dev_name,
+                &options,
+            )?);
+            evaluations.push(evaluate_method(
+                "Supervised paired mapping (upper bound)",
+                ball,
+                &timed(&|d| {
+                    Ok(paired_model
+                        .human_to_robot(std::slice::from_ref(d))?
+                        .remove(0))
+                }),
+                &dev_name,
+                &options,
+            )?);
             for not in [
                 (
                     "DAMON",
@@ -416,10 +490,6 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
                 (
                     "Vid2Robot",
                     "needs video demonstrations: not applicable to keypoint data",
-                ),
-                (
-                    "Decision Transformer",
-                    "not built yet in this version (see the issue notes)",
                 ),
             ] {
                 let row = MethodResult::not_reproduced(not.0, ball, false, not.1);
@@ -465,10 +535,29 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
         }
         Ok(((), false))
     })?;
-    let report = report_text(cfg, &device, &results, (mmd_before, mmd_after), &times)?;
+    let facts = BaselineFacts {
+        labelled: &labelled,
+        target_return: decision.target_return,
+        paired_tasks: paired_train.robot.len(),
+    };
+    let report = report_text(
+        cfg,
+        &device,
+        &results,
+        (mmd_before, mmd_after),
+        &times,
+        &facts,
+    )?;
     write_atomic(&cfg.out.join("report.md"), report.as_bytes())?;
     println!("report: {}", cfg.out.join("report.md").display());
     Ok(())
+}
+
+/// What the report says about the data of the Decision Transformer and the paired mapping.
+struct BaselineFacts<'a> {
+    labelled: &'a crate::eval::baselines::LabelledSet,
+    target_return: f64,
+    paired_tasks: usize,
 }
 
 fn report_text(
@@ -477,6 +566,7 @@ fn report_text(
     results: &[MethodResult],
     (before, after): (Mmd, Mmd),
     times: &StageTimes,
+    facts: &BaselineFacts,
 ) -> Result<String> {
     let mut s = String::new();
     let date = std::process::Command::new("date")
@@ -503,6 +593,22 @@ fn report_text(
         s,
         "- behavior transformer: {:?}, {} steps at batch {}",
         cfg.behavior, cfg.behavior_budget.steps, cfg.behavior_budget.batch
+    );
+    let (labelled, target_return, paired_tasks) =
+        (facts.labelled, facts.target_return, facts.paired_tasks);
+    let (lo, mean, hi) = labelled.return_range();
+    let _ = writeln!(
+        s,
+        "- Decision Transformer: {:?}, trained on {} perturbed expert copies labelled in the simulator ({:.1} % successful, return min {lo:.3} / mean {mean:.3} / max {hi:.3} of 2), target return {:.3}",
+        cfg.decision.policy,
+        labelled.data.len(),
+        100.0 * labelled.success_fraction(),
+        target_return
+    );
+    let _ = writeln!(
+        s,
+        "- supervised paired mapping (upper bound): CycleVAE widths, {} paired training tasks (seeds disjoint from the evaluation set), {} steps at batch {}",
+        paired_tasks, cfg.paired.budget.steps, cfg.paired.budget.batch
     );
     let _ = writeln!(s, "- seed: {}\n", cfg.seed);
     let _ = writeln!(
