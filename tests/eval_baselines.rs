@@ -324,6 +324,14 @@ fn decision_transformer_trains_on_labelled_perturbations_and_rolls_out_valid_tra
     let out = Episode::run(&again, ball, &options).unwrap();
     assert_eq!(episode_return(&out, &options), labelled.returns[stored]);
     assert_eq!(out.success, labelled.data.info()[stored].success);
+    // Written and read back bit-exactly.
+    let files = std::env::temp_dir().join(format!("xembody-labelled-{}", std::process::id()));
+    labelled.write(&files).unwrap();
+    let read = LabelledSet::read(&files).unwrap();
+    assert_eq!(read.returns, labelled.returns);
+    assert_eq!(read.data.trajectories(), labelled.data.trajectories());
+    assert_eq!((read.copies, read.seed), (2, 9));
+    std::fs::remove_dir_all(&files).unwrap();
 
     let config = DecisionConfig {
         policy: PolicyConfig {

@@ -63,17 +63,28 @@ pub fn labelled_set(
     dir: &Path,
     fresh: bool,
 ) -> Result<(LabelledSet, bool)> {
+    let seed = seed.wrapping_add(LABEL_SEED_OFFSET);
     if !fresh && LabelledSet::exists(dir) {
         let set = LabelledSet::read(dir)?;
+        if set.copies != copies
+            || set.seed != seed
+            || set.data.len() + set.refused != robot.len() * copies
+        {
+            return Err(Error::invalid(
+                format!("labelled set in {}", dir.display()),
+                format!(
+                    "was made with {} copies of {} experts (seed {}), this run asks for {copies} copies of {} (seed {seed}); rerun with --fresh or another --out",
+                    set.copies,
+                    (set.data.len() + set.refused) / set.copies.max(1),
+                    set.seed,
+                    robot.len()
+                ),
+            ));
+        }
         println!("   {}", set.summary());
         return Ok((set, true));
     }
-    let set = LabelledSet::generate(
-        robot,
-        copies,
-        seed.wrapping_add(LABEL_SEED_OFFSET),
-        &EpisodeOptions::default(),
-    )?;
+    let set = LabelledSet::generate(robot, copies, seed, &EpisodeOptions::default())?;
     set.write(dir)?;
     println!("   {}", set.summary());
     Ok((set, false))

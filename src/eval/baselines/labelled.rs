@@ -32,6 +32,10 @@ pub struct LabelledSet {
     pub returns: Vec<f64>,
     /// Attempts the simulator refused (left out).
     pub refused: usize,
+    /// Perturbed copies made of each expert trajectory.
+    pub copies: usize,
+    /// Seed of the perturbations.
+    pub seed: u64,
     /// Wall time of the labelling, s (0 when read from files).
     pub seconds: f64,
 }
@@ -121,6 +125,8 @@ impl LabelledSet {
             data: Dataset::new(trajectories, info)?,
             returns,
             refused,
+            copies,
+            seed,
             seconds: start.elapsed().as_secs_f64(),
         })
     }
@@ -172,6 +178,8 @@ impl LabelledSet {
         let json = serde_json::json!({
             "returns": self.returns,
             "refused": self.refused,
+            "copies": self.copies,
+            "seed": self.seed,
             "seconds": self.seconds,
         });
         write_atomic(&ret, json.to_string().as_bytes())
@@ -186,6 +194,8 @@ impl LabelledSet {
         struct Stored {
             returns: Vec<f64>,
             refused: usize,
+            copies: usize,
+            seed: u64,
             seconds: f64,
         }
         let stored: Stored =
@@ -204,6 +214,8 @@ impl LabelledSet {
             data,
             returns: stored.returns,
             refused: stored.refused,
+            copies: stored.copies,
+            seed: stored.seed,
             seconds: stored.seconds,
         })
     }

@@ -332,8 +332,9 @@ fn check_pairs(human: &Dataset, robot: &Dataset) -> Result<()> {
 
 /// Trains the paired mapping on pairs `(human[i], robot[i])` (10 % held out for
 /// validation, at least one pair when there are two or more) with the shared trainer, or
-/// loads it when `out_dir` holds a finished checkpoint of the same configuration; returns
-/// the model and whether it was loaded.
+/// loads it when `out_dir` holds a checkpoint of the same widths finished at
+/// `config.steps` (a checkpoint of the same widths at another step is continued, as the
+/// CycleVAE stage does); returns the model and whether it was loaded.
 pub fn train_paired(
     human: &Dataset,
     robot: &Dataset,
@@ -346,16 +347,16 @@ pub fn train_paired(
     let ck_path = checkpoint_path(out_dir);
     if ck_path.exists() {
         let ck = Checkpoint::load(&ck_path)?;
-        let wanted = serde_json::to_string(config)
-            .map_err(|e| Error::invalid("PairedConfig", e.to_string()))?;
-        if ck.meta("paired.config") != Some(wanted.as_str()) {
+        let loaded = PairedMapping::from_checkpoint(&ck, device)?;
+        let widths = |c: &PairedConfig| (c.hidden.clone(), c.latent, c.map_hidden);
+        if widths(&loaded.config) != widths(config) {
             return Err(Error::invalid(
                 format!("checkpoint {}", ck_path.display()),
-                "was trained with another paired-mapping configuration; rerun with --fresh or another --out",
+                "was trained with other paired-mapping widths; rerun with --fresh or another --out",
             ));
         }
         if ck.meta("train.step").and_then(|s| s.parse::<usize>().ok()) == Some(config.steps) {
-            return Ok((PairedMapping::from_checkpoint(&ck, device)?, true));
+            return Ok((loaded, true));
         }
     }
     let fraction = if human.len() >= 2 {
