@@ -10,6 +10,7 @@ use xembody::eval::baselines::bc::PolicyConfig;
 use xembody::eval::baselines::decision::DecisionConfig;
 use xembody::model::{BehaviorConfig, CycleVaeConfig};
 use xembody::pipeline::cyclevae_stage::TrainingBudget;
+use xembody::pipeline::estimate::paper_scale_estimate;
 use xembody::pipeline::run::{run, PipelineConfig};
 use xembody::pipeline::{DatasetSizes, PairedBaseline};
 use xembody::{Device, Result};
@@ -42,7 +43,28 @@ fn main_result() -> Result<()> {
     if args.help_requested() {
         return Ok(());
     }
-    let (scale, mut sizes, mut budget, cyclevae) = if args.flag("tiny") {
+    let scale = if args.flag("tiny") {
+        "tiny"
+    } else if args.flag("paper") {
+        "paper"
+    } else {
+        "default"
+    };
+    let cfg = scale_config(scale, &args, true)?;
+    run(&cfg)?;
+    if scale != "paper" {
+        // What the paper's scale would cost here, from this run's stage times.
+        let paper = scale_config("paper", &args, false)?;
+        let estimate = paper_scale_estimate(&cfg, &paper)?;
+        println!("{}", estimate.summary());
+        estimate.append_to_report(&cfg.out)?;
+    }
+    Ok(())
+}
+
+/// The whole configuration of a scale; `overrides` applies --steps and --trials.
+fn scale_config(scale: &str, args: &Args, overrides: bool) -> Result<PipelineConfig> {
+    let (mut sizes, mut budget, cyclevae) = if scale == "tiny" {
         let small = CycleVaeConfig {
             hidden: vec![64, 32],
             latent: 8,
@@ -51,7 +73,6 @@ fn main_result() -> Result<()> {
             ..CycleVaeConfig::default()
         };
         (
-            "tiny",
             DatasetSizes {
                 human: 40,
                 robot: 16,
@@ -64,9 +85,8 @@ fn main_result() -> Result<()> {
             },
             small,
         )
-    } else if args.flag("paper") {
+    } else if scale == "paper" {
         (
-            "paper",
             DatasetSizes::PAPER,
             TrainingBudget {
                 steps: 3000,
@@ -83,10 +103,9 @@ fn main_result() -> Result<()> {
             ..CycleVaeConfig::default()
         };
         (
-            "default",
             DatasetSizes::DEFAULT,
             TrainingBudget {
-                steps: 300,
+                steps: 1000,
                 batch: 64,
                 lr: 1e-3,
             },
@@ -121,8 +140,8 @@ fn main_result() -> Result<()> {
         (
             BehaviorConfig::default(),
             TrainingBudget {
-                steps: 200,
-                batch: 16,
+                steps: 400,
+                batch: 32,
                 lr: 1e-3,
             },
         )
@@ -140,8 +159,10 @@ fn main_result() -> Result<()> {
     } else {
         PolicyConfig::default()
     };
-    budget.steps = args.get("steps", budget.steps)?;
-    sizes.paired_per_ball = args.get("trials", sizes.paired_per_ball)?;
+    if overrides {
+        budget.steps = args.get("steps", budget.steps)?;
+        sizes.paired_per_ball = args.get("trials", sizes.paired_per_ball)?;
+    }
     // The Decision Transformer gets the behaviour-cloning policy's sizes and budget, and
     // one simulated, return-labelled perturbed copy of each expert trajectory.
     let decision = DecisionConfig {
@@ -154,7 +175,7 @@ fn main_result() -> Result<()> {
         per_ball: (sizes.robot / 2).max(1),
         budget,
     };
-    let cfg = PipelineConfig {
+    Ok(PipelineConfig {
         out: args.path("out", "runs/latest")?,
         sizes,
         cyclevae,
@@ -168,6 +189,5 @@ fn main_result() -> Result<()> {
         paired,
         scale: scale.to_string(),
         device: Device::from_env()?,
-    };
-    run(&cfg)
+    })
 }

@@ -66,6 +66,9 @@ fn task(model_seed: u64, batch_seed: u64) -> CycleVaeTask {
         latent: 6,
         map_hidden: 16,
         top_k: 3,
+        // Pinned (not the default) so the KL bound below stays meaningful: the KL settles
+        // where its weight balances the reconstruction.
+        kl_weight: 1e-2,
         ..CycleVaeConfig::default()
     };
     let model = CycleVae::new(

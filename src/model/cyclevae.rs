@@ -27,6 +27,12 @@ pub struct CycleVaeConfig {
     pub map_hidden: usize,
     /// Weight of the KL term (KL summed over latent dims, per trajectory) against the
     /// per-element reconstruction MSE.
+    ///
+    /// The paper's L_VAE is the squared error summed over the trajectory plus the KL, which
+    /// is per-element MSE + KL / (T * channels): 1/1536 for the robot, 1/3968 for the human.
+    /// The default, 5e-4, sits between the two; 1e-2 (this crate's first default) made
+    /// the KL dominate and blurred the decoded toss (robot reconstruction MSE 0.041 vs 0.033
+    /// after 2000 steps at the default scale).
     pub kl_weight: f32,
     /// Steps over which the KL weight ramps linearly from 0 (0 = no warm-up).
     pub kl_warmup: usize,
@@ -54,7 +60,7 @@ impl Default for CycleVaeConfig {
             hidden: vec![1024, 512],
             latent: 32,
             map_hidden: 128,
-            kl_weight: 1e-2,
+            kl_weight: 5e-4,
             kl_warmup: 0,
             lambda_cycle: 1.0,
             lambda_align: 1.0,

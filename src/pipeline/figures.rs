@@ -130,11 +130,17 @@ pub fn joints(path: &Path, expert: &Trajectory, generated: &Trajectory) -> Resul
     )
 }
 
-/// Ball height over time of one successful and one failed trial of `evaluation`.
-pub fn ball_heights(dir: &Path, evaluation: &MethodEvaluation) -> Result<()> {
-    let (ok, failed) = evaluation.example_trials(false);
-    for (name, trial) in [("success", ok), ("failure", failed)] {
-        if let Some(t) = trial {
+/// Ball height over time of the first successful trial of `success_from` and the first
+/// failed trial of `failure_from` (`ball_height_success.png`, `ball_height_failure.png`).
+pub fn ball_heights(
+    dir: &Path,
+    success_from: Option<&MethodEvaluation>,
+    failure_from: Option<&MethodEvaluation>,
+) -> Result<()> {
+    let success = success_from.and_then(|e| Some((e, e.example_trials(false).0?)));
+    let failure = failure_from.and_then(|e| Some((e, e.example_trials(false).1?)));
+    for (name, picked) in [("success", success), ("failure", failure)] {
+        if let Some((evaluation, t)) = picked {
             let s = Series {
                 name: format!("{} trial {} ({name})", evaluation.raw.method, t.index),
                 points: t.ball_height.clone(),

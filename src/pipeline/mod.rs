@@ -4,6 +4,7 @@ pub mod baselines_stage;
 pub mod behavior_stage;
 pub mod cyclevae_stage;
 pub mod datasets;
+pub mod estimate;
 pub mod figures;
 pub mod run;
 

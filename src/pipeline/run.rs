@@ -9,7 +9,7 @@ use super::figures;
 use crate::data::dataset::Dataset;
 use crate::data::Trajectory;
 use crate::error::{Error, Result};
-use crate::eval::baselines::bc::{train_bc, PolicyConfig};
+use crate::eval::baselines::bc::{load_finished_bc, train_bc, PolicyConfig};
 use crate::eval::baselines::decision::{train_decision, DecisionConfig};
 use crate::eval::baselines::paired::{train_paired, PairedConfig};
 use crate::eval::baselines::retarget::{RetargetOptions, Retargeter};
@@ -238,7 +238,9 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
 
     let model_dir = cfg.out.join("cyclevae");
     if cfg.fresh {
-        let _ = std::fs::remove_dir_all(&model_dir);
+        for dir in [&model_dir, &cfg.out.join("behavior"), &cfg.out.join("bc")] {
+            let _ = std::fs::remove_dir_all(dir);
+        }
     }
     let mut models = Vec::new();
     for v in variants(&cfg.cyclevae) {
@@ -275,16 +277,17 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
         )
     })?;
 
-    let (policy, bc_seconds) = times.run(
+    let bc_dir = cfg.out.join("bc");
+    let policy = times.run(
         "train imitation-learning policy (behaviour cloning)",
         || {
-            Ok((
-                train_bc(&data.robot, &cfg.bc, cfg.seed, &cfg.out.join("bc"), &device)?,
-                false,
-            ))
+            if let Some(policy) = load_finished_bc(&cfg.bc, &bc_dir, &device)? {
+                return Ok((policy, true));
+            }
+            let (policy, _) = train_bc(&data.robot, &cfg.bc, cfg.seed, &bc_dir, &device)?;
+            Ok((policy, false))
         },
     )?;
-    println!("   behaviour cloning trained in {bc_seconds:.1} s");
 
     // The paired supervised upper bound: its own paired tasks, the CycleVAE's widths.
     let paired_dir = cfg.out.join("paired");
@@ -514,12 +517,26 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
     times.run("report and figures", || {
         write_csv(&cfg.out.join("results.csv"), &results)?;
         figures::loss_curves(&cfg.out.join("loss_curves.png"), &model_dir)?;
-        if let Some(e) = evaluations
+        // Ours for both pictures when it has both outcomes; otherwise the first generated
+        // method that has the missing one (the expert only as a last resort).
+        let ours = evaluations
             .iter()
-            .find(|e| e.raw.method == "Ours (CycleVAE)")
-        {
-            figures::ball_heights(&cfg.out, e)?;
-        }
+            .find(|e| e.raw.method == "Ours (CycleVAE)");
+        let with = |success: bool| {
+            let has = |e: &&MethodEvaluation| {
+                let (ok, failed) = e.example_trials(false);
+                if success {
+                    ok.is_some()
+                } else {
+                    failed.is_some()
+                }
+            };
+            let generated = |e: &&MethodEvaluation| !e.raw.method.starts_with("Scripted expert");
+            ours.filter(has)
+                .or_else(|| evaluations.iter().filter(generated).find(has))
+                .or_else(|| evaluations.iter().find(has))
+        };
+        figures::ball_heights(&cfg.out, with(true), with(false))?;
         if let (Some(demo), Some(expert)) = (
             data.paired_human.trajectories().first(),
             data.paired_robot.trajectories().first(),

@@ -509,6 +509,27 @@ pub fn train_bc(
     Ok((task.policy, seconds))
 }
 
+/// The policy of a finished [`train_bc`] run in `out_dir` (its checkpoint reached
+/// `config.steps`), if there is one.
+pub fn load_finished_bc(
+    config: &PolicyConfig,
+    out_dir: &std::path::Path,
+    device: &Device,
+) -> Result<Option<RobotPolicy>> {
+    let ck_path = crate::train::checkpoint_path(out_dir);
+    if !ck_path.exists() {
+        return Ok(None);
+    }
+    let ck = Checkpoint::load(&ck_path)?;
+    let finished =
+        ck.meta("train.step").and_then(|s| s.parse::<usize>().ok()) == Some(config.steps);
+    if finished {
+        Ok(Some(RobotPolicy::from_checkpoint(&ck, device)?))
+    } else {
+        Ok(None)
+    }
+}
+
 /// The optimisation every policy of this module gets (Adam at a constant learning rate,
 /// gradient norm clipped to 1, one validation and checkpoint at the end), continuing from
 /// the checkpoint in `out_dir` when `resume` is set; returns the wall time, s.
