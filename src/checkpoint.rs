@@ -4,6 +4,8 @@
 //! training counters). safetensors stores little-endian F32 with the shape, so PyTorch
 //! reads them with `safetensors.torch.load_file(path)`.
 
+use crate::data::normalize::NormStats;
+use crate::data::Embodiment;
 use crate::error::{Error, Result};
 use crate::fsutil::write_atomic;
 use crate::nn::Param;
@@ -66,6 +68,53 @@ impl Checkpoint {
     /// A metadata entry, if present.
     pub fn meta(&self, key: &str) -> Option<&str> {
         self.metadata.get(key).map(String::as_str)
+    }
+
+    /// Stores normalisation statistics as exact f64 JSON in metadata `key` (a reloaded
+    /// model must normalise identically) and, with `tensors`, f32 copies as the tensors
+    /// `key.mean` and `key.std` for readers of the safetensors file.
+    pub fn put_norm_stats(&mut self, key: &str, stats: &NormStats, tensors: bool) -> Result<()> {
+        let exact = serde_json::json!({ "mean": stats.mean, "std": stats.std });
+        self.set_meta(key, exact.to_string());
+        if tensors {
+            let d = stats.dim();
+            let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+            self.put_values(format!("{key}.mean"), &[d], f32s(&stats.mean))?;
+            self.put_values(format!("{key}.std"), &[d], f32s(&stats.std))?;
+        }
+        Ok(())
+    }
+
+    /// The statistics [`Checkpoint::put_norm_stats`] stored under `key`, for `embodiment`;
+    /// an error names the key when they are missing, malformed or of another width.
+    pub fn norm_stats(&self, key: &str, embodiment: Embodiment) -> Result<NormStats> {
+        #[derive(serde::Deserialize)]
+        struct Exact {
+            mean: Vec<f64>,
+            std: Vec<f64>,
+        }
+        let text = self
+            .meta(key)
+            .ok_or_else(|| Error::invalid("checkpoint", format!("no {key} metadata")))?;
+        let exact: Exact = serde_json::from_str(text)
+            .map_err(|e| Error::invalid(format!("checkpoint {key}"), e.to_string()))?;
+        let d = embodiment.dim();
+        if exact.mean.len() != d || exact.std.len() != d {
+            return Err(Error::invalid(
+                format!("checkpoint {key}"),
+                format!(
+                    "{} means and {} stds for the {d} {} channels",
+                    exact.mean.len(),
+                    exact.std.len(),
+                    embodiment.name()
+                ),
+            ));
+        }
+        Ok(NormStats {
+            embodiment,
+            mean: exact.mean,
+            std: exact.std,
+        })
     }
 
     /// The shape and values stored under `name`.
@@ -155,6 +204,30 @@ impl Checkpoint {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn norm_stats_round_trip_exactly_and_check_the_width() {
+        let stats = NormStats {
+            embodiment: Embodiment::Robot,
+            mean: (0..12).map(|i| 0.1 * i as f64 + 1e-12).collect(),
+            std: (0..12).map(|i| 1.0 + 1.0 / 3.0 * i as f64).collect(),
+        };
+        let mut ck = Checkpoint::new();
+        ck.put_norm_stats("norm.robot", &stats, true).unwrap();
+        let back = ck.norm_stats("norm.robot", Embodiment::Robot).unwrap();
+        assert_eq!(back.mean, stats.mean);
+        assert_eq!(back.std, stats.std);
+        let (shape, std32) = ck.values("norm.robot.std").unwrap();
+        assert_eq!(shape, &[12]);
+        assert_eq!(std32[3], 2.0);
+        let err = ck
+            .norm_stats("norm.robot", Embodiment::Human)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("norm.robot") && err.contains("31"), "{err}");
+        let err = ck.norm_stats("norm.human", Embodiment::Human).unwrap_err();
+        assert!(err.to_string().contains("no norm.human"), "{err}");
+    }
 
     #[test]
     fn save_load_round_trip_is_bit_exact_and_bad_files_are_named() {

@@ -524,14 +524,7 @@ impl BehaviorTransformer {
         let config = serde_json::to_string(&self.config)
             .map_err(|e| Error::invalid("BehaviorConfig", e.to_string()))?;
         ck.set_meta("behavior.config", config);
-        // Exact f64 statistics as JSON so a reloaded model normalises identically; f32
-        // copies beside them for readers of the safetensors file.
-        let exact = serde_json::json!({ "mean": self.stats.mean, "std": self.stats.std });
-        ck.set_meta("behavior.norm", exact.to_string());
-        let d = self.stats.dim();
-        let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
-        ck.put_values("behavior.norm.mean", &[d], f32s(&self.stats.mean))?;
-        ck.put_values("behavior.norm.std", &[d], f32s(&self.stats.std))?;
+        ck.put_norm_stats("behavior.norm", &self.stats, true)?;
         Ok(())
     }
 
@@ -545,31 +538,7 @@ impl BehaviorTransformer {
         })?;
         let config: BehaviorConfig = serde_json::from_str(text)
             .map_err(|e| Error::invalid("checkpoint behavior.config", e.to_string()))?;
-        #[derive(Deserialize)]
-        struct Exact {
-            mean: Vec<f64>,
-            std: Vec<f64>,
-        }
-        let text = ck
-            .meta("behavior.norm")
-            .ok_or_else(|| Error::invalid("checkpoint", "no behavior.norm metadata"))?;
-        let exact: Exact = serde_json::from_str(text)
-            .map_err(|e| Error::invalid("checkpoint behavior.norm", e.to_string()))?;
-        if exact.mean.len() != HUMAN_DIM || exact.std.len() != HUMAN_DIM {
-            return Err(Error::invalid(
-                "checkpoint behavior.norm",
-                format!(
-                    "{} means and {} stds for {HUMAN_DIM} channels",
-                    exact.mean.len(),
-                    exact.std.len()
-                ),
-            ));
-        }
-        let stats = NormStats {
-            embodiment: Embodiment::Human,
-            mean: exact.mean,
-            std: exact.std,
-        };
+        let stats = ck.norm_stats("behavior.norm", Embodiment::Human)?;
         let model = BehaviorTransformer::new(config, stats, 0, device)?;
         ck.load_params(&model.params(), device)?;
         Ok(model)

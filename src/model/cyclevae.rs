@@ -438,23 +438,8 @@ impl CycleVae {
         let config = serde_json::to_string(&self.config)
             .map_err(|e| Error::invalid("CycleVaeConfig", e.to_string()))?;
         ck.set_meta("cyclevae.config", config);
-        for (name, stats) in [("human", &self.human_stats), ("robot", &self.robot_stats)] {
-            // Exact f64 values as JSON (reloading must normalise identically); f32 tensors
-            // beside them for readers of the safetensors file.
-            let exact = serde_json::json!({ "mean": stats.mean, "std": stats.std }).to_string();
-            ck.set_meta(format!("norm.{name}"), exact);
-            let d = stats.dim();
-            ck.put_values(
-                format!("norm.{name}.mean"),
-                &[d],
-                stats.mean.iter().map(|&v| v as f32).collect(),
-            )?;
-            ck.put_values(
-                format!("norm.{name}.std"),
-                &[d],
-                stats.std.iter().map(|&v| v as f32).collect(),
-            )?;
-        }
+        ck.put_norm_stats("norm.human", &self.human_stats, true)?;
+        ck.put_norm_stats("norm.robot", &self.robot_stats, true)?;
         Ok(())
     }
 
@@ -468,34 +453,10 @@ impl CycleVae {
                 )
             })?)
             .map_err(|e| Error::invalid("checkpoint cyclevae.config", e.to_string()))?;
-        let stats = |name: &str, embodiment: Embodiment| -> Result<NormStats> {
-            #[derive(Deserialize)]
-            struct Exact {
-                mean: Vec<f64>,
-                std: Vec<f64>,
-            }
-            let key = format!("norm.{name}");
-            let text = ck
-                .meta(&key)
-                .ok_or_else(|| Error::invalid("checkpoint", format!("no {key} metadata")))?;
-            let exact: Exact = serde_json::from_str(text)
-                .map_err(|e| Error::invalid(format!("checkpoint {key}"), e.to_string()))?;
-            if exact.mean.len() != embodiment.dim() || exact.std.len() != embodiment.dim() {
-                return Err(Error::invalid(
-                    format!("checkpoint {key}"),
-                    format!("expected {} channels", embodiment.dim()),
-                ));
-            }
-            Ok(NormStats {
-                embodiment,
-                mean: exact.mean,
-                std: exact.std,
-            })
-        };
         let model = CycleVae::new(
             config,
-            stats("human", Embodiment::Human)?,
-            stats("robot", Embodiment::Robot)?,
+            ck.norm_stats("norm.human", Embodiment::Human)?,
+            ck.norm_stats("norm.robot", Embodiment::Robot)?,
             0,
             device,
         )?;

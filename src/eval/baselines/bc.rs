@@ -166,8 +166,7 @@ impl RobotPolicy {
         ck.set_meta("policy.config", config);
         ck.set_meta("policy.prefix", self.prefix.clone());
         ck.set_meta("policy.condition_dim", self.condition_dim().to_string());
-        let exact = serde_json::json!({ "mean": self.stats.mean, "std": self.stats.std });
-        ck.set_meta("policy.norm", exact.to_string());
+        ck.put_norm_stats("policy.norm", &self.stats, false)?;
         Ok(())
     }
 
@@ -183,24 +182,7 @@ impl RobotPolicy {
         let condition_dim: usize = meta("policy.condition_dim")?
             .parse()
             .map_err(|_| Error::invalid("checkpoint", "policy.condition_dim is not a count"))?;
-        #[derive(serde::Deserialize)]
-        struct Exact {
-            mean: Vec<f64>,
-            std: Vec<f64>,
-        }
-        let exact: Exact = serde_json::from_str(meta("policy.norm")?)
-            .map_err(|e| Error::invalid("checkpoint policy.norm", e.to_string()))?;
-        if exact.mean.len() != ROBOT_DIM || exact.std.len() != ROBOT_DIM {
-            return Err(Error::invalid(
-                "checkpoint policy.norm",
-                format!("expected {ROBOT_DIM} robot channels"),
-            ));
-        }
-        let stats = NormStats {
-            embodiment: Embodiment::Robot,
-            mean: exact.mean,
-            std: exact.std,
-        };
+        let stats = ck.norm_stats("policy.norm", Embodiment::Robot)?;
         let policy = Self::conditioned(
             meta("policy.prefix")?,
             &config,

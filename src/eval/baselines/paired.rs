@@ -166,10 +166,8 @@ impl PairedMapping {
         let config = serde_json::to_string(&self.config)
             .map_err(|e| Error::invalid("PairedConfig", e.to_string()))?;
         ck.set_meta("paired.config", config);
-        for (name, stats) in [("human", &self.human_stats), ("robot", &self.robot_stats)] {
-            let exact = serde_json::json!({ "mean": stats.mean, "std": stats.std });
-            ck.set_meta(format!("paired.norm.{name}"), exact.to_string());
-        }
+        ck.put_norm_stats("paired.norm.human", &self.human_stats, false)?;
+        ck.put_norm_stats("paired.norm.robot", &self.robot_stats, false)?;
         Ok(())
     }
 
@@ -183,34 +181,10 @@ impl PairedMapping {
                 )
             })?)
             .map_err(|e| Error::invalid("checkpoint paired.config", e.to_string()))?;
-        let stats = |name: &str, embodiment: Embodiment| -> Result<NormStats> {
-            #[derive(Deserialize)]
-            struct Exact {
-                mean: Vec<f64>,
-                std: Vec<f64>,
-            }
-            let key = format!("paired.norm.{name}");
-            let text = ck
-                .meta(&key)
-                .ok_or_else(|| Error::invalid("checkpoint", format!("no {key} metadata")))?;
-            let exact: Exact = serde_json::from_str(text)
-                .map_err(|e| Error::invalid(format!("checkpoint {key}"), e.to_string()))?;
-            if exact.mean.len() != embodiment.dim() || exact.std.len() != embodiment.dim() {
-                return Err(Error::invalid(
-                    format!("checkpoint {key}"),
-                    format!("expected {} channels", embodiment.dim()),
-                ));
-            }
-            Ok(NormStats {
-                embodiment,
-                mean: exact.mean,
-                std: exact.std,
-            })
-        };
         let model = PairedMapping::new(
             config,
-            stats("human", Embodiment::Human)?,
-            stats("robot", Embodiment::Robot)?,
+            ck.norm_stats("paired.norm.human", Embodiment::Human)?,
+            ck.norm_stats("paired.norm.robot", Embodiment::Robot)?,
             0,
             device,
         )?;
