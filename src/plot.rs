@@ -59,9 +59,10 @@ pub struct ChartSpec<'a> {
     pub log_y: bool,
 }
 
-/// The colour of series `i`.
+/// The colour of series `i`: 16 distinct colours, enough for the nine loss terms and for
+/// the 14 lines of expert-vs-generated joint plots, before they repeat.
 pub fn palette(i: usize) -> RGBColor {
-    const COLOURS: [RGBColor; 8] = [
+    const COLOURS: [RGBColor; 16] = [
         RGBColor(31, 119, 180),
         RGBColor(255, 127, 14),
         RGBColor(44, 160, 44),
@@ -70,6 +71,14 @@ pub fn palette(i: usize) -> RGBColor {
         RGBColor(140, 86, 75),
         RGBColor(227, 119, 194),
         RGBColor(127, 127, 127),
+        RGBColor(188, 189, 34),
+        RGBColor(23, 190, 207),
+        RGBColor(0, 0, 0),
+        RGBColor(0, 0, 128),
+        RGBColor(0, 100, 0),
+        RGBColor(200, 160, 0),
+        RGBColor(0, 128, 128),
+        RGBColor(190, 0, 190),
     ];
     COLOURS[i % COLOURS.len()]
 }
