@@ -36,7 +36,7 @@ const FLAGS: &[(&str, &str)] = &[
     ),
     ("kl-weight", "weight of the KL terms (default 0.01)"),
     ("lambda-cycle", "weight of the cycle loss (default 1)"),
-    ("lambda-align", "weight of the alignment losses (default 1)"),
+    ("lambda-align", "weight of the alignment losses (default 0.01)"),
     (
         "seed",
         "seed of initialisation, batches and sampling (default 0)",
@@ -82,7 +82,7 @@ fn main() -> Result<()> {
             }
         },
         lambda_cycle: args.get("lambda-cycle", 1.0)?,
-        lambda_align: args.get("lambda-align", 1.0)?,
+        lambda_align: args.get("lambda-align", defaults.lambda_align)?,
         ..CycleVaeConfig::default()
     };
     let (human_train, human_val) = human.split(0.1, seed)?;

@@ -69,6 +69,8 @@ fn task(model_seed: u64, batch_seed: u64) -> CycleVaeTask {
         // Pinned (not the default) so the KL bound below stays meaningful: the KL settles
         // where its weight balances the reconstruction.
         kl_weight: 1e-2,
+        // Pinned at the paper's weight so L_mean and L_cov clearly fall in 200 steps.
+        lambda_align: 1.0,
         ..CycleVaeConfig::default()
     };
     let model = CycleVae::new(

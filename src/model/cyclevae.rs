@@ -39,6 +39,13 @@ pub struct CycleVaeConfig {
     /// lambda_1: weight of the cycle-consistency loss.
     pub lambda_cycle: f32,
     /// lambda_2: weight of the alignment losses (L_mean + L_cov).
+    ///
+    /// Default 1e-2, not the paper's 1: the paper weighs alignment against squared errors
+    /// summed over the trajectory, this crate against per-element means (1536 robot and
+    /// 3968 human elements smaller). Measured: at weight 1 the alignment dominates and the
+    /// VAEs stop reconstructing sharply (paper scale, 2000 steps: robot reconstruction MSE
+    /// 0.093 with it, 0.003 without; executed human -> robot success at the default scale
+    /// 0/40 at weight 1, 11/40 at 1e-2).
     pub lambda_align: f32,
     /// Weight of L_cov inside the alignment term (1 = the paper; 0 ablates it).
     pub cov_weight: f32,
@@ -63,7 +70,7 @@ impl Default for CycleVaeConfig {
             kl_weight: 5e-4,
             kl_warmup: 0,
             lambda_cycle: 1.0,
-            lambda_align: 1.0,
+            lambda_align: 1e-2,
             cov_weight: 1.0,
             top_k: 8,
             cycle_through_maps: true,
