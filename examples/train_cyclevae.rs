@@ -34,9 +34,12 @@ const FLAGS: &[(&str, &str)] = &[
         "decoder",
         "flat (the paper's MLP) | temporal (convolutions over time) (default flat)",
     ),
-    ("kl-weight", "weight of the KL terms (default 0.01)"),
+    ("kl-weight", "weight of the KL terms (default 0.0005)"),
     ("lambda-cycle", "weight of the cycle loss (default 1)"),
-    ("lambda-align", "weight of the alignment losses (default 0.01)"),
+    (
+        "lambda-align",
+        "weight of the alignment losses (default 0.01)",
+    ),
     (
         "seed",
         "seed of initialisation, batches and sampling (default 0)",
