@@ -236,9 +236,13 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
         Ok((d, false))
     })?;
 
+    // Every trained model's folder, cleared together when the run starts fresh.
     let model_dir = cfg.out.join("cyclevae");
+    let paired_dir = cfg.out.join("paired");
+    let dt_dir = cfg.out.join("decision_transformer");
+    let (behavior_dir, bc_dir) = (cfg.out.join("behavior"), cfg.out.join("bc"));
     if cfg.fresh {
-        for dir in [&model_dir, &cfg.out.join("behavior"), &cfg.out.join("bc")] {
+        for dir in [&model_dir, &behavior_dir, &bc_dir, &paired_dir, &dt_dir] {
             let _ = std::fs::remove_dir_all(dir);
         }
     }
@@ -272,12 +276,11 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
             &data.human,
             cfg.behavior_budget,
             cfg.seed,
-            &cfg.out.join("behavior"),
+            &behavior_dir,
             &device,
         )
     })?;
 
-    let bc_dir = cfg.out.join("bc");
     let policy = times.run(
         "train imitation-learning policy (behaviour cloning)",
         || {
@@ -290,12 +293,6 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
     )?;
 
     // The paired supervised upper bound: its own paired tasks, the CycleVAE's widths.
-    let paired_dir = cfg.out.join("paired");
-    let dt_dir = cfg.out.join("decision_transformer");
-    if cfg.fresh {
-        let _ = std::fs::remove_dir_all(&paired_dir);
-        let _ = std::fs::remove_dir_all(&dt_dir);
-    }
     let paired_train = times.run("paired training data (supervised upper bound)", || {
         paired_training_set(&data_dir, cfg.paired.per_ball, cfg.seed, cfg.fresh)
     })?;
