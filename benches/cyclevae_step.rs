@@ -2,7 +2,7 @@
 //! robot with the default architecture, on the CPU and on the wgpu device when present:
 //! median milliseconds and achieved GFLOP/s (matmul FLOPs counted analytically).
 //!
-//! cargo bench --bench cyclevae_step
+//! cargo bench --bench cyclevae_step (XEMBODY_BENCH_THREADS=2 runs only 2 threads)
 
 use std::time::Instant;
 use xembody::data::normalize::NormStats;
@@ -104,8 +104,16 @@ fn bench(device: &Device) -> Option<(f64, f64)> {
     Some((median * 1e3, step_flops(&model) / median / 1e9))
 }
 
+/// Thread counts to run: `XEMBODY_BENCH_THREADS` (for example `2`) or 1 and 2.
+fn thread_counts() -> Vec<usize> {
+    match std::env::var("XEMBODY_BENCH_THREADS") {
+        Ok(v) => v.split(',').filter_map(|t| t.trim().parse().ok()).collect(),
+        Err(_) => vec![1, 2],
+    }
+}
+
 fn main() {
-    for threads in [1, 2] {
+    for threads in thread_counts() {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()

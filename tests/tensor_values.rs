@@ -44,7 +44,17 @@ fn assert_close(a: &[f32], b: &[f32], tol: f32, what: &str) {
 #[test]
 fn matmul_matches_naive_loops_for_ragged_transposed_and_batched_shapes() {
     let dev = Device::cpu();
-    for &(m, k, n) in &[(1, 1, 1), (7, 13, 5), (64, 65, 63), (130, 70, 190)] {
+    // The last three are large enough to be split across threads: by columns, by
+    // columns with a column-major result (short m, wide transposed rhs), and by rows.
+    let shapes = [
+        (1, 1, 1),
+        (7, 13, 5),
+        (64, 65, 63),
+        (130, 70, 190),
+        (21, 300, 700),
+        (301, 40, 23),
+    ];
+    for &(m, k, n) in &shapes {
         let a = rand(m * k, 1);
         let b = rand(k * n, 2);
         let want = naive_matmul(&a, &b, m, k, n);

@@ -1,4 +1,9 @@
 //! Batched matrix products on the CPU through the `gemm` crate.
+//!
+//! gemm runs each block single-threaded; threads come from splitting the output into
+//! one block per thread here. gemm's own rayon split scales poorly on the short, wide
+//! products of an MLP at batch 128 (measured for 128x3968 @ 3968x1024: 90 GFLOP/s on one
+//! thread, 93 on two with gemm's split), while two column halves run at full speed each.
 
 use super::{pool, CpuStorage};
 use crate::backend::ops::MatmulSpec;
@@ -8,6 +13,10 @@ use rayon::prelude::*;
 /// Below this many multiply-adds per product, gemm runs single-threaded (forking
 /// costs more than it saves).
 const GEMM_PARALLEL_WORK: usize = 48 * 48 * 48;
+
+/// Output blocks are split on multiples of this many rows or columns, so every block
+/// but the last fills gemm's register tiles.
+const SPLIT_ALIGN: usize = 16;
 
 impl CpuStorage {
     /// `out[b] = op(self[b]) @ op(rhs[b])` as described by `spec`.
@@ -23,45 +32,48 @@ impl CpuStorage {
         if batch > 1 && work < GEMM_PARALLEL_WORK {
             // Many small products: one product per task.
             out.par_chunks_mut(m * n).enumerate().for_each(|(b, dst)| {
-                product(spec, lhs, rhs, b, dst, Parallelism::None);
+                product(spec, lhs, rhs, b, dst, 1);
             });
         } else {
-            let par = if work >= GEMM_PARALLEL_WORK && rayon::current_num_threads() > 1 {
-                Parallelism::Rayon(rayon::current_num_threads())
+            let threads = if work >= GEMM_PARALLEL_WORK {
+                rayon::current_num_threads()
             } else {
-                Parallelism::None
+                1
             };
             for (b, dst) in out.chunks_mut(m * n).enumerate() {
-                product(spec, lhs, rhs, b, dst, par);
+                product(spec, lhs, rhs, b, dst, threads);
             }
         }
         CpuStorage::from_vec(out)
     }
 }
 
-/// Transposes a row-major `[rows, cols]` block into `dst` (`[cols, rows]`), in cache tiles.
+/// Transposes a row-major `[rows, cols]` block into `dst` (`[cols, rows]`), in cache
+/// tiles, with bands of destination rows split across threads when large.
 fn transpose_into(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
     const TILE: usize = 32;
-    for r0 in (0..rows).step_by(TILE) {
-        for c0 in (0..cols).step_by(TILE) {
-            for r in r0..(r0 + TILE).min(rows) {
-                for c in c0..(c0 + TILE).min(cols) {
-                    dst[c * rows + r] = src[r * cols + c];
+    let band = |(band_index, dst_band): (usize, &mut [f32])| {
+        let c_start = band_index * TILE;
+        let c_end = (c_start + TILE).min(cols);
+        for r0 in (0..rows).step_by(TILE) {
+            for c in c_start..c_end {
+                let dst_row = &mut dst_band[(c - c_start) * rows..][..rows];
+                for r in r0..(r0 + TILE).min(rows) {
+                    dst_row[r] = src[r * cols + c];
                 }
             }
         }
+    };
+    let dst = &mut dst[..rows * cols];
+    if rows * cols >= super::PARALLEL_THRESHOLD {
+        dst.par_chunks_mut(TILE * rows).enumerate().for_each(band);
+    } else {
+        dst.chunks_mut(TILE * rows).enumerate().for_each(band);
     }
 }
 
-/// One product of the batch into `dst` (`[m, n]`, row-major).
-fn product(
-    spec: &MatmulSpec,
-    lhs: &[f32],
-    rhs: &[f32],
-    b: usize,
-    dst: &mut [f32],
-    par: Parallelism,
-) {
+/// One product of the batch into `dst` (`[m, n]`, row-major) on up to `threads` threads.
+fn product(spec: &MatmulSpec, lhs: &[f32], rhs: &[f32], b: usize, dst: &mut [f32], threads: usize) {
     let &MatmulSpec { m, n, k, .. } = spec;
     let lhs = &lhs[b * spec.lhs_batch_stride..][..m * k];
     let rhs = &rhs[b * spec.rhs_batch_stride..][..k * n];
@@ -72,6 +84,16 @@ fn product(
     // Row and column strides of op(lhs) [m, k] and op(rhs) [k, n] in their buffers.
     let (lhs_rs, lhs_cs) = if spec.lhs_transposed { (1, m) } else { (k, 1) };
     let (rhs_rs, rhs_cs) = if spec.rhs_transposed { (1, k) } else { (n, 1) };
+    let lhs = Operand {
+        data: lhs,
+        rs: lhs_rs,
+        cs: lhs_cs,
+    };
+    let rhs_view = Operand {
+        data: rhs,
+        rs: rhs_rs,
+        cs: rhs_cs,
+    };
     if spec.rhs_transposed && m > 1 && n > 1 {
         // gemm runs a transposed rhs at half speed into a row-major dst (measured: 49 vs
         // 102 GFLOP/s for 128x1024 @ (3968x1024)^T), so make one side row-major first:
@@ -81,68 +103,116 @@ fn product(
         if n * k <= m * n {
             let mut rhs_rows = pool::buffer(k * n);
             transpose_into(rhs, n, k, &mut rhs_rows);
-            let plain = MatmulSpec {
-                rhs_transposed: false,
-                rhs_batch_stride: k * n,
-                ..*spec
+            let rows_view = Operand {
+                data: &rhs_rows,
+                rs: n,
+                cs: 1,
             };
-            product(&plain, lhs, &rhs_rows, 0, dst, par);
+            split_gemm((m, n, k), dst, (n, 1), lhs, rows_view, threads);
             pool::recycle(rhs_rows);
             return;
         }
         let mut col_major = pool::buffer(m * n);
-        // SAFETY: as below; col_major holds the m*n elements addressed by rs = 1, cs = m.
+        split_gemm((m, n, k), &mut col_major, (1, m), lhs, rhs_view, threads);
+        transpose_into(&col_major, n, m, dst);
+        pool::recycle(col_major);
+        return;
+    }
+    split_gemm((m, n, k), dst, (n, 1), lhs, rhs_view, threads);
+}
+
+/// A matrix operand: its buffer and the strides of its rows and columns in it.
+#[derive(Clone, Copy)]
+struct Operand<'a> {
+    data: &'a [f32],
+    rs: usize,
+    cs: usize,
+}
+
+impl Operand<'_> {
+    /// The index of element (row, col).
+    fn at(&self, row: usize, col: usize) -> usize {
+        row * self.rs + col * self.cs
+    }
+}
+
+/// The output pointer shared by the tasks of one split product.
+#[derive(Clone, Copy)]
+struct OutPtr(*mut f32);
+// SAFETY: tasks write disjoint blocks of the output (see `split_gemm`), and the buffer
+// outlives the rayon join that runs them.
+unsafe impl Send for OutPtr {}
+unsafe impl Sync for OutPtr {}
+
+impl OutPtr {
+    /// The pointer (a method, so closures capture the whole `Send` wrapper).
+    fn get(self) -> *mut f32 {
+        self.0
+    }
+}
+
+/// `dst = lhs @ rhs` for `[m, k] @ [k, n]`, `dst` addressed by `(rs, cs)` strides, split
+/// into one block per thread along the longer of m and n.
+fn split_gemm(
+    (m, n, k): (usize, usize, usize),
+    dst: &mut [f32],
+    (dst_rs, dst_cs): (usize, usize),
+    lhs: Operand,
+    rhs: Operand,
+    threads: usize,
+) {
+    // Every index the blocks address lies below these bounds (strides are row-major or
+    // column-major layouts of exactly these shapes).
+    assert!(dst.len() >= (m - 1) * dst_rs + (n - 1) * dst_cs + 1);
+    assert!(lhs.data.len() > lhs.at(m - 1, k - 1));
+    assert!(rhs.data.len() > rhs.at(k - 1, n - 1));
+    let split_rows = m >= n;
+    let dim = if split_rows { m } else { n };
+    let parts = threads.min(dim.div_ceil(SPLIT_ALIGN)).max(1);
+    let block = dim.div_ceil(parts).next_multiple_of(SPLIT_ALIGN);
+    let out = OutPtr(dst.as_mut_ptr());
+    let run = |start: usize| {
+        let len = block.min(dim - start);
+        let (rows, cols, row0, col0) = if split_rows {
+            (len, n, start, 0)
+        } else {
+            (m, len, 0, start)
+        };
+        // SAFETY: block (row0.., col0..) of size rows x cols lies inside the bounds asserted
+        // above; blocks of different tasks cover disjoint rows (or columns) of dst, so no
+        // element is written twice; lhs and rhs are only read and do not alias dst;
+        // read_dst = false, so dst's old contents are never read.
         unsafe {
             gemm::gemm(
-                m,
-                n,
+                rows,
+                cols,
                 k,
-                col_major.as_mut_ptr(),
-                m as isize,
-                1,
+                out.get().add(row0 * dst_rs + col0 * dst_cs),
+                dst_cs as isize,
+                dst_rs as isize,
                 false,
-                lhs.as_ptr(),
-                lhs_cs as isize,
-                lhs_rs as isize,
-                rhs.as_ptr(),
-                rhs_cs as isize,
-                rhs_rs as isize,
+                lhs.data.as_ptr().add(lhs.at(row0, 0)),
+                lhs.cs as isize,
+                lhs.rs as isize,
+                rhs.data.as_ptr().add(rhs.at(0, col0)),
+                rhs.cs as isize,
+                rhs.rs as isize,
                 0.0,
                 1.0,
                 false,
                 false,
                 false,
-                par,
+                Parallelism::None,
             );
         }
-        transpose_into(&col_major, n, m, dst);
-        pool::recycle(col_major);
-        return;
-    }
-    // SAFETY: the slices above hold exactly the m*k, k*n and m*n elements that these
-    // strides address (checked by the slicing), dst does not alias lhs or rhs, and
-    // read_dst = false so dst's initial contents are never read.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst.as_mut_ptr(),
-            1,
-            n as isize,
-            false,
-            lhs.as_ptr(),
-            lhs_cs as isize,
-            lhs_rs as isize,
-            rhs.as_ptr(),
-            rhs_cs as isize,
-            rhs_rs as isize,
-            0.0,
-            1.0,
-            false,
-            false,
-            false,
-            par,
-        );
+    };
+    if parts == 1 {
+        run(0);
+    } else {
+        (0..dim)
+            .step_by(block)
+            .collect::<Vec<_>>()
+            .into_par_iter()
+            .for_each(run);
     }
 }
