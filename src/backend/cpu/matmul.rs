@@ -163,7 +163,7 @@ fn split_gemm(
 ) {
     // Every index the blocks address lies below these bounds (strides are row-major or
     // column-major layouts of exactly these shapes).
-    assert!(dst.len() >= (m - 1) * dst_rs + (n - 1) * dst_cs + 1);
+    assert!(dst.len() > (m - 1) * dst_rs + (n - 1) * dst_cs);
     assert!(lhs.data.len() > lhs.at(m - 1, k - 1));
     assert!(rhs.data.len() > rhs.at(k - 1, n - 1));
     let split_rows = m >= n;
