@@ -390,3 +390,51 @@ fn temporal_decoder_checkpoint_round_trip() {
         back.human_to_robot(&demos).unwrap()
     );
 }
+
+/// `reconstruct` runs a trajectory through its own VAE at z = mu: with unit normalisation
+/// its MSE against the input is the deterministic loss's reconstruction term.
+#[test]
+fn reconstruction_error_equals_the_deterministic_reconstruction_term() {
+    let model = tiny_model(13);
+    let xh = random_rows(5, STEPS * HUMAN_DIM, 14);
+    let xr = random_rows(5, STEPS * ROBOT_DIM, 15);
+    let terms = model
+        .loss_terms(
+            &to_tensor(&xh),
+            &to_tensor(&xr),
+            LossMode::Deterministic,
+            model.config.kl_weight,
+        )
+        .unwrap();
+    for (rows, embodiment, term) in [
+        (&xh, Embodiment::Human, &terms.recon_h),
+        (&xr, Embodiment::Robot, &terms.recon_r),
+    ] {
+        let out = model.reconstruct(&trajectories(rows, embodiment)).unwrap();
+        assert_eq!(out.len(), rows.len());
+        assert!(out
+            .iter()
+            .all(|t| t.embodiment == embodiment && t.steps() == STEPS));
+        let got: Vec<Vec<f64>> = out
+            .iter()
+            .map(|t| t.values.iter().map(|&v| v as f64).collect())
+            .collect();
+        let want = term.item().unwrap() as f64;
+        let err = mse(&got, rows);
+        assert!(
+            (err - want).abs() <= 1e-5 * want.max(1e-3),
+            "{}: reconstruct MSE {err} vs loss term {want}",
+            embodiment.name()
+        );
+    }
+    let mixed = [
+        trajectories(&xh[..1], Embodiment::Human),
+        trajectories(&xr[..1], Embodiment::Robot),
+    ]
+    .concat();
+    assert!(
+        model.reconstruct(&mixed).is_err(),
+        "mixed embodiments are an error"
+    );
+    assert!(model.reconstruct(&[]).unwrap().is_empty());
+}

@@ -404,6 +404,25 @@ impl CycleVae {
         })
     }
 
+    /// Each trajectory through its own VAE (encode mean, decode, de-normalise): how well
+    /// a VAE alone reproduces its embodiment, separate from the cross-embodiment maps.
+    /// All trajectories must share one embodiment.
+    pub fn reconstruct(&self, trajectories: &[Trajectory]) -> Result<Vec<Trajectory>> {
+        let Some(first) = trajectories.first() else {
+            return Ok(Vec::new());
+        };
+        let embodiment = first.embodiment;
+        let (vae, stats) = match embodiment {
+            Embodiment::Human => (&self.human, &self.human_stats),
+            Embodiment::Robot => (&self.robot, &self.robot_stats),
+        };
+        crate::tensor::no_grad(|| {
+            let x = self.flatten(trajectories, embodiment, stats)?;
+            let z = vae.encode(&x)?.mu;
+            self.unflatten(&vae.decode(&z)?, embodiment, stats, first.dt)
+        })
+    }
+
     /// Latent means: `M_HR(mu_H)` of human demos (`mapped = true`) or `mu_H` itself, as
     /// `[n, latent]` host rows.
     pub fn human_latents(&self, demos: &[Trajectory], mapped: bool) -> Result<Vec<Vec<f32>>> {
