@@ -245,6 +245,52 @@ fn grad_matmul_plain_batched_and_transposed() {
 }
 
 #[test]
+fn grad_matmul_bias_and_its_values() {
+    check_gradients(
+        "matmul_bias",
+        &[
+            input(&[3, 5], -1.0, 1.0, 40),
+            input(&[5, 4], -1.0, 1.0, 41),
+            input(&[4], -1.0, 1.0, 42),
+        ],
+        |t| t[0].matmul_bias(&t[1], &t[2]),
+        H,
+        TOL,
+    );
+    // Values against matmul + add, on shapes split across threads by rows and by columns
+    // (not multiples of the 16-row split) and one below the threading threshold.
+    let dev = Device::cpu();
+    for (seed, (m, k, n)) in [(3, 5, 4), (301, 40, 23), (21, 300, 700)]
+        .into_iter()
+        .enumerate()
+    {
+        let seed = 50 + 3 * seed as u64;
+        let x = Tensor::from_vec(random_vec(m * k, -1.0, 1.0, seed), &[m, k], &dev).unwrap();
+        let w = Tensor::from_vec(random_vec(k * n, -1.0, 1.0, seed + 1), &[k, n], &dev).unwrap();
+        let b = Tensor::from_vec(random_vec(n, -1.0, 1.0, seed + 2), &[n], &dev).unwrap();
+        let fused = x.matmul_bias(&w, &b).unwrap().to_vec().unwrap();
+        let plain = x.matmul(&w).unwrap().add(&b).unwrap().to_vec().unwrap();
+        let worst = fused
+            .iter()
+            .zip(&plain)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(
+            worst <= 1e-4,
+            "[{m}, {k}] @ [{k}, {n}] + [{n}]: max difference {worst}"
+        );
+    }
+    let x = Tensor::zeros(&[2, 3], &dev).unwrap();
+    let w = Tensor::zeros(&[3, 4], &dev).unwrap();
+    assert!(x
+        .matmul_bias(&w, &Tensor::zeros(&[5], &dev).unwrap())
+        .is_err());
+    assert!(x
+        .matmul_bias(&x, &Tensor::zeros(&[3], &dev).unwrap())
+        .is_err());
+}
+
+#[test]
 fn grad_softmax_layer_norm_mse() {
     let x = input(&[3, 7], -2.0, 2.0, 22);
     check_gradients(

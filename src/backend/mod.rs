@@ -133,6 +133,17 @@ impl Storage {
         }
     }
 
+    /// `self @ rhs + bias` (rows) for plain 2-D operands on the CPU; `None` on devices
+    /// without the fused form (the caller adds the bias after the product).
+    pub fn matmul_bias(&self, rhs: &Storage, bias: &Storage, spec: &MatmulSpec) -> Option<Storage> {
+        match (self, rhs, bias) {
+            (Storage::Cpu(a), Storage::Cpu(b), Storage::Cpu(c)) => {
+                Some(Storage::Cpu(a.matmul_bias(b, c, spec)))
+            }
+            _ => None,
+        }
+    }
+
     /// Gathers a strided view into a new contiguous buffer.
     pub fn copy_strided(&self, layout: &StridedLayout) -> Result<Storage> {
         match self {

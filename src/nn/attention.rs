@@ -69,10 +69,12 @@ impl CausalSelfAttention {
         // [b, 3h, t, d] output would copy it and, in backward, pad each third back to the
         // full size and sum the three.
         let part = |i: usize| -> Result<Tensor> {
-            rows.matmul(&w.narrow(1, i * width, width)?)?
-                .add(&bias.narrow(0, i * width, width)?)?
-                .reshape(&[b, t, h, d])?
-                .transpose(1, 2)
+            rows.matmul_bias(
+                &w.narrow(1, i * width, width)?,
+                &bias.narrow(0, i * width, width)?,
+            )?
+            .reshape(&[b, t, h, d])?
+            .transpose(1, 2)
         };
         Ok((part(0)?, part(1)?, part(2)?))
     }

@@ -59,8 +59,7 @@ impl Linear {
         let rows: usize = lead.iter().product();
         let y = x
             .reshape(&[rows, inputs])?
-            .matmul(&self.weight.get())?
-            .add(&self.bias.get())?;
+            .matmul_bias(&self.weight.get(), &self.bias.get())?;
         let mut out_shape = lead;
         out_shape.push(self.outputs());
         y.reshape(&out_shape)

@@ -26,6 +26,12 @@ pub(crate) enum Op {
         lhs_transposed: bool,
         rhs_transposed: bool,
     },
+    /// `x @ weight + bias` (rows), 2-D.
+    MatmulBias {
+        x: Tensor,
+        weight: Tensor,
+        bias: Tensor,
+    },
     Reshape(Tensor),
     Transpose(Tensor, usize, usize),
     Narrow {
@@ -84,6 +90,7 @@ impl Op {
             Op::Reduce { input, .. } | Op::Narrow { input, .. } => vec![input],
             Op::Binary(a, b, _) => vec![a, b],
             Op::Matmul { lhs, rhs, .. } => vec![lhs, rhs],
+            Op::MatmulBias { x, weight, bias } => vec![x, weight, bias],
             Op::Cat { inputs, .. } => inputs.iter().collect(),
             Op::LayerNorm {
                 input,
@@ -308,6 +315,20 @@ fn input_grads(node: &Tensor, op: &Op, g: &Tensor) -> Result<Vec<(Tensor, Tensor
                     lhs.matmul_ex(g, !ta, false)?
                 };
                 out.push((rhs.clone(), db.sum_to_shape(rhs.shape())?));
+            }
+            out
+        }
+        Op::MatmulBias { x, weight, bias } => {
+            // As Matmul (untransposed) plus the bias's row sum; skipped products as there.
+            let mut out = Vec::with_capacity(3);
+            if x.tracks_grad() {
+                out.push((x.clone(), g.matmul_ex(weight, false, true)?));
+            }
+            if weight.tracks_grad() {
+                out.push((weight.clone(), x.matmul_ex(g, true, false)?));
+            }
+            if bias.tracks_grad() {
+                out.push((bias.clone(), g.sum_to_shape(bias.shape())?));
             }
             out
         }

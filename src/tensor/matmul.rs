@@ -102,4 +102,48 @@ impl Tensor {
             },
         ))
     }
+
+    /// `self @ weight + bias` for `self` `[rows, k]`, `weight` `[k, n]`, `bias` `[n]`: a
+    /// linear layer. On the CPU the bias is written into the output and the product
+    /// accumulated onto it (one pass over the output instead of two); elsewhere it is
+    /// the product followed by a broadcast add. Gradients are those of that composition.
+    pub fn matmul_bias(&self, weight: &Tensor, bias: &Tensor) -> Result<Tensor> {
+        const OP: &str = "matmul_bias";
+        self.same_device(OP, weight)?;
+        self.same_device(OP, bias)?;
+        let (xs, ws, bs) = (self.shape(), weight.shape(), bias.shape());
+        if xs.len() != 2 || ws.len() != 2 || bs.len() != 1 || xs[1] != ws[0] || bs[0] != ws[1] {
+            return Err(Error::shape(
+                OP,
+                format!("need [rows, k] @ [k, n] + [n], got {xs:?} @ {ws:?} + {bs:?}"),
+            ));
+        }
+        let spec = MatmulSpec {
+            batch: 1,
+            m: xs[0],
+            n: ws[1],
+            k: xs[1],
+            lhs_batch_stride: 0,
+            rhs_batch_stride: 0,
+            lhs_transposed: false,
+            rhs_transposed: false,
+        };
+        let Some(storage) = self
+            .storage()
+            .matmul_bias(weight.storage(), bias.storage(), &spec)
+        else {
+            return self.matmul(weight)?.add(bias);
+        };
+        Ok(Tensor::derived(
+            storage,
+            vec![spec.m, spec.n],
+            self.device(),
+            &[self, weight, bias],
+            || Op::MatmulBias {
+                x: self.clone(),
+                weight: weight.clone(),
+                bias: bias.clone(),
+            },
+        ))
+    }
 }

@@ -46,6 +46,51 @@ impl CpuStorage {
         }
         CpuStorage::from_vec(out)
     }
+
+    /// `out = self @ rhs + bias` for plain (untransposed) 2-D operands, `bias` of length
+    /// n added to every row inside each thread's block of the product, instead of in a
+    /// separate op over a second buffer.
+    pub fn matmul_bias(
+        &self,
+        rhs: &CpuStorage,
+        bias: &CpuStorage,
+        spec: &MatmulSpec,
+    ) -> CpuStorage {
+        let &MatmulSpec { m, n, k, .. } = spec;
+        debug_assert!(spec.batch == 1 && !spec.lhs_transposed && !spec.rhs_transposed);
+        let mut out = pool::buffer(m * n);
+        if m == 0 || n == 0 || k == 0 {
+            for row in out.chunks_mut(n.max(1)) {
+                row.copy_from_slice(bias.as_slice());
+            }
+            return CpuStorage::from_vec(out);
+        }
+        let threads = if m * n * k >= GEMM_PARALLEL_WORK {
+            rayon::current_num_threads()
+        } else {
+            1
+        };
+        let lhs = Operand {
+            data: self.as_slice(),
+            rs: k,
+            cs: 1,
+        };
+        let rhs = Operand {
+            data: rhs.as_slice(),
+            rs: n,
+            cs: 1,
+        };
+        split_gemm(
+            (m, n, k),
+            &mut out,
+            (n, 1),
+            lhs,
+            rhs,
+            Some(bias.as_slice()),
+            threads,
+        );
+        CpuStorage::from_vec(out)
+    }
 }
 
 /// Transposes a row-major `[rows, cols]` block into `dst` (`[cols, rows]`), in cache
@@ -108,17 +153,25 @@ fn product(spec: &MatmulSpec, lhs: &[f32], rhs: &[f32], b: usize, dst: &mut [f32
                 rs: n,
                 cs: 1,
             };
-            split_gemm((m, n, k), dst, (n, 1), lhs, rows_view, threads);
+            split_gemm((m, n, k), dst, (n, 1), lhs, rows_view, None, threads);
             pool::recycle(rhs_rows);
             return;
         }
         let mut col_major = pool::buffer(m * n);
-        split_gemm((m, n, k), &mut col_major, (1, m), lhs, rhs_view, threads);
+        split_gemm(
+            (m, n, k),
+            &mut col_major,
+            (1, m),
+            lhs,
+            rhs_view,
+            None,
+            threads,
+        );
         transpose_into(&col_major, n, m, dst);
         pool::recycle(col_major);
         return;
     }
-    split_gemm((m, n, k), dst, (n, 1), lhs, rhs_view, threads);
+    split_gemm((m, n, k), dst, (n, 1), lhs, rhs_view, None, threads);
 }
 
 /// A matrix operand: its buffer and the strides of its rows and columns in it.
@@ -151,14 +204,19 @@ impl OutPtr {
     }
 }
 
-/// `dst = lhs @ rhs` for `[m, k] @ [k, n]`, `dst` addressed by `(rs, cs)` strides, split
-/// into one block per thread along the longer of m and n.
+/// `dst = lhs @ rhs (+ bias[col] on every row)` for `[m, k] @ [k, n]`, `dst` addressed by
+/// `(rs, cs)` strides, split into one block per thread along the longer of m and n. Each
+/// thread adds the bias to its own block right after its product, while the block is
+/// still in the last-level cache. (Not by accumulating the product onto a bias-filled block: gemm
+/// rounds that differently for one-row products, and a row's value must not depend on
+/// how many rows share the product: generation checks batched against one-by-one.)
 fn split_gemm(
     (m, n, k): (usize, usize, usize),
     dst: &mut [f32],
     (dst_rs, dst_cs): (usize, usize),
     lhs: Operand,
     rhs: Operand,
+    bias: Option<&[f32]>,
     threads: usize,
 ) {
     // Every index the blocks address lies below these bounds (strides are row-major or
@@ -166,6 +224,7 @@ fn split_gemm(
     assert!(dst.len() > (m - 1) * dst_rs + (n - 1) * dst_cs);
     assert!(lhs.data.len() > lhs.at(m - 1, k - 1));
     assert!(rhs.data.len() > rhs.at(k - 1, n - 1));
+    assert!(bias.is_none_or(|b| b.len() == n));
     let split_rows = m >= n;
     let dim = if split_rows { m } else { n };
     let parts = threads.min(dim.div_ceil(SPLIT_ALIGN)).max(1);
@@ -204,6 +263,26 @@ fn split_gemm(
                 false,
                 Parallelism::None,
             );
+        }
+        if let Some(bias) = bias {
+            let bias = &bias[col0..col0 + cols];
+            for r in row0..row0 + rows {
+                // SAFETY: row r, columns col0..col0 + cols lie in this task's block (see
+                // above), and bias holds n >= col0 + cols values (asserted above).
+                unsafe {
+                    let row = out.get().add(r * dst_rs + col0 * dst_cs);
+                    if dst_cs == 1 {
+                        let row = std::slice::from_raw_parts_mut(row, cols);
+                        for (y, &b) in row.iter_mut().zip(bias) {
+                            *y += b;
+                        }
+                    } else {
+                        for (c, &b) in bias.iter().enumerate() {
+                            *row.add(c * dst_cs) += b;
+                        }
+                    }
+                }
+            }
         }
     };
     if parts == 1 {
