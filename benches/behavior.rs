@@ -98,9 +98,16 @@ fn generation_s(device: &Device, n: usize, reps: usize) -> Result<f64> {
     Ok(median(times))
 }
 
-fn report(device: &Device, quick: bool, train_only: bool) -> Result<()> {
+/// Prints the training step and generation figures on `device`; `software` (a CPU-backed
+/// Vulkan device, tens of seconds per step) times one step and one batch-1 demo only.
+fn report(device: &Device, quick: bool, train_only: bool, software: bool) -> Result<()> {
     let name = device.describe();
-    let (ms, cpu_ms) = train_step_ms(device, if quick { 2 } else { 5 })?;
+    let reps = match (software, quick) {
+        (true, _) => 1,
+        (false, true) => 2,
+        (false, false) => 5,
+    };
+    let (ms, cpu_ms) = train_step_ms(device, reps)?;
     println!(
         "train step, batch 64 x 127, d_model 128, 4 layers, 4 heads, MLP 512: {ms:.1} ms wall, {cpu_ms:.0} ms CPU time over all threads ({name}); PyTorch nn.TransformerEncoder {PYTORCH_MS_PER_STEP:.0} ms on 2 CPU threads: ratio {:.2} ({})",
         ms / PYTORCH_MS_PER_STEP,
@@ -109,12 +116,15 @@ fn report(device: &Device, quick: bool, train_only: bool) -> Result<()> {
     if train_only {
         return Ok(());
     }
-    let one = generation_s(device, 1, if quick { 1 } else { 3 })?;
+    let one = generation_s(device, 1, if quick || software { 0 } else { 3 })?;
     println!(
         "generation, batch 1: {:.1} ms per 128-step demo, {:.1} demos/s ({name})",
         one * 1e3,
         1.0 / one
     );
+    if software {
+        return Ok(());
+    }
     let n = 1000;
     let many = generation_s(device, n, if quick { 0 } else { 1 })?;
     println!(
@@ -133,10 +143,21 @@ fn main() -> Result<()> {
     let quick = std::env::args().any(|a| a == "--quick");
     // Only the training step (for profiling it without the generation runs).
     let train_only = std::env::args().any(|a| a == "--train-only");
-    report(&Device::cpu(), quick, train_only)?;
+    report(&Device::cpu(), quick, train_only, false)?;
     match Device::gpu() {
-        Ok(gpu) => report(&gpu, quick, train_only)?,
-        Err(e) => println!("no hardware GPU ({e}); GPU figures skipped"),
+        Ok(gpu) => report(&gpu, quick, train_only, false)?,
+        Err(e) => {
+            println!("no hardware GPU ({e})");
+            // The wgpu device present is then the software one, when installed: quick
+            // settings, and its times show the GPU path runs end to end, not GPU speed.
+            match Device::gpu_soft() {
+                Ok(soft) => {
+                    println!("software Vulkan on the CPU (not a GPU speed figure):");
+                    report(&soft, true, train_only, true)?;
+                }
+                Err(e) => println!("no software Vulkan device either ({e}); GPU figures skipped"),
+            }
+        }
     }
     Ok(())
 }

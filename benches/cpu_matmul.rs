@@ -1,7 +1,7 @@
 //! CPU matmul throughput (GFLOP/s) on 1 and 2 threads for square sizes and the default
-//! CycleVAE layer shapes (forward and the two transposed products of backward), beside
-//! NumPy's `a @ b` on the same shapes and thread counts when python3 with numpy is
-//! available; and the per-op overhead of a 1,000-float add.
+//! CycleVAE and behavior-transformer layer shapes (forward and the two transposed
+//! products of backward), beside NumPy's `a @ b` on the same shapes and thread counts
+//! when python3 with numpy is available; and the per-op overhead of a 1,000-float add.
 //!
 //! cargo bench --bench cpu_matmul
 
@@ -52,6 +52,34 @@ fn cases() -> Vec<Case> {
         v.push(Case {
             label: format!("dX 128x{n} @ {n}x{k} (rhs^T)"),
             m: 128,
+            k: n,
+            n: k,
+            lhs_t: false,
+            rhs_t: true,
+        });
+    }
+    // Behavior-transformer layers at batch 64 x 127 = 8128 rows, d_model 128, MLP 512:
+    // forward, and the two products of backward for each weight shape.
+    for (k, n) in [(128, 128), (128, 384), (128, 512), (512, 128)] {
+        v.push(Case {
+            label: format!("bt fwd 8128x{k} @ {k}x{n}"),
+            m: 8128,
+            k,
+            n,
+            lhs_t: false,
+            rhs_t: false,
+        });
+        v.push(Case {
+            label: format!("bt dW {k}x8128 @ 8128x{n} (lhs^T)"),
+            m: k,
+            k: 8128,
+            n,
+            lhs_t: true,
+            rhs_t: false,
+        });
+        v.push(Case {
+            label: format!("bt dX 8128x{n} @ {n}x{k} (rhs^T)"),
+            m: 8128,
             k: n,
             n: k,
             lhs_t: false,

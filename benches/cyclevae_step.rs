@@ -51,7 +51,8 @@ fn step_flops(model: &CycleVae) -> f64 {
     2.0 * BATCH as f64 * (3.0 * forward - skipped)
 }
 
-fn bench(device: &Device) -> Option<(f64, f64)> {
+/// Median step time (ms) and GFLOP/s over `reps` steps after one warm-up step.
+fn bench(device: &Device, reps: usize) -> Option<(f64, f64)> {
     let model = CycleVae::new(
         CycleVaeConfig::default(),
         unit(Embodiment::Human),
@@ -91,11 +92,10 @@ fn bench(device: &Device) -> Option<(f64, f64)> {
         terms.total.item().expect("item")
     };
     step(0);
-    let reps = if device.is_cpu() { 7 } else { 5 };
     let mut times: Vec<f64> = (1..=reps)
         .map(|i| {
             let t = Instant::now();
-            std::hint::black_box(step(i));
+            std::hint::black_box(step(i as u64));
             t.elapsed().as_secs_f64()
         })
         .collect();
@@ -119,19 +119,35 @@ fn main() {
             .build()
             .expect("pool");
         let dev = Device::cpu();
-        if let Some((ms, gflops)) = pool.install(|| bench(&dev)) {
+        if let Some((ms, gflops)) = pool.install(|| bench(&dev, 7)) {
             println!("cyclevae train step, batch 128+128, default model: {ms:.1} ms ({gflops:.1} GFLOP/s), cpu, {threads} threads; ratio vs PyTorch 2.15 reference 156 ms on 2 threads: {:.2}x", 156.0 / ms);
         }
     }
     match Device::gpu() {
         Ok(dev) => {
-            if let Some((ms, gflops)) = bench(&dev) {
+            if let Some((ms, gflops)) = bench(&dev, 5) {
                 println!(
                     "cyclevae train step: {ms:.1} ms ({gflops:.1} GFLOP/s), {}",
                     dev.describe()
                 );
             }
         }
-        Err(e) => println!("no hardware GPU ({e}); GPU step not measured"),
+        Err(e) => {
+            println!("no hardware GPU ({e})");
+            // The wgpu device present is then the software one, when installed: its time
+            // shows the GPU path runs end to end, not GPU speed.
+            match Device::gpu_soft() {
+                Ok(dev) => {
+                    // One timed step: lavapipe takes tens of seconds for it.
+                    if let Some((ms, gflops)) = bench(&dev, 1) {
+                        println!(
+                            "cyclevae train step: {ms:.1} ms ({gflops:.1} GFLOP/s), {} (software Vulkan on the CPU: not a GPU speed figure)",
+                            dev.describe()
+                        );
+                    }
+                }
+                Err(e) => println!("no software Vulkan device either ({e}); GPU step not measured"),
+            }
+        }
     }
 }
