@@ -5,12 +5,18 @@
 //! M_HR(mu_H) and mu_R on training trajectories, for this checkpoint and optionally for a
 //! second one (for example the unaligned lambda1 = lambda2 = 0 model: "before alignment").
 //!
+//! With `--behavior`, two more rows come from a behavior transformer checkpoint: each
+//! paired demonstration's first frames continued by the transformer (its mean) and mapped
+//! human->robot (the paper's Table II), and the no-human path from each task's initial
+//! robot state (robot->human, transformer, human->robot).
+//!
 //! The robot VAE's reconstruction separates the two ways the mapping can fail: a decoder
 //! that cannot reproduce a toss sharply enough to succeed, and a mapping that lands in the
 //! wrong place of the robot latent space.
 //!
 //! cargo run --release --example diagnose -- --checkpoint runs/latest/cyclevae/full/checkpoint.safetensors \
-//!     --data runs/latest/data [--count 100] [--before runs/latest/cyclevae/unaligned/checkpoint.safetensors]
+//!     --data runs/latest/data [--count 100] [--before runs/latest/cyclevae/unaligned/checkpoint.safetensors] \
+//!     [--behavior runs/latest/behavior/checkpoint.safetensors]
 
 use rayon::prelude::*;
 use std::collections::BTreeMap;
@@ -22,7 +28,8 @@ use xembody::data::mcap::read_dataset;
 use xembody::data::Trajectory;
 use xembody::eval::metrics::joint_rmse;
 use xembody::eval::mmd::mmd;
-use xembody::model::CycleVae;
+use xembody::model::{synthesize_batch, BehaviorTransformer, CycleVae, Sampling, SynthesisOptions};
+use xembody::pipeline::run::BEHAVIOR_PREFIX;
 use xembody::sim::{Ball, Episode, EpisodeOptions};
 use xembody::{Device, Error, Result};
 
@@ -43,6 +50,10 @@ const FLAGS: &[(&str, &str)] = &[
     (
         "before",
         "a second checkpoint whose MMD is printed beside (default: none)",
+    ),
+    (
+        "behavior",
+        "behavior transformer checkpoint: adds its Table II and no-human rows (default: none)",
     ),
     (
         "device",
@@ -104,14 +115,23 @@ fn run() -> Result<()> {
     let mapped = model.human_to_robot(humans)?;
     let per_traj_ms = 1e3 * t.elapsed().as_secs_f64() / n.max(1) as f64;
     let reconstructed = model.reconstruct(experts)?;
+    let mut rows: Vec<(String, Vec<Trajectory>)> = vec![
+        ("expert".into(), experts.to_vec()),
+        (
+            "robot VAE reconstruction of the expert".into(),
+            reconstructed,
+        ),
+        ("human -> robot".into(), mapped),
+    ];
+    if let Some(path) = args.opt::<String>("behavior")? {
+        let bt =
+            BehaviorTransformer::from_checkpoint(&Checkpoint::load(Path::new(&path))?, &device)?;
+        rows.extend(behavior_rows(&model, &bt, humans, experts)?);
+    }
 
     println!("\n| robot trajectories | success | failures | joint RMSE vs expert, rad |");
     println!("|---|---|---|---|");
-    for (label, trajectories) in [
-        ("expert", experts),
-        ("robot VAE reconstruction of the expert", &reconstructed[..]),
-        ("human -> robot", &mapped[..]),
-    ] {
+    for (label, trajectories) in &rows {
         let row = execute(trajectories, &balls)?;
         let rmse = mean_rmse(trajectories, experts)?;
         println!(
@@ -147,6 +167,61 @@ fn run() -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The behavior transformer's two rows: the paired demos' first [`BEHAVIOR_PREFIX`] frames
+/// continued (mean) then mapped human->robot; and the no-human path from each expert's
+/// first frame. Labels carry the generation time per trajectory.
+fn behavior_rows(
+    model: &CycleVae,
+    bt: &BehaviorTransformer,
+    humans: &[Trajectory],
+    experts: &[Trajectory],
+) -> Result<Vec<(String, Vec<Trajectory>)>> {
+    let n = experts.len().max(1) as f64;
+    let t = Instant::now();
+    let prefixes = humans
+        .iter()
+        .map(|d| {
+            Trajectory::new(
+                d.embodiment,
+                d.dt,
+                d.values[..BEHAVIOR_PREFIX * d.dim()].to_vec(),
+            )
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let demos = bt.generate(
+        &prefixes,
+        xembody::data::STEPS - BEHAVIOR_PREFIX,
+        Sampling::Mean,
+        0,
+    )?;
+    let continued = model.human_to_robot(&demos)?;
+    let continued_ms = 1e3 * t.elapsed().as_secs_f64() / n;
+    let t = Instant::now();
+    let starts = experts
+        .iter()
+        .map(|e| Trajectory::new(e.embodiment, e.dt, e.frame(0).to_vec()))
+        .collect::<Result<Vec<_>>>()?;
+    let options = SynthesisOptions {
+        sampling: Sampling::Mean,
+        ..SynthesisOptions::default()
+    };
+    let no_human: Vec<Trajectory> = synthesize_batch(model, bt, &starts, &options, 0)?
+        .into_iter()
+        .map(|s| s.robot)
+        .collect();
+    let no_human_ms = 1e3 * t.elapsed().as_secs_f64() / n;
+    Ok(vec![
+        (
+            format!("behavior transformer ({BEHAVIOR_PREFIX}-frame prefix, mean) -> human -> robot, {continued_ms:.1} ms each"),
+            continued,
+        ),
+        (
+            format!("no human: robot start -> transformer -> robot, {no_human_ms:.1} ms each"),
+            no_human,
+        ),
+    ])
 }
 
 /// Successes and failure reasons of one set of executed trajectories.
