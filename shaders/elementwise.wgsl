@@ -106,6 +106,8 @@ fn binary(op: u32, a: f32, b: f32) -> f32 {
             return min(a, b);
         }
         case 6u: { return select(0.0, 1.0, a == b); }
+        // a * gelu'(b), the same expression as unary op 8.
+        case 7u: { return a * unary(8u, b, 0.0); }
         default: { return nan_f32(); }
     }
 }

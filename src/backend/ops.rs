@@ -61,6 +61,9 @@ pub enum BinaryOp {
     Minimum,
     /// 1 if a == b else 0 (masks for max backward)
     Eq,
+    /// a * gelu'(b): GELU's backward, upstream gradient `a` at pre-activation `b`, in one
+    /// pass instead of a GeluGrad pass and a multiply
+    GeluBackward,
 }
 
 /// Reductions over one axis.
@@ -201,6 +204,7 @@ pub fn binary_scalar(op: BinaryOp, a: f32, b: f32) -> f32 {
         BinaryOp::Div => a / b,
         BinaryOp::Maximum => a.max(b),
         BinaryOp::Minimum => a.min(b),
+        BinaryOp::GeluBackward => a * gelu_grad(b),
         BinaryOp::Eq => {
             if a == b {
                 1.0

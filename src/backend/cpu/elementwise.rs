@@ -43,6 +43,7 @@ fn binary_slices(dst: &mut [f32], a: &[f32], b: &[f32], op: BinaryOp) {
         BinaryOp::Sub => map2_serial(dst, a, b, |x, y| x - y),
         BinaryOp::Mul => map2_serial(dst, a, b, |x, y| x * y),
         BinaryOp::Div => map2_serial(dst, a, b, |x, y| x / y),
+        BinaryOp::GeluBackward => map2_serial(dst, a, b, |g, x| g * fast_math::gelu_grad(x)),
         other => map2_serial(dst, a, b, move |x, y| binary_scalar(other, x, y)),
     }
 }
@@ -107,6 +108,7 @@ impl CpuStorage {
                 BinaryOp::Sub => map2(&mut out, a, b, |x, y| x - y),
                 BinaryOp::Mul => map2(&mut out, a, b, |x, y| x * y),
                 BinaryOp::Div => map2(&mut out, a, b, |x, y| x / y),
+                BinaryOp::GeluBackward => map2(&mut out, a, b, |g, x| g * fast_math::gelu_grad(x)),
                 other => map2(&mut out, a, b, move |x, y| binary_scalar(other, x, y)),
             }
             return CpuStorage::from_vec(out);

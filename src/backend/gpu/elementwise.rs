@@ -56,6 +56,7 @@ fn binary_code(op: BinaryOp) -> u32 {
         BinaryOp::Maximum => 4,
         BinaryOp::Minimum => 5,
         BinaryOp::Eq => 6,
+        BinaryOp::GeluBackward => 7,
     }
 }
 

@@ -223,11 +223,17 @@ fn binary_ops_match_cpu_with_broadcasting() {
             BinaryOp::Maximum,
             BinaryOp::Minimum,
             BinaryOp::Eq,
+            BinaryOp::GeluBackward,
         ] {
             let got = ga.binary(&gb, op, &layout).unwrap().to_vec().unwrap();
             let want = ca.binary(&cb, op, &layout).into_vec();
-            let rel = if op == BinaryOp::Div { 1e-6 } else { 0.0 };
-            assert_close(&format!("{op:?} {sa:?} with {sb:?}"), &got, &want, 0.0, rel);
+            let (abs, rel) = match op {
+                BinaryOp::Div => (0.0, 1e-6),
+                // Shader tanh vs the CPU's vectorised form, as for the unary GELU ops.
+                BinaryOp::GeluBackward => (1.5e-5, 2e-5),
+                _ => (0.0, 0.0),
+            };
+            assert_close(&format!("{op:?} {sa:?} with {sb:?}"), &got, &want, abs, rel);
         }
     }
 }
