@@ -3,7 +3,7 @@
 //! present, beside PyTorch's figure for the same model; and generation throughput
 //! (128-step demonstrations per second at batch 1 and 1,000, time of one demonstration).
 //!
-//! cargo bench --bench behavior [-- --quick] [--train-only]
+//! cargo bench --bench behavior [-- --quick] [--train-only]  (XEMBODY_BENCH_DEVICES=cpu: CPU only)
 
 use std::time::Instant;
 use xembody::data::{Embodiment, NormStats, Trajectory, DT, HUMAN_DIM, STEPS};
@@ -144,6 +144,10 @@ fn main() -> Result<()> {
     // Only the training step (for profiling it without the generation runs).
     let train_only = std::env::args().any(|a| a == "--train-only");
     report(&Device::cpu(), quick, train_only, false)?;
+    // XEMBODY_BENCH_DEVICES=cpu: the CPU figures only.
+    if std::env::var("XEMBODY_BENCH_DEVICES").as_deref() == Ok("cpu") {
+        return Ok(());
+    }
     match Device::gpu() {
         Ok(gpu) => report(&gpu, quick, train_only, false)?,
         Err(e) => {
