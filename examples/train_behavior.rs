@@ -26,6 +26,10 @@ const FLAGS: &[(&str, &str)] = &[
     ("batch", "demonstrations per step (default 64)"),
     ("lr", "peak learning rate (default 1e-3)"),
     ("loss", "nll | mse (default nll)"),
+    (
+        "input-noise",
+        "std of Gaussian noise added to training inputs, normalised units (default 0)",
+    ),
     ("d-model", "residual width (default 128)"),
     ("layers", "transformer blocks (default 4)"),
     ("heads", "attention heads (default 4)"),
@@ -77,7 +81,8 @@ fn main() -> Result<()> {
         val_set.len(),
         device.describe()
     );
-    let mut task = BehaviorTask::new(model, &train_set, &val_set, batch, loss, seed)?;
+    let mut task = BehaviorTask::new(model, &train_set, &val_set, batch, loss, seed)?
+        .with_input_noise(args.get("input-noise", 0.0)?)?;
     let peak = args.get("lr", 1e-3f32)?;
     let mut adam = Adam::new(AdamConfig::adam(peak))?;
     let out = args.path("out", "runs/behavior")?;

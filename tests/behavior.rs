@@ -595,6 +595,43 @@ fn the_task_trains_on_shifted_frames_and_reports_both_losses() {
     assert_eq!(v[0], v[2]);
 }
 
+/// Input noise perturbs the training inputs reproducibly per step and leaves validation
+/// (clean inputs) alone.
+#[test]
+fn input_noise_is_reproducible_per_step_and_spares_validation() {
+    let dev = Device::cpu();
+    let data = periodic_dataset(6, 4);
+    let task = |sigma: f32| {
+        let model =
+            BehaviorTransformer::new(tiny_config(STEPS), data.stats().clone(), 1, &dev).unwrap();
+        BehaviorTask::new(model, &data, &data, 2, BehaviorLoss::Mse, 3)
+            .unwrap()
+            .with_input_noise(sigma)
+            .unwrap()
+    };
+    let loss =
+        |t: &mut BehaviorTask, step: usize| t.train_loss(step).unwrap().total.item().unwrap();
+    let (mut clean, mut zero, mut noisy) = (task(0.0), task(0.0), task(0.5));
+    assert_eq!(loss(&mut clean, 0).to_bits(), loss(&mut zero, 0).to_bits());
+    let a = loss(&mut noisy, 0);
+    assert_eq!(
+        a.to_bits(),
+        loss(&mut noisy, 0).to_bits(),
+        "same step, same noise"
+    );
+    assert_ne!(a, loss(&mut clean, 0), "noise changes the training loss");
+    // Steps 0 and 1 share no noise: with the same batch drawn twice they would still differ.
+    let mut noisy_b = task(0.5);
+    assert_ne!(loss(&mut noisy_b, 1), loss(&mut clean, 1));
+    assert_eq!(noisy.validate().unwrap(), clean.validate().unwrap());
+    let model =
+        BehaviorTransformer::new(tiny_config(STEPS), data.stats().clone(), 1, &dev).unwrap();
+    let bad = BehaviorTask::new(model, &data, &data, 2, BehaviorLoss::Mse, 3)
+        .unwrap()
+        .with_input_noise(-1.0);
+    assert!(bad.is_err());
+}
+
 #[test]
 fn the_wgpu_device_gives_the_cpu_results() {
     // Any wgpu adapter will do, including a software one (lavapipe) on machines without a GPU.

@@ -42,6 +42,8 @@ const MAX_VALIDATION: usize = 512;
 const VALIDATION_CHUNK: usize = 64;
 /// Mixed into the seed for the batch streams so they differ from initialisation's.
 const BATCH_STREAM: u64 = 0x0B47_C4E5;
+/// Mixed into the seed for the input-noise streams.
+const NOISE_STREAM: u64 = 0x1A9E_7215;
 
 /// The behavior transformer with its normalised training and validation demonstrations.
 pub struct BehaviorTask {
@@ -54,6 +56,7 @@ pub struct BehaviorTask {
     frames: usize,
     loss: BehaviorLoss,
     seed: u64,
+    input_noise: f32,
 }
 
 impl BehaviorTask {
@@ -97,7 +100,23 @@ impl BehaviorTask {
             frames,
             loss,
             seed,
+            input_noise: 0.0,
         })
+    }
+
+    /// Adds Gaussian noise of standard deviation `sigma` (normalised units) to the
+    /// training inputs, not the targets: the model learns to predict the clean next frame
+    /// from a perturbed history, so in generation it pulls its own errors back instead
+    /// of compounding them (a standard remedy for exposure bias). Validation stays clean.
+    pub fn with_input_noise(mut self, sigma: f32) -> Result<BehaviorTask> {
+        if !(sigma.is_finite() && sigma >= 0.0) {
+            return Err(Error::invalid(
+                "BehaviorTask",
+                format!("input noise {sigma} must be finite and >= 0"),
+            ));
+        }
+        self.input_noise = sigma;
+        Ok(self)
     }
 
     /// The model being trained.
@@ -144,7 +163,16 @@ impl TrainTask for BehaviorTask {
 
     fn train_loss(&mut self, step: usize) -> Result<LossTerms> {
         let idx = self.batch_indices(step);
-        let (x, y) = self.pairs(&self.train, &idx)?;
+        let (mut x, y) = self.pairs(&self.train, &idx)?;
+        if self.input_noise > 0.0 {
+            // Host noise from the (seed, step) stream, so a run stays reproducible.
+            let mut rng = Rng::for_item(self.seed ^ NOISE_STREAM, step as u64);
+            let sigma = self.input_noise as f64;
+            let noise: Vec<f32> = (0..x.numel())
+                .map(|_| (rng.normal() * sigma) as f32)
+                .collect();
+            x = x.add(&Tensor::from_vec(noise, x.shape(), x.device())?)?;
+        }
         let pred = self.model.forward(&x)?;
         let nll = pred.nll(&y)?;
         let mse = pred.mse(&y)?;
@@ -184,6 +212,7 @@ impl TrainTask for BehaviorTask {
             "batch": self.batch,
             "seed": self.seed,
             "frames": self.frames,
+            "input_noise": self.input_noise,
             "train_demos": self.train_len,
         });
         ck.set_meta("behavior.train", train.to_string());
