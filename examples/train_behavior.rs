@@ -8,7 +8,9 @@
 use xembody::cli::Args;
 use xembody::data::human::{generate, HumanOptions};
 use xembody::data::mcap::read_dataset;
-use xembody::model::{BehaviorConfig, BehaviorLoss, BehaviorTask, BehaviorTransformer};
+use xembody::model::{
+    BehaviorConfig, BehaviorLoss, BehaviorTask, BehaviorTransformer, DEFAULT_INPUT_NOISE,
+};
 use xembody::train::{train, TrainConfig};
 use xembody::{Adam, AdamConfig, Result};
 
@@ -28,7 +30,7 @@ const FLAGS: &[(&str, &str)] = &[
     ("loss", "nll | mse (default nll)"),
     (
         "input-noise",
-        "std of Gaussian noise added to training inputs, normalised units (default 0)",
+        "std of Gaussian noise added to training inputs, normalised units (default 0.05)",
     ),
     ("d-model", "residual width (default 128)"),
     ("layers", "transformer blocks (default 4)"),
@@ -82,7 +84,7 @@ fn main() -> Result<()> {
         device.describe()
     );
     let mut task = BehaviorTask::new(model, &train_set, &val_set, batch, loss, seed)?
-        .with_input_noise(args.get("input-noise", 0.0)?)?;
+        .with_input_noise(args.get("input-noise", DEFAULT_INPUT_NOISE)?)?;
     let peak = args.get("lr", 1e-3f32)?;
     let mut adam = Adam::new(AdamConfig::adam(peak))?;
     let out = args.path("out", "runs/behavior")?;

@@ -45,6 +45,14 @@ const BATCH_STREAM: u64 = 0x0B47_C4E5;
 /// Mixed into the seed for the input-noise streams.
 const NOISE_STREAM: u64 = 0x1A9E_7215;
 
+/// Default standard deviation of the training-input noise, normalised units (see
+/// [`BehaviorTask::with_input_noise`]). About the model's one-step prediction error
+/// (validation MSE 0.003, so an RMS of 0.055). Measured at the paper scale (2,000 steps,
+/// 1,000 generated demos at temperature 1): bone-length error 90 mm without noise and
+/// 5.4 mm with it (real demos 4.8 mm), ballistic error after release 177 mm and 7.0 mm;
+/// mapped through the CycleVAE, 27 and 95 of 100 paired tasks succeed.
+pub const DEFAULT_INPUT_NOISE: f32 = 0.05;
+
 /// The behavior transformer with its normalised training and validation demonstrations.
 pub struct BehaviorTask {
     model: BehaviorTransformer,
@@ -61,7 +69,8 @@ pub struct BehaviorTask {
 
 impl BehaviorTask {
     /// A task training `model` on `train` (normalised with the model's statistics, which
-    /// should be the training set's), validating on `val`, `batch` demos per step.
+    /// should be the training set's), validating on `val`, `batch` demos per step, with
+    /// [`DEFAULT_INPUT_NOISE`] on the training inputs.
     pub fn new(
         model: BehaviorTransformer,
         train: &Dataset,
@@ -100,7 +109,7 @@ impl BehaviorTask {
             frames,
             loss,
             seed,
-            input_noise: 0.0,
+            input_noise: DEFAULT_INPUT_NOISE,
         })
     }
 

@@ -11,7 +11,7 @@ pub mod synthesis;
 pub mod vae;
 
 pub use behavior::{BehaviorConfig, BehaviorTransformer, NextFrame, Sampling};
-pub use behavior_task::{BehaviorLoss, BehaviorTask};
+pub use behavior_task::{BehaviorLoss, BehaviorTask, DEFAULT_INPUT_NOISE};
 pub use cyclevae::{CycleVae, CycleVaeConfig, CycleVaeTerms, LossMode};
 pub use decoder::{Decoder, DecoderKind, TemporalDecoderConfig};
 pub use drift::{drift_report, DriftReport};
