@@ -8,7 +8,8 @@
 //! With `--behavior`, two more rows come from a behavior transformer checkpoint: each
 //! paired demonstration's first frames continued by the transformer (its mean) and mapped
 //! human->robot (the paper's Table II), and the no-human path from each task's initial
-//! robot state (robot->human, transformer, human->robot).
+//! robot state (given to the CycleVAE as a robot-dataset toss from that state, see
+//! `xembody::model::robot_context`; robot->human, transformer, human->robot).
 //!
 //! The robot VAE's reconstruction separates the two ways the mapping can fail: a decoder
 //! that cannot reproduce a toss sharply enough to succeed, and a mapping that lands in the
@@ -25,10 +26,13 @@ use std::time::Instant;
 use xembody::checkpoint::Checkpoint;
 use xembody::cli::Args;
 use xembody::data::mcap::read_dataset;
-use xembody::data::Trajectory;
+use xembody::data::{Dataset, Trajectory};
 use xembody::eval::metrics::joint_rmse;
 use xembody::eval::mmd::mmd;
-use xembody::model::{synthesize_batch, BehaviorTransformer, CycleVae, Sampling, SynthesisOptions};
+use xembody::model::{
+    robot_contexts, synthesize_batch, BehaviorTransformer, CycleVae, Sampling, SynthesisOptions,
+    DEFAULT_CONTEXT_POOL,
+};
 use xembody::pipeline::run::BEHAVIOR_PREFIX;
 use xembody::sim::{Ball, Episode, EpisodeOptions};
 use xembody::{Device, Error, Result};
@@ -126,7 +130,8 @@ fn run() -> Result<()> {
     if let Some(path) = args.opt::<String>("behavior")? {
         let bt =
             BehaviorTransformer::from_checkpoint(&Checkpoint::load(Path::new(&path))?, &device)?;
-        rows.extend(behavior_rows(&model, &bt, humans, experts)?);
+        let robot_data = read_dataset(&data.join("robot.mcap"))?;
+        rows.extend(behavior_rows(&model, &bt, humans, experts, &robot_data)?);
     }
 
     println!("\n| robot trajectories | success | failures | joint RMSE vs expert, rad |");
@@ -177,6 +182,7 @@ fn behavior_rows(
     bt: &BehaviorTransformer,
     humans: &[Trajectory],
     experts: &[Trajectory],
+    robot_data: &Dataset,
 ) -> Result<Vec<(String, Vec<Trajectory>)>> {
     let n = experts.len().max(1) as f64;
     let t = Instant::now();
@@ -199,10 +205,11 @@ fn behavior_rows(
     let continued = model.human_to_robot(&demos)?;
     let continued_ms = 1e3 * t.elapsed().as_secs_f64() / n;
     let t = Instant::now();
-    let starts = experts
+    let first_frames = experts
         .iter()
         .map(|e| Trajectory::new(e.embodiment, e.dt, e.frame(0).to_vec()))
         .collect::<Result<Vec<_>>>()?;
+    let starts = robot_contexts(&first_frames, robot_data, DEFAULT_CONTEXT_POOL, 0)?;
     let options = SynthesisOptions {
         sampling: Sampling::Mean,
         ..SynthesisOptions::default()

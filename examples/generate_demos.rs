@@ -16,8 +16,8 @@ use xembody::data::human::{generate, HumanOptions};
 use xembody::data::mcap::{read_dataset, write_dataset};
 use xembody::data::{Dataset, Embodiment, ItemInfo, Trajectory, STEPS};
 use xembody::model::{
-    drift_report, synthesize_batch, BehaviorTransformer, CycleVae, EmbodimentMap, Sampling,
-    SynthesisOptions,
+    drift_report, robot_contexts, synthesize_batch, BehaviorTransformer, CycleVae, EmbodimentMap,
+    Sampling, SynthesisOptions, DEFAULT_CONTEXT_POOL,
 };
 use xembody::{Device, Error, Result};
 
@@ -149,7 +149,8 @@ fn load_cyclevae(path: &std::path::Path, device: &Device) -> Result<CycleVae> {
     CycleVae::from_checkpoint(&Checkpoint::load(path)?, device)
 }
 
-/// The no-expert path for `count` robot starts (first frames of the --robot dataset).
+/// The no-expert path for `count` robot starts (first frames of the --robot dataset, each
+/// with a context toss from the same dataset).
 fn to_robot(
     args: &Args,
     map: &impl EmbodimentMap,
@@ -162,9 +163,12 @@ fn to_robot(
     if robot.embodiment() != Embodiment::Robot {
         return Err(Error::invalid("--robot", "is not a robot dataset"));
     }
-    let starts: Vec<Trajectory> = (0..count)
+    let first: Vec<Trajectory> = (0..count)
         .map(|i| first_frames(&robot.trajectories()[i % robot.len()], 1))
         .collect::<Result<_>>()?;
+    // Each start goes to the CycleVAE as a robot toss from (nearly) that state, not held
+    // still (see xembody::model::robot_context).
+    let starts = robot_contexts(&first, &robot, DEFAULT_CONTEXT_POOL, seed)?;
     println!(
         "no-expert synthesis of {count} robot trajectories on {}",
         device.describe()

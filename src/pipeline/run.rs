@@ -19,8 +19,8 @@ use crate::eval::mmd::{mmd, Mmd};
 use crate::eval::tables::{table_one, table_two, write_csv};
 use crate::fsutil::write_atomic;
 use crate::model::{
-    synthesize_batch, BehaviorConfig, BehaviorTransformer, CycleVae, CycleVaeConfig, Sampling,
-    SynthesisOptions,
+    robot_contexts, synthesize_batch, BehaviorConfig, BehaviorTransformer, CycleVae,
+    CycleVaeConfig, Sampling, SynthesisOptions, DEFAULT_CONTEXT_POOL,
 };
 use crate::sim::{Ball, EpisodeOptions};
 use crate::tensor::Device;
@@ -185,18 +185,22 @@ fn behavior_trials(
         .collect())
 }
 
-/// The no-expert path (paper Fig. 2 ii.b, iii): from each task's initial robot state only.
+/// The no-expert path (paper Fig. 2 ii.b, iii): from each task's initial robot state only,
+/// given to the CycleVAE as a robot-dataset toss from that state (see
+/// [`crate::model::robot_context`]).
 fn no_expert_trials(
     model: &CycleVae,
     bt: &BehaviorTransformer,
     experts: &[Trajectory],
+    robot_data: &Dataset,
     seed: u64,
 ) -> Result<Vec<TrialInput>> {
     let t = Instant::now();
-    let starts: Vec<Trajectory> = experts
+    let first_frames: Vec<Trajectory> = experts
         .iter()
         .map(|e| Trajectory::new(e.embodiment, e.dt, e.frame(0).to_vec()))
         .collect::<Result<_>>()?;
+    let starts = robot_contexts(&first_frames, robot_data, DEFAULT_CONTEXT_POOL, seed)?;
     let options = SynthesisOptions {
         sampling: Sampling::Mean,
         ..SynthesisOptions::default()
@@ -396,7 +400,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
             evaluations.push(evaluate_method(
                 "Ours (behavior transformer, no human)",
                 ball,
-                &no_expert_trials(full, &behavior, &exp, cfg.seed)?,
+                &no_expert_trials(full, &behavior, &exp, &data.robot, cfg.seed)?,
                 &dev_name,
                 &options,
             )?);
