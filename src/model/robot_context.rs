@@ -120,7 +120,7 @@ mod tests {
         let data = dataset(&[0.0, 10.0, 0.2, 9.0, -0.1, 30.0]);
         let start = Trajectory::new(Embodiment::Robot, DT, vec![0.05; ROBOT_DIM]).unwrap();
         // pool 1: the single nearest first frame (0.0).
-        let one = robot_contexts(&[start.clone()], &data, 1, 0).unwrap();
+        let one = robot_contexts(std::slice::from_ref(&start), &data, 1, 0).unwrap();
         assert_eq!(one[0], traj(0.0));
         // pool 3: always one of 0.0, 0.2, -0.1, never the far ones; same seed, same picks.
         let starts = vec![start.clone(); 40];
@@ -130,7 +130,7 @@ mod tests {
         assert!(a.iter().all(|t| near.contains(t)));
         // Starts sharing a state get different contexts (all three appear).
         assert!(near.iter().all(|n| a.contains(n)));
-        assert!(robot_contexts(&[start.clone()], &data, 0, 0).is_err());
+        assert!(robot_contexts(std::slice::from_ref(&start), &data, 0, 0).is_err());
         let human = Trajectory::new(Embodiment::Human, DT, vec![0.0; 31]).unwrap();
         assert!(robot_contexts(&[human], &data, 1, 0).is_err());
     }
