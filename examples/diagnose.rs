@@ -188,13 +188,7 @@ fn behavior_rows(
     let t = Instant::now();
     let prefixes = humans
         .iter()
-        .map(|d| {
-            Trajectory::new(
-                d.embodiment,
-                d.dt,
-                d.values[..BEHAVIOR_PREFIX * d.dim()].to_vec(),
-            )
-        })
+        .map(|d| d.first_frames(BEHAVIOR_PREFIX))
         .collect::<Result<Vec<_>>>()?;
     let demos = bt.generate(
         &prefixes,
@@ -207,7 +201,7 @@ fn behavior_rows(
     let t = Instant::now();
     let first_frames = experts
         .iter()
-        .map(|e| Trajectory::new(e.embodiment, e.dt, e.frame(0).to_vec()))
+        .map(|e| e.first_frames(1))
         .collect::<Result<Vec<_>>>()?;
     let starts = robot_contexts(&first_frames, robot_data, DEFAULT_CONTEXT_POOL, 0)?;
     let options = SynthesisOptions {

@@ -47,10 +47,6 @@ fn bar(n: usize, what: &str) -> ProgressBar {
     bar
 }
 
-fn first_frames(t: &Trajectory, k: usize) -> Result<Trajectory> {
-    Trajectory::new(t.embodiment, t.dt, t.values[..k * t.dim()].to_vec())
-}
-
 fn main() -> Result<()> {
     let args = Args::from_env(FLAGS)?;
     if args.help_requested() {
@@ -101,7 +97,7 @@ fn main() -> Result<()> {
         return Err(Error::invalid("--prefixes", "is not a human dataset"));
     }
     let prefixes: Vec<Trajectory> = (0..count)
-        .map(|i| first_frames(&source.trajectories()[i % source.len()], k))
+        .map(|i| source.trajectories()[i % source.len()].first_frames(k))
         .collect::<Result<_>>()?;
     println!(
         "generating {count} human demos ({k} prefix frame(s), {sampling:?}) on {}",
@@ -164,7 +160,7 @@ fn to_robot(
         return Err(Error::invalid("--robot", "is not a robot dataset"));
     }
     let first: Vec<Trajectory> = (0..count)
-        .map(|i| first_frames(&robot.trajectories()[i % robot.len()], 1))
+        .map(|i| robot.trajectories()[i % robot.len()].first_frames(1))
         .collect::<Result<_>>()?;
     // Each start goes to the CycleVAE as a robot toss from (nearly) that state, not held
     // still (see xembody::model::robot_context).

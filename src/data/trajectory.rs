@@ -72,6 +72,22 @@ impl Trajectory {
         (0..self.steps()).map(|t| self.values[t * d + c]).collect()
     }
 
+    /// The first `k` frames as a trajectory of their own (a generation prefix, an initial
+    /// state); `k` must be in `1..=steps`.
+    pub fn first_frames(&self, k: usize) -> Result<Trajectory> {
+        if k == 0 || k > self.steps() {
+            return Err(Error::invalid(
+                "Trajectory::first_frames",
+                format!("{k} frames of a {}-frame trajectory", self.steps()),
+            ));
+        }
+        Trajectory::new(
+            self.embodiment,
+            self.dt,
+            self.values[..k * self.dim()].to_vec(),
+        )
+    }
+
     /// Duration from the first to the last frame, in seconds.
     pub fn duration(&self) -> f64 {
         (self.steps().saturating_sub(1)) as f64 * self.dt

@@ -56,10 +56,10 @@ pub fn robot_contexts(
         .iter()
         .enumerate()
         .map(|(i, start)| {
-            if start.embodiment != Embodiment::Robot || start.steps() == 0 {
+            if start.embodiment != Embodiment::Robot {
                 return Err(Error::invalid(
                     OP,
-                    format!("start {i} is not a robot trajectory with a first frame"),
+                    format!("start {i} is a {} trajectory", start.embodiment.name()),
                 ));
             }
             let s = normalized_frame0(start, stats)?;
@@ -81,8 +81,7 @@ fn normalized_frame0(
     t: &Trajectory,
     stats: &crate::data::normalize::NormStats,
 ) -> Result<Vec<f32>> {
-    let frame0 = Trajectory::new(t.embodiment, t.dt, t.frame(0).to_vec())?;
-    Ok(stats.normalize(&frame0)?.values)
+    Ok(stats.normalize(&t.first_frames(1)?)?.values)
 }
 
 fn squared_distance(a: &[f32], b: &[f32]) -> f32 {

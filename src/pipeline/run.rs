@@ -158,13 +158,7 @@ fn behavior_trials(
     let t = Instant::now();
     let prefixes: Vec<Trajectory> = demos
         .iter()
-        .map(|d| {
-            Trajectory::new(
-                d.embodiment,
-                d.dt,
-                d.values[..BEHAVIOR_PREFIX * d.dim()].to_vec(),
-            )
-        })
+        .map(|d| d.first_frames(BEHAVIOR_PREFIX))
         .collect::<Result<_>>()?;
     let generated = bt.generate(
         &prefixes,
@@ -198,7 +192,7 @@ fn no_expert_trials(
     let t = Instant::now();
     let first_frames: Vec<Trajectory> = experts
         .iter()
-        .map(|e| Trajectory::new(e.embodiment, e.dt, e.frame(0).to_vec()))
+        .map(|e| e.first_frames(1))
         .collect::<Result<_>>()?;
     let starts = robot_contexts(&first_frames, robot_data, DEFAULT_CONTEXT_POOL, seed)?;
     let options = SynthesisOptions {
@@ -439,7 +433,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
             )?);
             let starts: Vec<Trajectory> = exp
                 .iter()
-                .map(|e| Trajectory::new(e.embodiment, e.dt, e.frame(0).to_vec()))
+                .map(|e| e.first_frames(1))
                 .collect::<Result<_>>()?;
             let t = Instant::now();
             let rolled = policy.rollout(&starts)?;
