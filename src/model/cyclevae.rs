@@ -265,21 +265,31 @@ impl CycleVae {
         let cfg = &self.config;
         let post_h = self.human.encode(human)?;
         let post_r = self.robot.encode(robot)?;
+        let (bh, br) = (human.dim(0)?, robot.dim(0)?);
         let z_h = self.sample(&post_h, mode, 0)?;
-        let z_r = self.sample(&post_r, mode, (human.dim(0)? * cfg.latent) as u64)?;
-        let recon_h = self.human.decode(&z_h)?.mse_loss(human)?;
-        let recon_r = self.robot.decode(&z_r)?.mse_loss(robot)?;
+        let z_r = self.sample(&post_r, mode, (bh * cfg.latent) as u64)?;
         let kl_h = kl_to_standard_normal(&post_h.mu, &post_h.logvar)?;
         let kl_r = kl_to_standard_normal(&post_r.mu, &post_r.logvar)?;
 
-        // Cycles: the second encoding uses its mean (the sampled noise is in the first).
+        // Each decoder's first two uses, its own VAE's reconstruction and the first half
+        // of the other side's cycle, are independent: one decode of the stacked latents
+        // reads (and packs) each weight once for both, where two decodes would read it
+        // twice and sum two weight gradients.
         let maps = cfg.cycle_through_maps;
-        let robot_from_h = self.robot.decode(&self.to_robot_latent(&z_h, maps)?)?;
+        let to_r = self.to_robot_latent(&z_h, maps)?;
+        let to_h = self.to_human_latent(&z_r, maps)?;
+        let decoded_h = self.human.decode(&Tensor::cat(&[&z_h, &to_h], 0)?)?;
+        let decoded_r = self.robot.decode(&Tensor::cat(&[&z_r, &to_r], 0)?)?;
+        let recon_h = decoded_h.narrow(0, 0, bh)?.mse_loss(human)?;
+        let recon_r = decoded_r.narrow(0, 0, br)?.mse_loss(robot)?;
+        let human_from_r = decoded_h.narrow(0, bh, br)?;
+        let robot_from_h = decoded_r.narrow(0, br, bh)?;
+
+        // Cycles: the second encoding uses its mean (the sampled noise is in the first).
         let back_h = self
             .human
             .decode(&self.to_human_latent(&self.robot.encode(&robot_from_h)?.mu, maps)?)?;
         let cycle_h = back_h.mse_loss(human)?;
-        let human_from_r = self.human.decode(&self.to_human_latent(&z_r, maps)?)?;
         let back_r = self
             .robot
             .decode(&self.to_robot_latent(&self.human.encode(&human_from_r)?.mu, maps)?)?;
