@@ -124,30 +124,30 @@ fn main() {
         }
     }
     match Device::gpu() {
-        Ok(dev) => {
-            if let Some((ms, gflops)) = bench(&dev, 5) {
-                println!(
-                    "cyclevae train step: {ms:.1} ms ({gflops:.1} GFLOP/s), {}",
-                    dev.describe()
-                );
-            }
-        }
+        Ok(dev) => gpu_step(&dev, 5, ""),
         Err(e) => {
             println!("no hardware GPU ({e})");
             // The wgpu device present is then the software one, when installed: its time
-            // shows the GPU path runs end to end, not GPU speed.
+            // shows the GPU path runs end to end, not GPU speed. One timed step: lavapipe
+            // takes tens of seconds for it.
             match Device::gpu_soft() {
-                Ok(dev) => {
-                    // One timed step: lavapipe takes tens of seconds for it.
-                    if let Some((ms, gflops)) = bench(&dev, 1) {
-                        println!(
-                            "cyclevae train step: {ms:.1} ms ({gflops:.1} GFLOP/s), {} (software Vulkan on the CPU: not a GPU speed figure)",
-                            dev.describe()
-                        );
-                    }
-                }
+                Ok(dev) => gpu_step(
+                    &dev,
+                    1,
+                    " (software Vulkan on the CPU: not a GPU speed figure)",
+                ),
                 Err(e) => println!("no software Vulkan device either ({e}); GPU step not measured"),
             }
         }
+    }
+}
+
+/// Times and prints the step on a wgpu device, `note` appended to the line.
+fn gpu_step(dev: &Device, reps: usize, note: &str) {
+    if let Some((ms, gflops)) = bench(dev, reps) {
+        println!(
+            "cyclevae train step: {ms:.1} ms ({gflops:.1} GFLOP/s), {}{note}",
+            dev.describe()
+        );
     }
 }
