@@ -24,6 +24,19 @@ fn assert_within_limits(t: &Trajectory) {
     }
 }
 
+/// Each rollout is a valid robot trajectory within the joint limits that starts at its
+/// given initial state.
+fn assert_rollouts_start_at(out: &[Trajectory], inits: &[Trajectory]) {
+    assert_eq!(out.len(), inits.len());
+    for (t, init) in out.iter().zip(inits) {
+        assert_valid_robot(t);
+        assert_within_limits(t);
+        for c in 0..ROBOT_DIM {
+            assert!((t.frame(0)[c] - init.frame(0)[c]).abs() < 1e-4);
+        }
+    }
+}
+
 /// A human trajectory whose wrist follows `palm` positions exactly, hand frame = palm frame.
 fn human_following(
     palm: &[(Vector3<f64>, UnitQuaternion<f64>)],
@@ -258,14 +271,7 @@ fn behaviour_cloning_learns_and_rolls_out_valid_trajectories() {
     assert!(after < 0.5 * before, "next-frame MSE {before} -> {after}");
     let out = policy.rollout(robot.trajectories()).unwrap();
     assert_eq!(out.len(), 3);
-    for (t, init) in out.iter().zip(robot.trajectories()) {
-        assert_valid_robot(t);
-        assert_within_limits(t);
-        // The rollout starts at the given initial state.
-        for c in 0..ROBOT_DIM {
-            assert!((t.frame(0)[c] - init.frame(0)[c]).abs() < 1e-4);
-        }
-    }
+    assert_rollouts_start_at(&out, robot.trajectories());
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -378,13 +384,7 @@ fn decision_transformer_trains_on_labelled_perturbations_and_rolls_out_valid_tra
     assert_eq!(dt.target_return, best);
     let out = dt.generate(robot.trajectories()).unwrap();
     assert_eq!(out.len(), 3);
-    for (t, init) in out.iter().zip(robot.trajectories()) {
-        assert_valid_robot(t);
-        assert_within_limits(t);
-        for c in 0..ROBOT_DIM {
-            assert!((t.frame(0)[c] - init.frame(0)[c]).abs() < 1e-4);
-        }
-    }
+    assert_rollouts_start_at(&out, robot.trajectories());
     // The return conditions the rollout.
     let low = dt.generate_for_return(robot.trajectories(), 0.0).unwrap();
     assert_ne!(low[0].values, out[0].values);

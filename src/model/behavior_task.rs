@@ -174,13 +174,11 @@ impl TrainTask for BehaviorTask {
         let idx = self.batch_indices(step);
         let (mut x, y) = self.pairs(&self.train, &idx)?;
         if self.input_noise > 0.0 {
-            // Host noise from the (seed, step) stream, so a run stays reproducible.
-            let mut rng = Rng::for_item(self.seed ^ NOISE_STREAM, step as u64);
-            let sigma = self.input_noise as f64;
-            let noise: Vec<f32> = (0..x.numel())
-                .map(|_| (rng.normal() * sigma) as f32)
-                .collect();
-            x = x.add(&Tensor::from_vec(noise, x.shape(), x.device())?)?;
+            // Philox noise on the device from the (seed, step) stream, so a run stays
+            // reproducible and resumes exactly.
+            let noise =
+                Tensor::randn(x.shape(), self.seed ^ NOISE_STREAM, step as u64, x.device())?;
+            x = x.add(&noise.mul_scalar(self.input_noise)?)?;
         }
         let pred = self.model.forward(&x)?;
         let nll = pred.nll(&y)?;

@@ -237,40 +237,38 @@ fn input_grads(node: &Tensor, op: &Op, g: &Tensor) -> Result<Vec<(Tensor, Tensor
         }
         Op::Binary(a, b, bop) => {
             let (need_a, need_b) = (a.tracks_grad(), b.tracks_grad());
-            let (da, db): (Option<Tensor>, Option<Tensor>) =
-                match bop {
-                    BinaryOp::Add => (need_a.then(|| g.clone()), need_b.then(|| g.clone())),
-                    BinaryOp::Sub => (
-                        need_a.then(|| g.clone()),
-                        if need_b { Some(g.neg()?) } else { None },
-                    ),
-                    BinaryOp::Mul => (
-                        if need_a { Some(g.mul(b)?) } else { None },
-                        if need_b { Some(g.mul(a)?) } else { None },
-                    ),
-                    BinaryOp::Div => {
-                        let g_over_b = g.div(b)?;
-                        let db = if need_b {
-                            Some(g_over_b.mul(node)?.neg()?)
-                        } else {
-                            None
-                        };
-                        (need_a.then_some(g_over_b), db)
-                    }
-                    BinaryOp::Maximum | BinaryOp::Minimum => {
-                        // Ties go to `a`: mask_a = (out == a), mask_b = 1 - mask_a.
-                        let mask_a = node.eq_mask(a)?;
-                        let mask_b = mask_a.neg()?.add_scalar(1.0)?;
-                        (Some(g.mul(&mask_a)?), Some(g.mul(&mask_b)?))
-                    }
-                    BinaryOp::Eq => (Some(g.mul_scalar(0.0)?), Some(g.mul_scalar(0.0)?)),
-                    // Recorded only by GELU's own backward, which runs without a graph; a
-                    // second derivative through it would need gelu''.
-                    BinaryOp::GeluBackward => return Err(Error::invalid(
-                        "backward",
-                        "no second derivative of GELU (gelu_backward is not differentiable here)",
-                    )),
-                };
+            let (da, db): (Option<Tensor>, Option<Tensor>) = match bop {
+                BinaryOp::Add => (need_a.then(|| g.clone()), need_b.then(|| g.clone())),
+                BinaryOp::Sub => (
+                    need_a.then(|| g.clone()),
+                    if need_b { Some(g.neg()?) } else { None },
+                ),
+                BinaryOp::Mul => (
+                    if need_a { Some(g.mul(b)?) } else { None },
+                    if need_b { Some(g.mul(a)?) } else { None },
+                ),
+                BinaryOp::Div => {
+                    let g_over_b = g.div(b)?;
+                    let db = if need_b {
+                        Some(g_over_b.mul(node)?.neg()?)
+                    } else {
+                        None
+                    };
+                    (need_a.then_some(g_over_b), db)
+                }
+                BinaryOp::Maximum | BinaryOp::Minimum => {
+                    // Ties go to `a`: mask_a = (out == a), mask_b = 1 - mask_a.
+                    let mask_a = node.eq_mask(a)?;
+                    let mask_b = mask_a.neg()?.add_scalar(1.0)?;
+                    (Some(g.mul(&mask_a)?), Some(g.mul(&mask_b)?))
+                }
+                BinaryOp::Eq => (Some(g.mul_scalar(0.0)?), Some(g.mul_scalar(0.0)?)),
+                // Recorded only by GELU's own backward, which runs without a graph; a
+                // second derivative through it would need gelu''.
+                BinaryOp::GeluBackward => {
+                    return Err(Error::invalid("backward", "GELU has no second derivative"))
+                }
+            };
             // Only inputs that track a gradient get one (skipping the work for the rest).
             let mut out = Vec::with_capacity(2);
             if let (true, Some(da)) = (need_a, da) {

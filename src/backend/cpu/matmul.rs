@@ -35,11 +35,7 @@ impl CpuStorage {
                 product(spec, lhs, rhs, b, dst, 1);
             });
         } else {
-            let threads = if work >= GEMM_PARALLEL_WORK {
-                rayon::current_num_threads()
-            } else {
-                1
-            };
+            let threads = threads_for(work);
             for (b, dst) in out.chunks_mut(m * n).enumerate() {
                 product(spec, lhs, rhs, b, dst, threads);
             }
@@ -65,11 +61,7 @@ impl CpuStorage {
             }
             return CpuStorage::from_vec(out);
         }
-        let threads = if m * n * k >= GEMM_PARALLEL_WORK {
-            rayon::current_num_threads()
-        } else {
-            1
-        };
+        let threads = threads_for(m * n * k);
         let lhs = Operand {
             data: self.as_slice(),
             rs: k,
@@ -90,6 +82,16 @@ impl CpuStorage {
             threads,
         );
         CpuStorage::from_vec(out)
+    }
+}
+
+/// Threads for one product of `work` multiply-adds: all of rayon's above
+/// [`GEMM_PARALLEL_WORK`], else the calling thread alone.
+fn threads_for(work: usize) -> usize {
+    if work >= GEMM_PARALLEL_WORK {
+        rayon::current_num_threads()
+    } else {
+        1
     }
 }
 
@@ -207,9 +209,10 @@ impl OutPtr {
 /// `dst = lhs @ rhs (+ bias[col] on every row)` for `[m, k] @ [k, n]`, `dst` addressed by
 /// `(rs, cs)` strides, split into one block per thread along the longer of m and n. Each
 /// thread adds the bias to its own block right after its product, while the block is
-/// still in the last-level cache. (Not by accumulating the product onto a bias-filled block: gemm
-/// rounds that differently for one-row products, and a row's value must not depend on
-/// how many rows share the product: generation checks batched against one-by-one.)
+/// still in the last-level cache. (Not by accumulating the product onto a bias-filled
+/// block: gemm rounds that differently for one-row products, and a row's value must not
+/// depend on how many rows share the product: generation checks batched against
+/// one-by-one.)
 fn split_gemm(
     (m, n, k): (usize, usize, usize),
     dst: &mut [f32],
