@@ -2,7 +2,8 @@
 //! robot with the default architecture, on the CPU and on the wgpu device when present:
 //! median milliseconds and achieved GFLOP/s (matmul FLOPs counted analytically).
 //!
-//! cargo bench --bench cyclevae_step (XEMBODY_BENCH_THREADS=2 runs only 2 threads)
+//! cargo bench --bench cyclevae_step (XEMBODY_BENCH_THREADS=2 runs only 2 threads;
+//! XEMBODY_BENCH_DEVICES=cpu skips the wgpu device)
 
 use std::time::Instant;
 use xembody::data::normalize::NormStats;
@@ -122,6 +123,9 @@ fn main() {
         if let Some((ms, gflops)) = pool.install(|| bench(&dev, 7)) {
             println!("cyclevae train step, batch 128+128, default model: {ms:.1} ms ({gflops:.1} GFLOP/s), cpu, {threads} threads; ratio vs PyTorch 2.15 reference 156 ms on 2 threads: {:.2}x", 156.0 / ms);
         }
+    }
+    if std::env::var("XEMBODY_BENCH_DEVICES").as_deref() == Ok("cpu") {
+        return;
     }
     match Device::gpu() {
         Ok(dev) => gpu_step(&dev, 5, ""),

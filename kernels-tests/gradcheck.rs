@@ -258,9 +258,11 @@ fn grad_matmul_bias_and_its_values() {
         TOL,
     );
     // Values against matmul + add, on shapes split across threads by rows and by columns
-    // (not multiples of the 16-row split) and one below the threading threshold.
+    // (not multiples of the 16-row split), one below the threading threshold, and one
+    // short product through a large weight (computed column-major, bias added in the
+    // transpose).
     let dev = Device::cpu();
-    for (seed, (m, k, n)) in [(3, 5, 4), (301, 40, 23), (21, 300, 700)]
+    for (seed, (m, k, n)) in [(3, 5, 4), (301, 40, 23), (21, 300, 700), (130, 1030, 1019)]
         .into_iter()
         .enumerate()
     {
@@ -358,4 +360,62 @@ fn gradients_accumulate_over_reuse_and_skip_constants() {
         c.sum_all().unwrap().backward().is_err(),
         "backward without vars is an error"
     );
+}
+
+#[test]
+fn a_weight_used_by_three_linear_layers_gets_the_sum_of_their_gradients() {
+    // loss = sum(x1 W + b) + 2 sum(x2 W + b) + 3 sum(x3 W + b), so
+    // dW[i, j] = sum_r x1[r, i] + 2 sum_r x2[r, i] + 3 sum_r x3[r, i] and db[j] = n1 + 2 n2 + 3 n3.
+    // The second and third terms are added onto the running sum in place (gemm with
+    // accumulation); the sizes are large enough to split the product across threads.
+    let dev = Device::cpu();
+    let (k, n) = (300, 700);
+    let rows = [37, 50, 3];
+    let xs: Vec<Vec<f32>> = rows
+        .iter()
+        .enumerate()
+        .map(|(i, &r)| random_vec(r * k, -1.0, 1.0, 70 + i as u64))
+        .collect();
+    let w = Tensor::var(random_vec(k * n, -1.0, 1.0, 80), &[k, n], &dev).unwrap();
+    let b = Tensor::var(vec![0.5; n], &[n], &dev).unwrap();
+    let mut loss: Option<Tensor> = None;
+    for (i, (x, &r)) in xs.iter().zip(&rows).enumerate() {
+        let x = Tensor::from_vec(x.clone(), &[r, k], &dev).unwrap();
+        let term = x
+            .matmul_bias(&w, &b)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .mul_scalar((i + 1) as f32)
+            .unwrap();
+        loss = Some(match loss {
+            Some(l) => l.add(&term).unwrap(),
+            None => term,
+        });
+    }
+    let grads = loss.unwrap().backward().unwrap();
+    let dw = grads.get(&w).unwrap().to_vec().unwrap();
+    let mut worst = 0.0f32;
+    for i in 0..k {
+        let want: f64 = xs
+            .iter()
+            .zip(&rows)
+            .enumerate()
+            .map(|(t, (x, &r))| {
+                (t + 1) as f64 * (0..r).map(|row| x[row * k + i] as f64).sum::<f64>()
+            })
+            .sum();
+        for j in 0..n {
+            worst = worst.max((dw[i * n + j] - want as f32).abs());
+        }
+    }
+    assert!(worst <= 1e-3, "dW max error {worst}");
+    let want_db = (37 + 2 * 50 + 3 * 3) as f32;
+    assert!(grads
+        .get(&b)
+        .unwrap()
+        .to_vec()
+        .unwrap()
+        .iter()
+        .all(|&d| (d - want_db).abs() <= 1e-3));
 }

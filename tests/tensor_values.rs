@@ -44,8 +44,10 @@ fn assert_close(a: &[f32], b: &[f32], tol: f32, what: &str) {
 #[test]
 fn matmul_matches_naive_loops_for_ragged_transposed_and_batched_shapes() {
     let dev = Device::cpu();
-    // The last three are large enough to be split across threads: by columns, by
-    // columns with a column-major result (short m, wide transposed rhs), and by rows.
+    // From (130, 70, 190) on they are large enough to be split across threads: by
+    // columns, by columns with a column-major result (short m, wide transposed rhs), by
+    // rows, and (the last: 128..=256 rows through a weight of over 2^20 elements) as
+    // column-major row blocks transposed afterwards.
     let shapes = [
         (1, 1, 1),
         (7, 13, 5),
@@ -53,6 +55,7 @@ fn matmul_matches_naive_loops_for_ragged_transposed_and_batched_shapes() {
         (130, 70, 190),
         (21, 300, 700),
         (301, 40, 23),
+        (130, 1030, 1019),
     ];
     for &(m, k, n) in &shapes {
         let a = rand(m * k, 1);

@@ -144,6 +144,24 @@ impl Storage {
         }
     }
 
+    /// `self += lhs^T @ rhs` in place for 2-D operands (`lhs` `[k, m]`, `rhs` `[k, n]`,
+    /// `self` `[m, n]`) on the CPU; false, leaving `self` as it was, on devices without
+    /// the in-place form (the caller adds the product itself).
+    pub fn add_transposed_product(
+        &mut self,
+        lhs: &Storage,
+        rhs: &Storage,
+        dims: (usize, usize, usize),
+    ) -> bool {
+        match (self, lhs, rhs) {
+            (Storage::Cpu(acc), Storage::Cpu(a), Storage::Cpu(b)) => {
+                acc.add_transposed_product(a, b, dims);
+                true
+            }
+            _ => false,
+        }
+    }
+
     /// Gathers a strided view into a new contiguous buffer.
     pub fn copy_strided(&self, layout: &StridedLayout) -> Result<Storage> {
         match self {

@@ -166,7 +166,7 @@ impl Tensor {
                         }
                     }
                     Some(op) => {
-                        for (input, grad) in input_grads(node, op, &g)? {
+                        for (input, grad) in input_grads(node, op, &g, &mut pending)? {
                             if !input.tracks_grad() {
                                 continue;
                             }
@@ -212,7 +212,17 @@ fn topological_order(root: &Tensor) -> Vec<Tensor> {
 }
 
 /// The gradient flowing to each input of `node` = op(inputs), given d loss / d node = `g`.
-fn input_grads(node: &Tensor, op: &Op, g: &Tensor) -> Result<Vec<(Tensor, Tensor)>> {
+///
+/// A linear layer's weight gradient is the exception that takes its input's running sum
+/// out of `pending` and returns the sum with its own term added (gemm accumulates the
+/// product onto it in place): a weight used twice in a step (an encoder on its own batch
+/// and in a cycle) then costs no product-sized temporary and no separate add.
+fn input_grads(
+    node: &Tensor,
+    op: &Op,
+    g: &Tensor,
+    pending: &mut HashMap<TensorId, Tensor>,
+) -> Result<Vec<(Tensor, Tensor)>> {
     Ok(match op {
         Op::Unary(x, u) => {
             let dx = match *u {
@@ -330,7 +340,11 @@ fn input_grads(node: &Tensor, op: &Op, g: &Tensor) -> Result<Vec<(Tensor, Tensor
                 out.push((x.clone(), g.matmul_ex(weight, false, true)?));
             }
             if weight.tracks_grad() {
-                out.push((weight.clone(), x.matmul_ex(g, true, false)?));
+                let dw = match pending.remove(&weight.id()) {
+                    Some(sum) => sum.accumulate_transposed_product(x, g)?,
+                    None => x.matmul_ex(g, true, false)?,
+                };
+                out.push((weight.clone(), dw));
             }
             if bias.tracks_grad() {
                 out.push((bias.clone(), g.sum_to_shape(bias.shape())?));

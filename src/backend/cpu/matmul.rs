@@ -72,16 +72,65 @@ impl CpuStorage {
             rs: n,
             cs: 1,
         };
-        split_gemm(
+        if column_major_pays(m, n, k, threads) {
+            column_major_then_transpose(
+                (m, n, k),
+                &mut out,
+                lhs,
+                rhs,
+                Some(bias.as_slice()),
+                threads,
+            );
+        } else {
+            split_gemm(
+                (m, n, k),
+                &mut out,
+                (n, 1),
+                lhs,
+                rhs,
+                Some(bias.as_slice()),
+                threads,
+                Split::Longer,
+            );
+        }
+        CpuStorage::from_vec(out)
+    }
+
+    /// `self += lhs^T @ rhs` for 2-D operands (`lhs` stored `[k, m]`, `rhs` `[k, n]`,
+    /// `self` `[m, n]`): gemm adds the product straight onto the running sum, so a
+    /// weight used twice in one graph gets its gradient without a second full-size
+    /// buffer and an add over it.
+    pub fn add_transposed_product(
+        &mut self,
+        lhs: &CpuStorage,
+        rhs: &CpuStorage,
+        (m, n, k): (usize, usize, usize),
+    ) {
+        debug_assert_eq!(self.len(), m * n);
+        if m == 0 || n == 0 || k == 0 {
+            return;
+        }
+        let lhs = Operand {
+            data: lhs.as_slice(),
+            rs: 1,
+            cs: m,
+        };
+        let rhs = Operand {
+            data: rhs.as_slice(),
+            rs: n,
+            cs: 1,
+        };
+        let threads = threads_for(m * n * k);
+        split_gemm_into(
             (m, n, k),
-            &mut out,
+            self.as_mut_slice(),
             (n, 1),
             lhs,
             rhs,
-            Some(bias.as_slice()),
+            Accumulate::Yes,
             threads,
+            Split::Longer,
         );
-        CpuStorage::from_vec(out)
     }
 }
 
@@ -95,18 +144,78 @@ fn threads_for(work: usize) -> usize {
     }
 }
 
+/// Fewest output rows for which [`column_major_then_transpose`] is used: each of two
+/// threads then gets at least one 64-row register tile of gemm's AVX-512 kernel.
+const COLUMN_MAJOR_MIN_ROWS: usize = 128;
+/// Most output rows for it: up to 128 rows per thread, gemm reads the weight in place.
+const COLUMN_MAJOR_MAX_ROWS: usize = 256;
+/// Smallest weight (elements, 4 MiB) for it: a weight that fits in L2 packs cheaply.
+const COLUMN_MAJOR_MIN_WEIGHT: usize = 1 << 20;
+
+/// Whether a short, plain `[m, k] @ [k, n]` product (a batch of rows through a large
+/// weight) runs faster as column-major blocks split by rows, transposed afterwards.
+///
+/// Why: for a row-major output gemm solves the transposed problem, with the weight as
+/// the packed operand, and packs every 64-column panel of it per call: for 128x3968 @
+/// 3968x1024 that ran at 157 GFLOP/s on 2 threads, against 188 for column-major blocks
+/// of 64 rows each, where gemm reads the weight in place (measured on the 2-core AMD
+/// EPYC; 128x1024 @ 1024x3968: 141 against 144, 128x1536 @ 1536x1024: 180 against
+/// 192; the transpose of the 128-row result costs a fraction of a millisecond).
+fn column_major_pays(m: usize, n: usize, k: usize, threads: usize) -> bool {
+    threads > 1
+        && (COLUMN_MAJOR_MIN_ROWS..=COLUMN_MAJOR_MAX_ROWS).contains(&m)
+        && k * n >= COLUMN_MAJOR_MIN_WEIGHT
+}
+
+/// `dst = lhs @ rhs (+ bias)` with `dst` row-major `[m, n]`, computed as column-major
+/// blocks of rows (one per thread) and transposed into `dst`, the bias added in the
+/// transpose.
+fn column_major_then_transpose(
+    (m, n, k): (usize, usize, usize),
+    dst: &mut [f32],
+    lhs: Operand,
+    rhs: Operand,
+    bias: Option<&[f32]>,
+    threads: usize,
+) {
+    let mut col_major = pool::buffer(m * n);
+    split_gemm(
+        (m, n, k),
+        &mut col_major,
+        (1, m),
+        lhs,
+        rhs,
+        None,
+        threads,
+        Split::Rows,
+    );
+    transpose_into(&col_major, n, m, dst, bias);
+    pool::recycle(col_major);
+}
+
 /// Transposes a row-major `[rows, cols]` block into `dst` (`[cols, rows]`), in cache
-/// tiles, with bands of destination rows split across threads when large.
-fn transpose_into(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
+/// tiles, with bands of destination rows split across threads when large; `bias`
+/// (length `rows`) is added to every destination row when given.
+fn transpose_into(src: &[f32], rows: usize, cols: usize, dst: &mut [f32], bias: Option<&[f32]>) {
     const TILE: usize = 32;
+    debug_assert!(bias.is_none_or(|b| b.len() == rows));
     let band = |(band_index, dst_band): (usize, &mut [f32])| {
         let c_start = band_index * TILE;
         let c_end = (c_start + TILE).min(cols);
         for r0 in (0..rows).step_by(TILE) {
             for c in c_start..c_end {
                 let dst_row = &mut dst_band[(c - c_start) * rows..][..rows];
-                for r in r0..(r0 + TILE).min(rows) {
-                    dst_row[r] = src[r * cols + c];
+                match bias {
+                    Some(bias) => {
+                        for r in r0..(r0 + TILE).min(rows) {
+                            dst_row[r] = src[r * cols + c] + bias[r];
+                        }
+                    }
+                    None => {
+                        for r in r0..(r0 + TILE).min(rows) {
+                            dst_row[r] = src[r * cols + c];
+                        }
+                    }
                 }
             }
         }
@@ -149,16 +258,32 @@ fn product(spec: &MatmulSpec, lhs: &[f32], rhs: &[f32], b: usize, dst: &mut [f32
         // (cheap for a short batch against a wide weight). Copy whichever is smaller.
         if n * k <= m * n {
             let mut rhs_rows = pool::buffer(k * n);
-            transpose_into(rhs, n, k, &mut rhs_rows);
+            transpose_into(rhs, n, k, &mut rhs_rows, None);
             let rows_view = Operand {
                 data: &rhs_rows,
                 rs: n,
                 cs: 1,
             };
-            split_gemm((m, n, k), dst, (n, 1), lhs, rows_view, None, threads);
+            split_gemm(
+                (m, n, k),
+                dst,
+                (n, 1),
+                lhs,
+                rows_view,
+                None,
+                threads,
+                Split::Longer,
+            );
             pool::recycle(rhs_rows);
             return;
         }
+        // Rows per thread when there are enough for a register tile each (measured for
+        // 128x1024 @ (3968x1024)^T: 178 GFLOP/s against 166 split by columns).
+        let split = if (COLUMN_MAJOR_MIN_ROWS..=COLUMN_MAJOR_MAX_ROWS).contains(&m) {
+            Split::Rows
+        } else {
+            Split::Longer
+        };
         let mut col_major = pool::buffer(m * n);
         split_gemm(
             (m, n, k),
@@ -168,12 +293,34 @@ fn product(spec: &MatmulSpec, lhs: &[f32], rhs: &[f32], b: usize, dst: &mut [f32
             rhs_view,
             None,
             threads,
+            split,
         );
-        transpose_into(&col_major, n, m, dst);
+        transpose_into(&col_major, n, m, dst, None);
         pool::recycle(col_major);
         return;
     }
-    split_gemm((m, n, k), dst, (n, 1), lhs, rhs_view, None, threads);
+    if !spec.lhs_transposed && !spec.rhs_transposed && column_major_pays(m, n, k, threads) {
+        column_major_then_transpose((m, n, k), dst, lhs, rhs_view, None, threads);
+        return;
+    }
+    split_gemm(
+        (m, n, k),
+        dst,
+        (n, 1),
+        lhs,
+        rhs_view,
+        None,
+        threads,
+        Split::Longer,
+    );
+}
+
+/// Which dimension of the output [`split_gemm`] divides among threads.
+#[derive(Clone, Copy)]
+enum Split {
+    Rows,
+    /// The longer of rows and columns.
+    Longer,
 }
 
 /// A matrix operand: its buffer and the strides of its rows and columns in it.
@@ -207,28 +354,68 @@ impl OutPtr {
 }
 
 /// `dst = lhs @ rhs (+ bias[col] on every row)` for `[m, k] @ [k, n]`, `dst` addressed by
-/// `(rs, cs)` strides, split into one block per thread along the longer of m and n. Each
+/// `(rs, cs)` strides, split into one block per thread as `split` says. Each
 /// thread adds the bias to its own block right after its product, while the block is
 /// still in the last-level cache. (Not by accumulating the product onto a bias-filled
 /// block: gemm rounds that differently for one-row products, and a row's value must not
 /// depend on how many rows share the product: generation checks batched against
 /// one-by-one.)
+#[allow(clippy::too_many_arguments)]
 fn split_gemm(
+    shape: (usize, usize, usize),
+    dst: &mut [f32],
+    dst_strides: (usize, usize),
+    lhs: Operand,
+    rhs: Operand,
+    bias: Option<&[f32]>,
+    threads: usize,
+    split: Split,
+) {
+    let write = match bias {
+        Some(bias) => Accumulate::NoAddBias(bias),
+        None => Accumulate::No,
+    };
+    split_gemm_into(shape, dst, dst_strides, lhs, rhs, write, threads, split);
+}
+
+/// What a split product does with the destination.
+#[derive(Clone, Copy)]
+enum Accumulate<'a> {
+    /// Overwrite it.
+    No,
+    /// Overwrite it, then add a bias (one value per column) to every row.
+    NoAddBias(&'a [f32]),
+    /// Add the product onto its contents.
+    Yes,
+}
+
+/// [`split_gemm`] with the destination written as `write` says.
+#[allow(clippy::too_many_arguments)]
+fn split_gemm_into(
     (m, n, k): (usize, usize, usize),
     dst: &mut [f32],
     (dst_rs, dst_cs): (usize, usize),
     lhs: Operand,
     rhs: Operand,
-    bias: Option<&[f32]>,
+    write: Accumulate,
     threads: usize,
+    split: Split,
 ) {
+    let bias = match write {
+        Accumulate::NoAddBias(bias) => Some(bias),
+        Accumulate::No | Accumulate::Yes => None,
+    };
+    let read_dst = matches!(write, Accumulate::Yes);
     // Every index the blocks address lies below these bounds (strides are row-major or
     // column-major layouts of exactly these shapes).
     assert!(dst.len() > (m - 1) * dst_rs + (n - 1) * dst_cs);
     assert!(lhs.data.len() > lhs.at(m - 1, k - 1));
     assert!(rhs.data.len() > rhs.at(k - 1, n - 1));
     assert!(bias.is_none_or(|b| b.len() == n));
-    let split_rows = m >= n;
+    let split_rows = match split {
+        Split::Rows => true,
+        Split::Longer => m >= n,
+    };
     let dim = if split_rows { m } else { n };
     let parts = threads.min(dim.div_ceil(SPLIT_ALIGN)).max(1);
     let block = dim.div_ceil(parts).next_multiple_of(SPLIT_ALIGN);
@@ -242,8 +429,8 @@ fn split_gemm(
         };
         // SAFETY: block (row0.., col0..) of size rows x cols lies inside the bounds asserted
         // above; blocks of different tasks cover disjoint rows (or columns) of dst, so no
-        // element is written twice; lhs and rhs are only read and do not alias dst;
-        // read_dst = false, so dst's old contents are never read.
+        // element is written twice; lhs and rhs are only read and do not alias dst; dst's
+        // old contents are read only when accumulating, and every element is initialised.
         unsafe {
             gemm::gemm(
                 rows,
@@ -252,14 +439,15 @@ fn split_gemm(
                 out.get().add(row0 * dst_rs + col0 * dst_cs),
                 dst_cs as isize,
                 dst_rs as isize,
-                false,
+                read_dst,
                 lhs.data.as_ptr().add(lhs.at(row0, 0)),
                 lhs.cs as isize,
                 lhs.rs as isize,
                 rhs.data.as_ptr().add(rhs.at(0, col0)),
                 rhs.cs as isize,
                 rhs.rs as isize,
-                0.0,
+                // dst = alpha * dst + beta * lhs @ rhs
+                if read_dst { 1.0 } else { 0.0 },
                 1.0,
                 false,
                 false,
