@@ -419,3 +419,65 @@ fn a_weight_used_by_three_linear_layers_gets_the_sum_of_their_gradients() {
         .iter()
         .all(|&d| (d - want_db).abs() <= 1e-3));
 }
+
+#[test]
+fn layer_norm_values_and_gradients_match_f64_loops_on_a_large_ragged_batch() {
+    // 300 rows of 131: split across threads in 64-row tasks, rows not a multiple of the
+    // 8 summation lanes. Loss = sum(layer_norm(x) * c) for a fixed c, so the output
+    // gradient is c.
+    let (rows, cols, eps) = (300usize, 131usize, 1e-5f64);
+    let dev = Device::cpu();
+    let xv = random_vec(rows * cols, -2.0, 3.0, 90);
+    let wv = random_vec(cols, 0.5, 1.5, 91);
+    let bv = random_vec(cols, -0.5, 0.5, 92);
+    let cv = random_vec(rows * cols, -1.0, 1.0, 93);
+    let x = Tensor::var(xv.clone(), &[rows, cols], &dev).unwrap();
+    let w = Tensor::var(wv.clone(), &[cols], &dev).unwrap();
+    let b = Tensor::var(bv.clone(), &[cols], &dev).unwrap();
+    let c = Tensor::from_vec(cv.clone(), &[rows, cols], &dev).unwrap();
+    let y = x.layer_norm(&w, &b, eps as f32).unwrap();
+    let grads = y.mul(&c).unwrap().sum_all().unwrap().backward().unwrap();
+    let (y, dx) = (
+        y.to_vec().unwrap(),
+        grads.get(&x).unwrap().to_vec().unwrap(),
+    );
+    let (dw, db) = (
+        grads.get(&w).unwrap().to_vec().unwrap(),
+        grads.get(&b).unwrap().to_vec().unwrap(),
+    );
+    let mut want_dw = vec![0.0f64; cols];
+    let mut want_db = vec![0.0f64; cols];
+    let close = |got: f32, want: f64, what: &str| {
+        assert!(
+            (got as f64 - want).abs() <= 1e-4 * (1.0 + want.abs()),
+            "{what}: {got} vs {want}"
+        );
+    };
+    for r in 0..rows {
+        let xr: Vec<f64> = xv[r * cols..(r + 1) * cols]
+            .iter()
+            .map(|&v| v as f64)
+            .collect();
+        let mean = xr.iter().sum::<f64>() / cols as f64;
+        let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / cols as f64;
+        let rstd = 1.0 / (var + eps).sqrt();
+        let xhat: Vec<f64> = xr.iter().map(|v| (v - mean) * rstd).collect();
+        let g: Vec<f64> = cv[r * cols..(r + 1) * cols]
+            .iter()
+            .map(|&v| v as f64)
+            .collect();
+        let dxhat: Vec<f64> = (0..cols).map(|j| g[j] * wv[j] as f64).collect();
+        let a = dxhat.iter().sum::<f64>() / cols as f64;
+        let cc = (0..cols).map(|j| dxhat[j] * xhat[j]).sum::<f64>() / cols as f64;
+        for j in 0..cols {
+            close(y[r * cols + j], xhat[j] * wv[j] as f64 + bv[j] as f64, "y");
+            close(dx[r * cols + j], (dxhat[j] - a - xhat[j] * cc) * rstd, "dx");
+            want_dw[j] += g[j] * xhat[j];
+            want_db[j] += g[j];
+        }
+    }
+    for j in 0..cols {
+        close(dw[j], want_dw[j], "dweight");
+        close(db[j], want_db[j], "dbias");
+    }
+}

@@ -9,6 +9,7 @@ mod attention;
 mod eigh;
 mod elementwise;
 mod fast_math;
+mod layer_norm;
 mod matmul;
 pub(crate) mod pool;
 mod rows;

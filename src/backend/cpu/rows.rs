@@ -1,4 +1,4 @@
-//! Row-wise ops on the CPU: axis reductions, softmax and layer normalisation.
+//! Row-wise ops on the CPU: axis reductions and softmax.
 
 use super::{pool, CpuStorage, PARALLEL_THRESHOLD};
 use crate::backend::ops::{ReduceDims, ReduceOp};
@@ -36,6 +36,7 @@ fn reduce_step(op: ReduceOp, acc: f32, x: f32) -> f32 {
 
 /// Sum of a contiguous slice with 8 independent accumulators (vectorises, and the
 /// pairwise-ish split keeps the rounding error of long sums small).
+#[inline(always)]
 pub(super) fn sum_contiguous(xs: &[f32]) -> f32 {
     let mut acc = [0.0f32; 8];
     let chunks = xs.chunks_exact(8);
@@ -133,115 +134,5 @@ impl CpuStorage {
             out.chunks_mut(cols).enumerate().for_each(one);
         }
         CpuStorage::from_vec(out)
-    }
-
-    /// `(x - mean) / sqrt(var + eps) * weight + bias` per row of `[rows, cols]`
-    /// (biased variance, as PyTorch's LayerNorm).
-    pub fn layer_norm(
-        &self,
-        weight: &CpuStorage,
-        bias: &CpuStorage,
-        rows: usize,
-        cols: usize,
-        eps: f32,
-    ) -> CpuStorage {
-        let (src, w, b) = (self.as_slice(), weight.as_slice(), bias.as_slice());
-        // Every element is written below (cols = 0 leaves an empty buffer).
-        let mut out = pool::buffer(rows * cols);
-        if cols == 0 {
-            return CpuStorage::from_vec(out);
-        }
-        let one = |(r, dst): (usize, &mut [f32])| {
-            let row = &src[r * cols..(r + 1) * cols];
-            let mean = sum_contiguous(row) / cols as f32;
-            let var = row.iter().map(|&x| (x - mean) * (x - mean)).sum::<f32>() / cols as f32;
-            let inv_std = 1.0 / (var + eps).sqrt();
-            for (j, d) in dst.iter_mut().enumerate() {
-                *d = (row[j] - mean) * inv_std * w[j] + b[j];
-            }
-        };
-        if rows > 1 && rows * cols >= PARALLEL_THRESHOLD {
-            out.par_chunks_mut(cols).enumerate().for_each(one);
-        } else {
-            out.chunks_mut(cols).enumerate().for_each(one);
-        }
-        CpuStorage::from_vec(out)
-    }
-
-    /// Gradients (dx, dweight, dbias) of [`CpuStorage::layer_norm`] for output gradient
-    /// `g`, in one pass per row: with xhat the normalised row and dxhat = g weight,
-    /// dx = rstd (dxhat - mean(dxhat) - xhat mean(dxhat xhat)), dweight = sum_rows g xhat,
-    /// dbias = sum_rows g. The column sums are taken per fixed block of rows and the
-    /// blocks added in order, so the result does not depend on the thread count.
-    pub fn layer_norm_backward(
-        &self,
-        weight: &CpuStorage,
-        g: &CpuStorage,
-        rows: usize,
-        cols: usize,
-        eps: f32,
-    ) -> (CpuStorage, CpuStorage, CpuStorage) {
-        const ROWS_PER_TASK: usize = 64;
-        let (x, w, g) = (self.as_slice(), weight.as_slice(), g.as_slice());
-        // Every element is written below.
-        let mut dx = pool::buffer(rows * cols);
-        let mut dw = vec![0.0f32; cols];
-        let mut db = vec![0.0f32; cols];
-        if cols == 0 || rows == 0 {
-            return (
-                CpuStorage::from_vec(dx),
-                CpuStorage::from_vec(dw),
-                CpuStorage::from_vec(db),
-            );
-        }
-        let n = cols as f32;
-        let block = |(blk, dst): (usize, &mut [f32])| -> (Vec<f32>, Vec<f32>) {
-            let mut dw = vec![0.0f32; cols];
-            let mut db = vec![0.0f32; cols];
-            let mut xhat = vec![0.0f32; cols];
-            for (i, dx_row) in dst.chunks_mut(cols).enumerate() {
-                let r = blk * ROWS_PER_TASK + i;
-                let xr = &x[r * cols..(r + 1) * cols];
-                let gr = &g[r * cols..(r + 1) * cols];
-                let mean = sum_contiguous(xr) / n;
-                let var = xr.iter().map(|&v| (v - mean) * (v - mean)).sum::<f32>() / n;
-                let rstd = 1.0 / (var + eps).sqrt();
-                let (mut sum_dxhat, mut sum_dxhat_xhat) = (0.0f32, 0.0f32);
-                for j in 0..cols {
-                    let xh = (xr[j] - mean) * rstd;
-                    xhat[j] = xh;
-                    let dxh = gr[j] * w[j];
-                    sum_dxhat += dxh;
-                    sum_dxhat_xhat += dxh * xh;
-                    dw[j] += gr[j] * xh;
-                    db[j] += gr[j];
-                }
-                let (a, c) = (sum_dxhat / n, sum_dxhat_xhat / n);
-                for j in 0..cols {
-                    dx_row[j] = (gr[j] * w[j] - a - xhat[j] * c) * rstd;
-                }
-            }
-            (dw, db)
-        };
-        let partials: Vec<(Vec<f32>, Vec<f32>)> = if rows * cols >= PARALLEL_THRESHOLD {
-            dx.par_chunks_mut(ROWS_PER_TASK * cols)
-                .enumerate()
-                .map(block)
-                .collect()
-        } else {
-            dx.chunks_mut(ROWS_PER_TASK * cols)
-                .enumerate()
-                .map(block)
-                .collect()
-        };
-        for (pw, pb) in &partials {
-            dw.iter_mut().zip(pw).for_each(|(a, b)| *a += b);
-            db.iter_mut().zip(pb).for_each(|(a, b)| *a += b);
-        }
-        (
-            CpuStorage::from_vec(dx),
-            CpuStorage::from_vec(dw),
-            CpuStorage::from_vec(db),
-        )
     }
 }
