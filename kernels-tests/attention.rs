@@ -243,3 +243,71 @@ fn attention_rejects_bad_shapes() {
         .to_string();
     assert!(err.contains("causal_attention"), "{err}");
 }
+
+#[test]
+fn packed_attention_matches_split_heads_forward_and_backward() {
+    // The packed kernel reads q, k, v in place from [batch, time, 3 * heads * d] and
+    // writes [batch, time, heads * d]; the reference splits the projection, moves heads
+    // to [batch, heads, time, d], runs the dense fused kernel (checked against f64
+    // above) and merges back. The last shape is large enough to run in parallel and has
+    // a time axis past two 64-row blocks.
+    let dev = Device::cpu();
+    for &(b, t, heads, d) in &[
+        (1usize, 1usize, 1usize, 4usize),
+        (2, 70, 3, 5),
+        (2, 130, 2, 16),
+    ] {
+        let width = heads * d;
+        let x = random_vec(b * t * 3 * width, -1.0, 1.0, 300 + t as u64);
+        let w = Tensor::from_vec(
+            random_vec(b * t * width, -1.0, 1.0, 301),
+            &[b, t, width],
+            &dev,
+        )
+        .unwrap();
+        let scale = 1.0 / (d as f32).sqrt();
+        let run = |packed: bool| -> (Vec<f32>, Vec<f32>) {
+            let qkv = Tensor::var(x.clone(), &[b, t, 3 * width], &dev).unwrap();
+            let out = if packed {
+                qkv.causal_attention_packed(heads, scale).unwrap()
+            } else {
+                let part = |i: usize| {
+                    qkv.narrow(2, i * width, width)
+                        .unwrap()
+                        .reshape(&[b, t, heads, d])
+                        .unwrap()
+                        .transpose(1, 2)
+                        .unwrap()
+                };
+                part(0)
+                    .causal_attention(&part(1), &part(2), scale)
+                    .unwrap()
+                    .transpose(1, 2)
+                    .unwrap()
+                    .reshape(&[b, t, width])
+                    .unwrap()
+            };
+            assert_eq!(out.shape(), &[b, t, width]);
+            let g = out.mul(&w).unwrap().sum_all().unwrap().backward().unwrap();
+            (
+                out.to_vec().unwrap(),
+                g.get(&qkv).unwrap().to_vec().unwrap(),
+            )
+        };
+        let ((out_p, grad_p), (out_s, grad_s)) = (run(true), run(false));
+        let what = format!("b={b} t={t} heads={heads} d={d}");
+        assert_close(&format!("output {what}"), &out_p, &out_s, 1e-6, 1e-5);
+        assert_close(&format!("d qkv {what}"), &grad_p, &grad_s, 1e-6, 1e-5);
+    }
+    let x = Tensor::zeros(&[2, 3, 12], &dev).unwrap();
+    assert!(
+        x.causal_attention_packed(5, 1.0).is_err(),
+        "12 is not 3 x 5 x d"
+    );
+    assert!(x.causal_attention_packed(0, 1.0).is_err(), "no heads");
+    assert!(x.causal_attention_packed(2, f32::NAN).is_err(), "scale");
+    assert!(Tensor::zeros(&[6, 12], &dev)
+        .unwrap()
+        .causal_attention_packed(2, 1.0)
+        .is_err());
+}

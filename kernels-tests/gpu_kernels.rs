@@ -178,6 +178,43 @@ fn gpu_attention_matches_cpu_forward_backward_and_cache() {
 }
 
 #[test]
+fn gpu_packed_attention_matches_the_cpu_packed_kernel() {
+    // On the GPU the packed form is composed from layout ops and the dense kernel; on the
+    // CPU it is one kernel reading the projection in place. Both must agree, gradient too.
+    let Some(dev) = gpu() else { return };
+    let cpu = Device::cpu();
+    for &(b, t, heads, d) in &[
+        (1usize, 1usize, 1usize, 4usize),
+        (2, 70, 3, 5),
+        (1, 130, 4, 32),
+    ] {
+        let width = heads * d;
+        let x = random_vec(b * t * 3 * width, -1.0, 1.0, 400 + t as u64);
+        let w = random_vec(b * t * width, -1.0, 1.0, 401);
+        let run = |dev: &Device| {
+            let qkv = Tensor::var(x.clone(), &[b, t, 3 * width], dev).unwrap();
+            let out = qkv.causal_attention_packed(heads, 0.4).unwrap();
+            let wt = Tensor::from_vec(w.clone(), &[b, t, width], dev).unwrap();
+            let g = out.mul(&wt).unwrap().sum_all().unwrap().backward().unwrap();
+            (
+                out.to_vec().unwrap(),
+                g.get(&qkv).unwrap().to_vec().unwrap(),
+            )
+        };
+        let ((og, gg), (oc, gc)) = (run(&dev), run(&cpu));
+        let what = format!("b={b} t={t} heads={heads} d={d}");
+        assert_close(
+            &format!("gpu packed attention {what}"),
+            &og,
+            &oc,
+            1e-5,
+            1e-4,
+        );
+        assert_close(&format!("gpu packed d qkv {what}"), &gg, &gc, 2e-5, 2e-4);
+    }
+}
+
+#[test]
 fn gpu_eigh_matches_cpu_and_decomposes() {
     let Some(dev) = gpu() else { return };
     let (mut worst_val, mut worst_rec, mut worst_orth, mut cases) = (0.0f64, 0.0f64, 0.0f64, 0);

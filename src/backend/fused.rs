@@ -105,6 +105,48 @@ impl Storage {
         }
     }
 
+    /// Causal self-attention over a packed projection `[batch, time, 3 * heads * d]` on
+    /// the CPU: the output `[batch, time, heads * d]` and the log-sum-exp
+    /// `[batch * heads, time]`; `None` on devices without the packed kernel (the caller
+    /// composes it from [`Storage::attention_forward`] and layout ops).
+    pub fn attention_packed_forward(
+        qkv: &Storage,
+        heads: usize,
+        spec: &AttentionSpec,
+    ) -> Option<(Storage, Storage)> {
+        match qkv {
+            Storage::Cpu(x) => {
+                let (o, lse) = super::cpu::CpuStorage::attention_packed_forward(x, heads, spec);
+                Some((Storage::Cpu(o), Storage::Cpu(lse)))
+            }
+            Storage::Gpu(_) => None,
+        }
+    }
+
+    /// The packed projection's gradient `[batch, time, 3 * heads * d]` for
+    /// [`Storage::attention_packed_forward`], from its output, log-sum-exp and output
+    /// gradient (CPU only, as the forward).
+    pub fn attention_packed_backward(
+        qkv: &Storage,
+        out: &Storage,
+        lse: &Storage,
+        d_out: &Storage,
+        heads: usize,
+        spec: &AttentionSpec,
+    ) -> Result<Storage> {
+        match (qkv, out, lse, d_out) {
+            (Storage::Cpu(x), Storage::Cpu(o), Storage::Cpu(lse), Storage::Cpu(g)) => {
+                Ok(Storage::Cpu(
+                    super::cpu::CpuStorage::attention_packed_backward(x, o, lse, g, heads, spec),
+                ))
+            }
+            (x, o, lse, g) => Err(first_mismatch(
+                "causal_attention_packed backward",
+                &[x, o, lse, g],
+            )),
+        }
+    }
+
     /// Causal attention backward from the saved output and log-sum-exp: (dq, dk, dv).
     #[allow(clippy::too_many_arguments)]
     pub fn attention_backward(

@@ -1,5 +1,5 @@
 //! Multi-head causal self-attention with a fused query/key/value projection, run through
-//! the fused `causal_attention` kernel, and its incremental form over a key/value cache.
+//! the fused packed-attention kernel, and its incremental form over a key/value cache.
 
 pub use super::kv_cache::KvCache;
 use super::linear::Linear;
@@ -104,8 +104,15 @@ impl CausalSelfAttention {
 
     /// Attention of every position over itself and the positions before it.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let (q, k, v) = self.project(x)?;
-        self.merge(&q.causal_attention(&k, &v, self.scale())?)
+        let (b, t) = self.check_input(x)?;
+        // One product with the fused weight, attended in place (no per-head copies of
+        // queries, keys, values or output on the CPU, see Tensor::causal_attention_packed).
+        let qkv = self
+            .qkv
+            .forward(&x.reshape(&[b * t, self.width()])?)?
+            .reshape(&[b, t, 3 * self.width()])?;
+        self.proj
+            .forward(&qkv.causal_attention_packed(self.heads, self.scale())?)
     }
 
     /// The outputs of new positions `x` `[batch, t_new, width]` that follow the

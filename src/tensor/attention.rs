@@ -26,6 +26,88 @@ impl Tensor {
         self.attention_op(k, v, spec)
     }
 
+    /// Causal self-attention over a packed projection: `self` is `[batch, time, 3 *
+    /// heads * head_dim]`, each step's queries, keys and values side by side with the
+    /// heads contiguous inside each (what one product with a fused QKV weight gives), and
+    /// the result is `[batch, time, heads * head_dim]`, heads side by side (what the
+    /// output projection takes). Equal to splitting the three, moving heads to
+    /// `[batch, heads, time, head_dim]`, [`Tensor::causal_attention`] and merging back.
+    /// On the CPU one kernel reads the projection in place and writes its gradient in the
+    /// same layout, so none of those per-head copies is made; elsewhere it is that
+    /// composition.
+    pub fn causal_attention_packed(&self, heads: usize, scale: f32) -> Result<Tensor> {
+        const OP: &str = "causal_attention_packed";
+        let s = self.shape();
+        if s.len() != 3 || heads == 0 || s[2] % (3 * heads) != 0 {
+            return Err(Error::shape(
+                OP,
+                format!("need [batch, time, 3 * heads * head_dim] with {heads} heads, got {s:?}"),
+            ));
+        }
+        if !scale.is_finite() {
+            return Err(Error::invalid(OP, format!("scale {scale} is not finite")));
+        }
+        let (b, t, width) = (s[0], s[1], s[2] / 3);
+        let d = width / heads;
+        let spec = AttentionSpec {
+            batch_heads: b * heads,
+            q_len: t,
+            kv_len: t,
+            head_dim: d,
+            scale,
+            query_offset: 0,
+            kv_stride: t,
+        };
+        let Some((out, lse)) = Storage::attention_packed_forward(self.storage(), heads, &spec)
+        else {
+            let part = |i: usize| -> Result<Tensor> {
+                self.narrow(2, i * width, width)?
+                    .reshape(&[b, t, heads, d])?
+                    .transpose(1, 2)
+            };
+            let y = part(0)?.causal_attention(&part(1)?, &part(2)?, scale)?;
+            return y.transpose(1, 2)?.reshape(&[b, t, width]);
+        };
+        let lse = Tensor::from_storage(lse, vec![b * heads, t], self.device().clone(), None);
+        Ok(Tensor::derived(
+            out,
+            vec![b, t, width],
+            self.device(),
+            &[self],
+            || Op::AttentionPacked {
+                qkv: self.clone(),
+                lse,
+                heads,
+                spec,
+            },
+        ))
+    }
+
+    /// The packed projection's gradient for [`Tensor::causal_attention_packed`].
+    pub(crate) fn attention_packed_backward(
+        qkv: &Tensor,
+        out: &Tensor,
+        lse: &Tensor,
+        d_out: &Tensor,
+        heads: usize,
+        spec: &AttentionSpec,
+    ) -> Result<Tensor> {
+        let d_qkv = Storage::attention_packed_backward(
+            qkv.storage(),
+            out.storage(),
+            lse.storage(),
+            d_out.storage(),
+            heads,
+            spec,
+        )?;
+        Ok(Tensor::from_storage(
+            d_qkv,
+            qkv.shape().to_vec(),
+            qkv.device().clone(),
+            None,
+        ))
+    }
+
     /// Attention of new query rows `[batch, heads, t_new, head_dim]` against a key/value
     /// cache `[batch, heads, t_total, head_dim]`: query row `i` sees keys
     /// `0..=query_offset + i`. With `query_offset = t_total - t_new` this equals the last

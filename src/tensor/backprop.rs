@@ -60,6 +60,13 @@ pub(crate) enum Op {
         lse: Tensor,
         spec: AttentionSpec,
     },
+    /// Fused causal self-attention over a packed projection `qkv` (CPU only).
+    AttentionPacked {
+        qkv: Tensor,
+        lse: Tensor,
+        heads: usize,
+        spec: AttentionSpec,
+    },
     /// `mu + exp(0.5 logvar) eps`, eps regenerated from `sample` in backward.
     Reparameterize {
         mu: Tensor,
@@ -99,6 +106,7 @@ impl Op {
                 ..
             } => vec![input, weight, bias],
             Op::Attention { q, k, v, .. } => vec![q, k, v],
+            Op::AttentionPacked { qkv, .. } => vec![qkv],
             Op::Reparameterize { mu, logvar, .. } => vec![mu, logvar],
             Op::EighValues { a, .. } | Op::EighVectors { a, .. } => vec![a],
         }
@@ -431,6 +439,15 @@ fn input_grads(
             // Its own kernel: probabilities recomputed from the saved log-sum-exp.
             let (dq, dk, dv) = Tensor::attention_backward(q, k, v, node, lse, g, spec)?;
             vec![(q.clone(), dq), (k.clone(), dk), (v.clone(), dv)]
+        }
+        Op::AttentionPacked {
+            qkv,
+            lse,
+            heads,
+            spec,
+        } => {
+            let d_qkv = Tensor::attention_packed_backward(qkv, node, lse, g, *heads, spec)?;
+            vec![(qkv.clone(), d_qkv)]
         }
         Op::Reparameterize { mu, logvar, sample } => {
             // dz/dmu = 1, dz/dlogvar = 0.5 exp(0.5 logvar) eps, eps regenerated.

@@ -9,6 +9,12 @@
 //! O(rows x head_dim + BLOCK^2) per task, never O(time^2). Tasks are (head, query block)
 //! for the forward and one head for the backward (which computes each tile once for dq,
 //! dk and dv together), run in parallel by rayon.
+//!
+//! Operands are addressed through [`HeadRows`] layouts, so the same kernels serve dense
+//! `[batch * heads, time, head_dim]` tensors and a packed projection `[batch, time,
+//! 3 * heads * head_dim]` read in place (a transformer's fused QKV product), whose output
+//! and gradient come back in the `[batch, time, heads * head_dim]` order the next product
+//! wants: no per-head transposes either way.
 
 use super::rows::sum_contiguous;
 use super::simd::apply_serial;
@@ -137,6 +143,145 @@ fn row_max(xs: &[f32]) -> f32 {
         .fold(f32::NEG_INFINITY, |a, &x| a.max(x))
 }
 
+/// Where each head's rows sit in a buffer: row `r` of head `bh` (of `batch * heads`)
+/// starts at `(bh / heads) * batch_stride + (bh % heads) * head_stride + offset +
+/// r * row_stride` and holds `head_dim` consecutive values. Distinct (head, row) pairs
+/// address disjoint spans in every layout built here.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct HeadRows {
+    heads: usize,
+    batch_stride: usize,
+    head_stride: usize,
+    row_stride: usize,
+    offset: usize,
+}
+
+impl HeadRows {
+    /// Dense `[batch_heads, rows_per_head, d]`.
+    pub(crate) fn dense(rows_per_head: usize, d: usize) -> Self {
+        HeadRows {
+            heads: 1,
+            batch_stride: rows_per_head * d,
+            head_stride: 0,
+            row_stride: d,
+            offset: 0,
+        }
+    }
+
+    /// Block `part` of `parts` in `[batch, time, parts * heads * d]`: each time step holds
+    /// `parts` blocks of `heads * d` values, heads side by side in each.
+    pub(crate) fn packed(parts: usize, part: usize, heads: usize, time: usize, d: usize) -> Self {
+        let width = heads * d;
+        HeadRows {
+            heads,
+            batch_stride: time * parts * width,
+            head_stride: d,
+            row_stride: parts * width,
+            offset: part * width,
+        }
+    }
+
+    /// Index of row `r` of head `bh`.
+    fn at(&self, bh: usize, r: usize) -> usize {
+        (bh / self.heads) * self.batch_stride
+            + (bh % self.heads) * self.head_stride
+            + self.offset
+            + r * self.row_stride
+    }
+
+    /// Rows `r0..` of head `bh` as a row-major operand.
+    fn rows<'a>(&self, data: &'a [f32], bh: usize, r0: usize) -> Mat<'a> {
+        Mat {
+            data: &data[self.at(bh, r0)..],
+            rs: self.row_stride,
+            cs: 1,
+        }
+    }
+
+    /// Rows `r0..` of head `bh`, transposed.
+    fn transposed<'a>(&self, data: &'a [f32], bh: usize, r0: usize) -> Mat<'a> {
+        Mat {
+            data: &data[self.at(bh, r0)..],
+            rs: 1,
+            cs: self.row_stride,
+        }
+    }
+
+    /// Row `r` of head `bh`.
+    fn row<'a>(&self, data: &'a [f32], bh: usize, r: usize, d: usize) -> &'a [f32] {
+        &data[self.at(bh, r)..][..d]
+    }
+}
+
+/// Layouts of one attention call's operands.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct AttentionLayout {
+    pub(crate) q: HeadRows,
+    pub(crate) k: HeadRows,
+    pub(crate) v: HeadRows,
+    /// The output, and the output gradient in backward.
+    pub(crate) out: HeadRows,
+}
+
+impl AttentionLayout {
+    /// Dense q and output `[bh, q_len, d]`, k and v `[bh, kv_stride, d]`.
+    pub(crate) fn dense(spec: &AttentionSpec) -> Self {
+        let d = spec.head_dim;
+        let q = HeadRows::dense(spec.q_len, d);
+        let kv = HeadRows::dense(spec.kv_stride, d);
+        AttentionLayout {
+            q,
+            k: kv,
+            v: kv,
+            out: q,
+        }
+    }
+
+    /// q, k, v read from one packed `[batch, time, 3 * heads * d]` projection; output
+    /// `[batch, time, heads * d]`.
+    pub(crate) fn packed(heads: usize, spec: &AttentionSpec) -> Self {
+        let (t, d) = (spec.q_len, spec.head_dim);
+        AttentionLayout {
+            q: HeadRows::packed(3, 0, heads, t, d),
+            k: HeadRows::packed(3, 1, heads, t, d),
+            v: HeadRows::packed(3, 2, heads, t, d),
+            out: HeadRows::packed(1, 0, heads, t, d),
+        }
+    }
+}
+
+/// A buffer written by parallel tasks at disjoint spans (see [`HeadRows`]).
+#[derive(Clone, Copy)]
+struct SharedOut {
+    ptr: *mut f32,
+    len: usize,
+}
+// SAFETY: every task writes only the spans of its own (head, row) pairs, which no other
+// task addresses, and the buffer outlives the rayon scope the tasks run in.
+unsafe impl Send for SharedOut {}
+unsafe impl Sync for SharedOut {}
+
+impl SharedOut {
+    fn new(buf: &mut [f32]) -> Self {
+        SharedOut {
+            ptr: buf.as_mut_ptr(),
+            len: buf.len(),
+        }
+    }
+
+    /// Writes `values` at `start`.
+    ///
+    /// # Safety
+    /// No other task may read or write `start..start + values.len()` meanwhile.
+    unsafe fn write(&self, start: usize, values: &[f32]) {
+        assert!(
+            start + values.len() <= self.len,
+            "span past the output buffer"
+        );
+        std::ptr::copy_nonoverlapping(values.as_ptr(), self.ptr.add(start), values.len());
+    }
+}
+
 /// The (query rows, key rows) tile recomputed by the backward: probabilities and dS.
 struct Tile {
     /// `[bq, bk]` scores, then probabilities p = exp(s - lse) (0 where masked).
@@ -154,37 +299,37 @@ impl Tile {
     }
 }
 
-/// Operands of one head, sliced from the full buffers.
-struct Head<'a> {
+/// The read-only operands of a backward pass with their layouts.
+struct BackwardInputs<'a> {
     q: &'a [f32],
     k: &'a [f32],
     v: &'a [f32],
     g: &'a [f32],
     lse: &'a [f32],
     delta: &'a [f32],
+    layout: AttentionLayout,
 }
 
-/// One head's task in the backward: its index and its (dq, dk) and dv output chunks.
-type HeadGrads<'a> = (usize, ((&'a mut [f32], &'a mut [f32]), &'a mut [f32]));
-
-/// Recomputes `tile` for query rows `i0..i0+bq` and keys `j0..j0+bk` of one head.
+/// Recomputes `tile` for query rows `i0..i0+bq` and keys `j0..j0+bk` of head `bh`.
 fn backward_tile(
     spec: &AttentionSpec,
-    h: &Head,
+    x: &BackwardInputs,
+    bh: usize,
     (i0, bq): (usize, usize),
     (j0, bk): (usize, usize),
     tile: &mut Tile,
 ) {
-    let d = spec.head_dim;
-    let q = Mat::rows(&h.q[i0 * d..(i0 + bq) * d], d);
-    let g = Mat::rows(&h.g[i0 * d..(i0 + bq) * d], d);
-    let kt = Mat::transposed(&h.k[j0 * d..(j0 + bk) * d], d);
-    let vt = Mat::transposed(&h.v[j0 * d..(j0 + bk) * d], d);
+    let (d, l) = (spec.head_dim, &x.layout);
+    let q = l.q.rows(x.q, bh, i0);
+    let g = l.out.rows(x.g, bh, i0);
+    let kt = l.k.transposed(x.k, bh, j0);
+    let vt = l.v.transposed(x.v, bh, j0);
     gemm_into((bq, bk, d), q, kt, &mut tile.p, false, spec.scale);
     gemm_into((bq, bk, d), g, vt, &mut tile.ds, false, 1.0);
+    let rows = bh * spec.q_len;
     for r in 0..bq {
         let visible = spec.keys_for(i0 + r).saturating_sub(j0).min(bk);
-        let (lse, delta) = (h.lse[i0 + r], h.delta[i0 + r]);
+        let (lse, delta) = (x.lse[rows + i0 + r], x.delta[rows + i0 + r]);
         let p = &mut tile.p[r * bk..(r + 1) * bk];
         let ds = &mut tile.ds[r * bk..(r + 1) * bk];
         let (p_seen, p_masked) = p.split_at_mut(visible);
@@ -198,6 +343,174 @@ fn backward_tile(
     }
 }
 
+/// Causal attention forward with operands at `layout`: writes `out` (at `layout.out`)
+/// and the log-sum-exp `lse` `[bh, q_len]`.
+fn forward_into(
+    (q, k, v): (&[f32], &[f32], &[f32]),
+    layout: &AttentionLayout,
+    spec: &AttentionSpec,
+    out: &mut [f32],
+    lse: &mut [f32],
+) {
+    let &AttentionSpec {
+        batch_heads,
+        q_len,
+        kv_len,
+        head_dim: d,
+        scale,
+        ..
+    } = spec;
+    let rows = batch_heads * q_len;
+    let blocks = q_len.div_ceil(BLOCK);
+    // One task per (head, query block), owning its chunk of lse and its rows of out.
+    let tasks: Vec<(usize, &mut [f32])> = lse
+        .chunks_mut(q_len)
+        .enumerate()
+        .flat_map(|(bh, l_head)| l_head.chunks_mut(BLOCK).map(move |l| (bh, l)))
+        .collect();
+    let shared = SharedOut::new(out);
+    let run = |task_index: usize, (bh, l): (usize, &mut [f32])| {
+        let i0 = (task_index % blocks) * BLOCK;
+        let bq = l.len();
+        let q_blk = layout.q.rows(q, bh, i0);
+        // The output accumulator, rescaled per key block, written out at the end.
+        let mut o = vec![0.0f32; bq * d];
+        let mut s = vec![0.0f32; bq * BLOCK];
+        let mut m = vec![f32::NEG_INFINITY; bq];
+        let mut sum = vec![0.0f32; bq];
+        let block_keys = spec.keys_for(i0 + bq - 1);
+        for j0 in (0..block_keys).step_by(BLOCK) {
+            let bk = BLOCK.min(block_keys - j0);
+            let kt = layout.k.transposed(k, bh, j0);
+            gemm_into((bq, bk, d), q_blk, kt, &mut s, false, scale);
+            for r in 0..bq {
+                let visible = spec.keys_for(i0 + r).saturating_sub(j0).min(bk);
+                let row = &mut s[r * bk..(r + 1) * bk];
+                let tile_max = row_max(&row[..visible]);
+                let new_m = m[r].max(tile_max);
+                // Block 0 shows every row key 0, so new_m is finite from then on;
+                // exp(-inf) = 0 drops the empty initial accumulator.
+                let correction = fast_math::exp(m[r] - new_m);
+                if correction != 1.0 {
+                    sum[r] *= correction;
+                    o[r * d..(r + 1) * d]
+                        .iter_mut()
+                        .for_each(|x| *x *= correction);
+                }
+                apply_serial(&mut row[..visible], |x| fast_math::exp(x - new_m));
+                let add = sum_contiguous(&row[..visible]);
+                row[visible..].fill(0.0);
+                sum[r] += add;
+                m[r] = new_m;
+            }
+            let v_blk = layout.v.rows(v, bh, j0);
+            gemm_into((bq, d, bk), Mat::rows(&s, bk), v_blk, &mut o, true, 1.0);
+        }
+        for r in 0..bq {
+            let inv = 1.0 / sum[r];
+            let row = &mut o[r * d..(r + 1) * d];
+            row.iter_mut().for_each(|x| *x *= inv);
+            l[r] = m[r] + sum[r].ln();
+            // SAFETY: row i0 + r of head bh belongs to this task alone (one task per
+            // head and query block; layouts map distinct (head, row) pairs to disjoint
+            // spans).
+            unsafe { shared.write(layout.out.at(bh, i0 + r), row) };
+        }
+    };
+    if tasks.len() > 1 && rows * kv_len * d >= 1 << 16 {
+        tasks
+            .into_par_iter()
+            .enumerate()
+            .for_each(|(i, t)| run(i, t));
+    } else {
+        tasks.into_iter().enumerate().for_each(|(i, t)| run(i, t));
+    }
+}
+
+/// Causal attention backward with operands at `layout`: writes dq, dk, dv at the q, k
+/// and v layouts of `grads` (one buffer for a packed projection, three for dense ones).
+fn backward_into(
+    x: &BackwardInputs,
+    spec: &AttentionSpec,
+    grads: (SharedOut, SharedOut, SharedOut),
+) {
+    let &AttentionSpec {
+        batch_heads,
+        q_len,
+        kv_len,
+        head_dim: d,
+        scale,
+        ..
+    } = spec;
+    let rows = batch_heads * q_len;
+    let l = x.layout;
+    let (dq_out, dk_out, dv_out) = grads;
+    // One task per head: each (query block, key block) tile is recomputed once and feeds
+    // all three gradients, dq_blk += scale dS K_kb, dk_kb += scale dS^T Q_blk and
+    // dv_kb += P^T dO_blk, accumulated in the task's own buffers and written out at the
+    // end, so tasks never share an output.
+    let head_task = |bh: usize| {
+        let mut tile = Tile::new();
+        let mut dq = vec![0.0f32; q_len * d];
+        let mut dk = vec![0.0f32; kv_len * d];
+        let mut dv = vec![0.0f32; kv_len * d];
+        for i0 in (0..q_len).step_by(BLOCK) {
+            let bq = BLOCK.min(q_len - i0);
+            let q_blk = l.q.rows(x.q, bh, i0);
+            let g_blk = l.out.rows(x.g, bh, i0);
+            let block_keys = spec.keys_for(i0 + bq - 1);
+            for j0 in (0..block_keys).step_by(BLOCK) {
+                let bk = BLOCK.min(block_keys - j0);
+                backward_tile(spec, x, bh, (i0, bq), (j0, bk), &mut tile);
+                let k_blk = l.k.rows(x.k, bh, j0);
+                let dq_dst = &mut dq[i0 * d..(i0 + bq) * d];
+                gemm_into(
+                    (bq, d, bk),
+                    Mat::rows(&tile.ds, bk),
+                    k_blk,
+                    dq_dst,
+                    true,
+                    scale,
+                );
+                let pt = Mat::transposed(&tile.p[..bq * bk], bk);
+                let dst = Mat::transposed(&tile.ds[..bq * bk], bk);
+                let dv_dst = &mut dv[j0 * d..(j0 + bk) * d];
+                gemm_into((bk, d, bq), pt, g_blk, dv_dst, true, 1.0);
+                let dk_dst = &mut dk[j0 * d..(j0 + bk) * d];
+                gemm_into((bk, d, bq), dst, q_blk, dk_dst, true, scale);
+            }
+        }
+        // SAFETY: the rows of head bh belong to this task alone (one task per head;
+        // layouts map distinct (head, row) pairs to disjoint spans, and the q, k and v
+        // layouts of one buffer to disjoint blocks of it).
+        unsafe {
+            for (r, row) in dq.chunks_exact(d).enumerate() {
+                dq_out.write(l.q.at(bh, r), row);
+            }
+            for (r, (k_row, v_row)) in dk.chunks_exact(d).zip(dv.chunks_exact(d)).enumerate() {
+                dk_out.write(l.k.at(bh, r), k_row);
+                dv_out.write(l.v.at(bh, r), v_row);
+            }
+        }
+    };
+    if batch_heads > 1 && rows * kv_len * d >= 1 << 16 {
+        (0..batch_heads).into_par_iter().for_each(head_task);
+    } else {
+        (0..batch_heads).for_each(head_task);
+    }
+}
+
+/// delta_i = dO_i . O_i = sum_j p_ij dp_ij per query row, the softmax-backward correction.
+fn row_deltas(o: &[f32], g: &[f32], layout: &HeadRows, spec: &AttentionSpec) -> Vec<f32> {
+    let d = spec.head_dim;
+    let mut delta = pool::buffer(spec.batch_heads * spec.q_len);
+    for (i, dl) in delta.iter_mut().enumerate() {
+        let (bh, r) = (i / spec.q_len, i % spec.q_len);
+        *dl = dot(layout.row(g, bh, r, d), layout.row(o, bh, r, d));
+    }
+    delta
+}
+
 impl CpuStorage {
     /// Output `[bh, q_len, d]` and log-sum-exp `[bh, q_len]` of causal attention.
     pub fn attention_forward(
@@ -206,18 +519,38 @@ impl CpuStorage {
         v: &CpuStorage,
         spec: &AttentionSpec,
     ) -> (CpuStorage, CpuStorage) {
+        let layout = AttentionLayout::dense(spec);
+        Self::attention_forward_at(q.as_slice(), k.as_slice(), v.as_slice(), &layout, spec)
+    }
+
+    /// Output `[batch, time, heads * d]` and log-sum-exp `[batch * heads, time]` of causal
+    /// self-attention over a packed projection `qkv` `[batch, time, 3 * heads * d]`.
+    pub fn attention_packed_forward(
+        qkv: &CpuStorage,
+        heads: usize,
+        spec: &AttentionSpec,
+    ) -> (CpuStorage, CpuStorage) {
+        let layout = AttentionLayout::packed(heads, spec);
+        let x = qkv.as_slice();
+        Self::attention_forward_at(x, x, x, &layout, spec)
+    }
+
+    fn attention_forward_at(
+        q: &[f32],
+        k: &[f32],
+        v: &[f32],
+        layout: &AttentionLayout,
+        spec: &AttentionSpec,
+    ) -> (CpuStorage, CpuStorage) {
         let &AttentionSpec {
             batch_heads,
             q_len,
-            kv_len,
             head_dim: d,
-            scale,
-            kv_stride,
             ..
         } = spec;
         let rows = batch_heads * q_len;
-        // out accumulates per key block; every lse element is written.
-        let mut out = pool::zeroed(rows * d);
+        // Every output row and lse element is written (rows = 0 or d = 0 aside).
+        let mut out = pool::buffer(rows * d);
         let mut lse = pool::buffer(rows);
         if rows == 0 || d == 0 {
             // d = 0: every score is 0, so the softmax is uniform over the visible keys.
@@ -226,71 +559,7 @@ impl CpuStorage {
             }
             return (CpuStorage::from_vec(out), CpuStorage::from_vec(lse));
         }
-        let (q, k, v) = (q.as_slice(), k.as_slice(), v.as_slice());
-        let blocks = q_len.div_ceil(BLOCK);
-        // One task per (head, query block): its rows of out and lse are disjoint chunks.
-        let mut tasks: Vec<(usize, &mut [f32], &mut [f32])> =
-            Vec::with_capacity(batch_heads * blocks);
-        for (b, (o_head, l_head)) in out
-            .chunks_mut(q_len * d)
-            .zip(lse.chunks_mut(q_len))
-            .enumerate()
-        {
-            for (o, l) in o_head.chunks_mut(BLOCK * d).zip(l_head.chunks_mut(BLOCK)) {
-                tasks.push((b, o, l));
-            }
-        }
-        let run = |block_index: usize, (b, o, l): (usize, &mut [f32], &mut [f32])| {
-            let i0 = (block_index % blocks) * BLOCK;
-            let bq = l.len();
-            let q_blk = Mat::rows(&q[(b * q_len + i0) * d..(b * q_len + i0 + bq) * d], d);
-            let kv = &k[b * kv_stride * d..][..kv_len * d];
-            let vv = &v[b * kv_stride * d..][..kv_len * d];
-            let mut s = vec![0.0f32; bq * BLOCK];
-            let mut m = vec![f32::NEG_INFINITY; bq];
-            let mut sum = vec![0.0f32; bq];
-            let block_keys = spec.keys_for(i0 + bq - 1);
-            for j0 in (0..block_keys).step_by(BLOCK) {
-                let bk = BLOCK.min(block_keys - j0);
-                let kt = Mat::transposed(&kv[j0 * d..(j0 + bk) * d], d);
-                gemm_into((bq, bk, d), q_blk, kt, &mut s, false, scale);
-                for r in 0..bq {
-                    let visible = spec.keys_for(i0 + r).saturating_sub(j0).min(bk);
-                    let row = &mut s[r * bk..(r + 1) * bk];
-                    let tile_max = row_max(&row[..visible]);
-                    let new_m = m[r].max(tile_max);
-                    // Block 0 shows every row key 0, so new_m is finite from then on;
-                    // exp(-inf) = 0 drops the empty initial accumulator.
-                    let correction = fast_math::exp(m[r] - new_m);
-                    if correction != 1.0 {
-                        sum[r] *= correction;
-                        o[r * d..(r + 1) * d]
-                            .iter_mut()
-                            .for_each(|x| *x *= correction);
-                    }
-                    apply_serial(&mut row[..visible], |x| fast_math::exp(x - new_m));
-                    let add = sum_contiguous(&row[..visible]);
-                    row[visible..].fill(0.0);
-                    sum[r] += add;
-                    m[r] = new_m;
-                }
-                let v_blk = Mat::rows(&vv[j0 * d..(j0 + bk) * d], d);
-                gemm_into((bq, d, bk), Mat::rows(&s, bk), v_blk, o, true, 1.0);
-            }
-            for r in 0..bq {
-                let inv = 1.0 / sum[r];
-                o[r * d..(r + 1) * d].iter_mut().for_each(|x| *x *= inv);
-                l[r] = m[r] + sum[r].ln();
-            }
-        };
-        if tasks.len() > 1 && rows * kv_len * d >= 1 << 16 {
-            tasks
-                .into_par_iter()
-                .enumerate()
-                .for_each(|(i, t)| run(i, t));
-        } else {
-            tasks.into_iter().enumerate().for_each(|(i, t)| run(i, t));
-        }
+        forward_into((q, k, v), layout, spec, &mut out, &mut lse);
         (CpuStorage::from_vec(out), CpuStorage::from_vec(lse))
     }
 
@@ -305,93 +574,76 @@ impl CpuStorage {
         d_out: &CpuStorage,
         spec: &AttentionSpec,
     ) -> (CpuStorage, CpuStorage, CpuStorage) {
-        let &AttentionSpec {
-            batch_heads,
-            q_len,
-            kv_len,
-            head_dim: d,
-            scale,
-            kv_stride,
-            ..
-        } = spec;
-        let rows = batch_heads * q_len;
-        // Accumulated over blocks.
-        let mut dq = pool::zeroed(rows * d);
-        let mut dk = pool::zeroed(batch_heads * kv_stride * d);
-        let mut dv = pool::zeroed(batch_heads * kv_stride * d);
+        let d = spec.head_dim;
+        let rows = spec.batch_heads * spec.q_len;
+        // Rows past kv_len of a cache buffer get no gradient: zeros.
+        let mut dq = pool::buffer(rows * d);
+        let mut dk = pool::zeroed(spec.batch_heads * spec.kv_stride * d);
+        let mut dv = pool::zeroed(spec.batch_heads * spec.kv_stride * d);
         if rows == 0 || d == 0 {
-            return (
-                CpuStorage::from_vec(dq),
-                CpuStorage::from_vec(dk),
-                CpuStorage::from_vec(dv),
-            );
-        }
-        let (q, k, v) = (q.as_slice(), k.as_slice(), v.as_slice());
-        let (o, lse, g) = (out.as_slice(), lse.as_slice(), d_out.as_slice());
-        // delta_i = dO_i . O_i = sum_j p_ij dp_ij, the softmax-backward correction.
-        let mut delta = pool::buffer(rows);
-        for (r, dl) in delta.iter_mut().enumerate() {
-            *dl = dot(&g[r * d..(r + 1) * d], &o[r * d..(r + 1) * d]);
-        }
-        let head = |b: usize| Head {
-            q: &q[b * q_len * d..(b + 1) * q_len * d],
-            k: &k[b * kv_stride * d..][..kv_len * d],
-            v: &v[b * kv_stride * d..][..kv_len * d],
-            g: &g[b * q_len * d..(b + 1) * q_len * d],
-            lse: &lse[b * q_len..(b + 1) * q_len],
-            delta: &delta[b * q_len..(b + 1) * q_len],
-        };
-        // One task per head: each (query block, key block) tile is recomputed once and
-        // feeds all three gradients, dq_blk += scale dS K_kb, dk_kb += scale dS^T Q_blk
-        // and dv_kb += P^T dO_blk; a head's dq, dk and dv are its own chunks, so tasks
-        // never share an output.
-        let head_task = |(b, ((dq_head, dk_head), dv_head)): HeadGrads<'_>| {
-            let h = head(b);
-            let mut tile = Tile::new();
-            for i0 in (0..q_len).step_by(BLOCK) {
-                let bq = BLOCK.min(q_len - i0);
-                let q_blk = Mat::rows(&h.q[i0 * d..(i0 + bq) * d], d);
-                let g_blk = Mat::rows(&h.g[i0 * d..(i0 + bq) * d], d);
-                let block_keys = spec.keys_for(i0 + bq - 1);
-                for j0 in (0..block_keys).step_by(BLOCK) {
-                    let bk = BLOCK.min(block_keys - j0);
-                    backward_tile(spec, &h, (i0, bq), (j0, bk), &mut tile);
-                    let k_blk = Mat::rows(&h.k[j0 * d..(j0 + bk) * d], d);
-                    let dq_dst = &mut dq_head[i0 * d..(i0 + bq) * d];
-                    gemm_into(
-                        (bq, d, bk),
-                        Mat::rows(&tile.ds, bk),
-                        k_blk,
-                        dq_dst,
-                        true,
-                        scale,
-                    );
-                    let pt = Mat::transposed(&tile.p[..bq * bk], bk);
-                    let dst = Mat::transposed(&tile.ds[..bq * bk], bk);
-                    let dv_dst = &mut dv_head[j0 * d..(j0 + bk) * d];
-                    gemm_into((bk, d, bq), pt, g_blk, dv_dst, true, 1.0);
-                    let dk_dst = &mut dk_head[j0 * d..(j0 + bk) * d];
-                    gemm_into((bk, d, bq), dst, q_blk, dk_dst, true, scale);
-                }
-            }
-        };
-        let per_head = dq
-            .chunks_mut(q_len * d)
-            .zip(dk.chunks_mut(kv_stride * d))
-            .zip(dv.chunks_mut(kv_stride * d));
-        if batch_heads > 1 && rows * kv_len * d >= 1 << 16 {
-            per_head
-                .collect::<Vec<_>>()
-                .into_par_iter()
-                .enumerate()
-                .for_each(head_task);
+            dq.fill(0.0);
         } else {
-            per_head.enumerate().for_each(head_task);
+            let layout = AttentionLayout::dense(spec);
+            let (o, g) = (out.as_slice(), d_out.as_slice());
+            let delta = row_deltas(o, g, &layout.out, spec);
+            let x = BackwardInputs {
+                q: q.as_slice(),
+                k: k.as_slice(),
+                v: v.as_slice(),
+                g,
+                lse: lse.as_slice(),
+                delta: &delta,
+                layout,
+            };
+            let grads = (
+                SharedOut::new(&mut dq),
+                SharedOut::new(&mut dk),
+                SharedOut::new(&mut dv),
+            );
+            backward_into(&x, spec, grads);
+            pool::recycle(delta);
         }
         (
             CpuStorage::from_vec(dq),
             CpuStorage::from_vec(dk),
             CpuStorage::from_vec(dv),
         )
+    }
+
+    /// Gradient `[batch, time, 3 * heads * d]` of [`CpuStorage::attention_packed_forward`]
+    /// with respect to its packed projection, given the forward's output and log-sum-exp
+    /// and the output gradient `[batch, time, heads * d]`.
+    pub fn attention_packed_backward(
+        qkv: &CpuStorage,
+        out: &CpuStorage,
+        lse: &CpuStorage,
+        d_out: &CpuStorage,
+        heads: usize,
+        spec: &AttentionSpec,
+    ) -> CpuStorage {
+        let d = spec.head_dim;
+        let rows = spec.batch_heads * spec.q_len;
+        // Every element is written: dq, dk and dv rows tile the packed buffer.
+        let mut d_qkv = pool::buffer(3 * rows * d);
+        if rows == 0 || d == 0 {
+            d_qkv.fill(0.0);
+            return CpuStorage::from_vec(d_qkv);
+        }
+        let layout = AttentionLayout::packed(heads, spec);
+        let (o, g) = (out.as_slice(), d_out.as_slice());
+        let delta = row_deltas(o, g, &layout.out, spec);
+        let x = BackwardInputs {
+            q: qkv.as_slice(),
+            k: qkv.as_slice(),
+            v: qkv.as_slice(),
+            g,
+            lse: lse.as_slice(),
+            delta: &delta,
+            layout,
+        };
+        let shared = SharedOut::new(&mut d_qkv);
+        backward_into(&x, spec, (shared, shared, shared));
+        pool::recycle(delta);
+        CpuStorage::from_vec(d_qkv)
     }
 }
