@@ -109,9 +109,8 @@ fn report(device: &Device, quick: bool, train_only: bool, software: bool) -> Res
     };
     let (ms, cpu_ms) = train_step_ms(device, reps)?;
     println!(
-        "train step, batch 64 x 127, d_model 128, 4 layers, 4 heads, MLP 512: {ms:.1} ms wall, {cpu_ms:.0} ms CPU time over all threads ({name}); PyTorch nn.TransformerEncoder {PYTORCH_MS_PER_STEP:.0} ms on 2 CPU threads: ratio {:.2} ({})",
-        ms / PYTORCH_MS_PER_STEP,
-        if ms < PYTORCH_MS_PER_STEP { "faster" } else { "slower" }
+        "train step, batch 64 x 127, d_model 128, 4 layers, 4 heads, MLP 512: {ms:.1} ms wall, {cpu_ms:.0} ms CPU time over all threads ({name}); PyTorch nn.TransformerEncoder {PYTORCH_MS_PER_STEP:.0} ms on 2 CPU threads: ratio PyTorch / xembody {:.2}x",
+        PYTORCH_MS_PER_STEP / ms,
     );
     if train_only {
         return Ok(());

@@ -121,7 +121,7 @@ fn main() {
             .expect("pool");
         let dev = Device::cpu();
         if let Some((ms, gflops)) = pool.install(|| bench(&dev, 7)) {
-            println!("cyclevae train step, batch 128+128, default model: {ms:.1} ms ({gflops:.1} GFLOP/s), cpu, {threads} threads; ratio vs PyTorch 2.15 reference 156 ms on 2 threads: {:.2}x", 156.0 / ms);
+            println!("cyclevae train step, batch 128+128, default model: {ms:.1} ms ({gflops:.1} GFLOP/s), cpu, {threads} threads; ratio PyTorch 2.15 reference (156 ms on 2 threads) / xembody: {:.2}x", 156.0 / ms);
         }
     }
     if std::env::var("XEMBODY_BENCH_DEVICES").as_deref() == Ok("cpu") {

@@ -89,7 +89,8 @@ impl CurveLog {
         write_atomic(&self.path, text.as_bytes())
     }
 
-    /// Plots the named columns (all when `columns` is empty) against step, log y.
+    /// Plots the named columns (all when `columns` is empty) against step; log y when
+    /// [`wants_log_y`] says the values suit it (a negative NLL, say, needs linear).
     pub fn plot(&self, path: &Path, title: &str, columns: &[&str]) -> Result<()> {
         let series: Vec<Series> = self
             .columns
@@ -101,22 +102,50 @@ impl CurveLog {
                 points: self.rows.iter().map(|(s, v)| (*s as f64, v[i])).collect(),
             })
             .collect();
+        let log_y = wants_log_y(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
         line_chart(
             path,
             &ChartSpec {
                 title,
                 x_label: "step",
                 y_label: "loss",
-                log_y: true,
+                log_y,
             },
             &series,
         )
     }
 }
 
+/// Whether a log y axis suits `values`: every finite value is positive (a log axis
+/// cannot show the rest, and would drop those series) and they span more than a decade
+/// (within one, a log axis gets no labelled tick).
+pub fn wants_log_y(values: impl IntoIterator<Item = f64>) -> bool {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.into_iter().filter(|v| v.is_finite()) {
+        if v <= 0.0 {
+            return false;
+        }
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    hi > 10.0 * lo
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn log_y_only_for_positive_values_spanning_a_decade() {
+        // CycleVAE terms: KL ~50 beside MSE ~0.003.
+        assert!(wants_log_y([50.0, 0.003, 0.2, f64::NAN]));
+        // A behaviour NLL is negative: linear, or the series would vanish.
+        assert!(!wants_log_y([-2.2, 0.0013]));
+        assert!(!wants_log_y([0.0, 1.0, 100.0]));
+        // MSE alone, within a decade.
+        assert!(!wants_log_y([0.0013, 0.003]));
+        assert!(!wants_log_y([]));
+    }
 
     #[test]
     fn csv_round_trips_and_resume_drops_later_rows() {
