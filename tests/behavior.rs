@@ -423,6 +423,30 @@ fn drift_is_zero_on_exact_demos_and_matches_the_closed_form_for_wrong_gravity() 
     let r = drift_report(&demos, 1).unwrap();
     assert_eq!(r.released, 4);
     assert!(r.bone_error_max_mm < 1e-3, "{r}");
+    assert_eq!(r.runaway_demos, 0, "{r}");
+    // Stretch one demo's forearm in one frame: wrist and hand slide along elbow -> wrist,
+    // so that bone grows by exactly the shift and no other bone changes.
+    let stretched = |demo: &Trajectory, frame: usize, shift_m: f32| {
+        let mut v: Vec<f32> = (0..demo.steps())
+            .flat_map(|k| demo.frame(k).to_vec())
+            .collect();
+        let f = &mut v[frame * HUMAN_DIM..(frame + 1) * HUMAN_DIM];
+        let dir: Vec<f32> = (0..3).map(|c| f[6 + c] - f[3 + c]).collect();
+        let len = dir.iter().map(|x| x * x).sum::<f32>().sqrt();
+        for keypoint in 2..7 {
+            for c in 0..3 {
+                f[3 * keypoint + c] += shift_m * dir[c] / len;
+            }
+        }
+        Trajectory::new(Embodiment::Human, DT, v).unwrap()
+    };
+    for (shift_mm, runaway) in [(40.0f32, 0usize), (60.0, 1)] {
+        let mut set = demos.clone();
+        set[2] = stretched(&demos[2], 70, shift_mm * 1e-3);
+        let r = drift_report(&set, 1).unwrap();
+        assert_eq!(r.runaway_demos, runaway, "shift {shift_mm} mm: {r}");
+        assert!((r.bone_error_max_mm - shift_mm as f64).abs() < 0.01, "{r}");
+    }
     assert!(r.ballistic_rms_max_mm < 1e-3, "{r}");
     assert!(r.ballistic_early_rms_mean_mm < 1e-3, "{r}");
 

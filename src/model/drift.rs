@@ -37,6 +37,11 @@ pub const MIN_FLIGHT_FRAMES: usize = 5;
 /// ballistically but is not caught from one that never moves like a thrown ball.
 pub const EARLY_FLIGHT_FRAMES: usize = 10;
 
+/// A demonstration whose bone error exceeds this anywhere counts as runaway, mm (twice
+/// the largest error seen in the paper-scale real demos, 26 mm: tracker noise alone
+/// does not reach it).
+pub const RUNAWAY_BONE_ERROR_MM: f64 = 50.0;
+
 /// Drift figures over a set of demonstrations (lengths in millimetres, times in seconds).
 #[derive(Clone, Debug, PartialEq)]
 pub struct DriftReport {
@@ -48,6 +53,9 @@ pub struct DriftReport {
     pub bone_error_p95_mm: f64,
     /// Largest per-frame, per-bone error, mm.
     pub bone_error_max_mm: f64,
+    /// Demonstrations with a bone error above [`RUNAWAY_BONE_ERROR_MM`] in some frame
+    /// (a few runaway demos set the maximum, where the mean and p95 do not see them).
+    pub runaway_demos: usize,
     /// Mean error of each bone (order of [`BONES`]), mm.
     pub bone_error_per_bone_mm: [f64; 6],
     /// Demonstrations in which a release and flight were detected.
@@ -71,8 +79,12 @@ impl std::fmt::Display for DriftReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(
             f,
-            "{} demos: bone length error mean {:.2} mm, p95 {:.2} mm, max {:.2} mm",
-            self.demos, self.bone_error_mean_mm, self.bone_error_p95_mm, self.bone_error_max_mm
+            "{} demos: bone length error mean {:.2} mm, p95 {:.2} mm, max {:.2} mm; {} demo(s) above {RUNAWAY_BONE_ERROR_MM} mm",
+            self.demos,
+            self.bone_error_mean_mm,
+            self.bone_error_p95_mm,
+            self.bone_error_max_mm,
+            self.runaway_demos
         )?;
         write!(f, "  per bone (mm):")?;
         for (b, e) in BONES.iter().zip(self.bone_error_per_bone_mm) {
@@ -211,6 +223,7 @@ pub fn drift_report(demos: &[Trajectory], from_frame: usize) -> Result<DriftRepo
     let mut rms = Vec::new();
     let mut early = Vec::new();
     let mut flight_frames = 0usize;
+    let mut runaway_demos = 0usize;
     for (i, demo) in demos.iter().enumerate() {
         if demo.embodiment != Embodiment::Human {
             return Err(Error::invalid(
@@ -228,14 +241,19 @@ pub fn drift_report(demos: &[Trajectory], from_frame: usize) -> Result<DriftRepo
             ));
         }
         let reference = bone_lengths(demo.frame(0));
+        let mut demo_max = 0.0f64;
         for k in from_frame..demo.steps() {
             let lengths = bone_lengths(demo.frame(k));
             for b in 0..6 {
                 let e = (lengths[b] - reference[b]).abs() * 1e3;
                 per_bone[b] += e;
+                demo_max = demo_max.max(e);
                 errors.push(e);
             }
             per_bone_n += 1;
+        }
+        if demo_max > RUNAWAY_BONE_ERROR_MM {
+            runaway_demos += 1;
         }
         if let Some(flight) = detect_flight(demo) {
             releases.push(flight.start as f64 * demo.dt);
@@ -270,6 +288,7 @@ pub fn drift_report(demos: &[Trajectory], from_frame: usize) -> Result<DriftRepo
         bone_error_mean_mm: mean(&errors),
         bone_error_p95_mm: p95,
         bone_error_max_mm: *errors.last().unwrap_or(&f64::NAN),
+        runaway_demos,
         bone_error_per_bone_mm: per_bone.map(|s| s / per_bone_n as f64),
         released: releases.len(),
         release_time_mean_s: release_mean,
