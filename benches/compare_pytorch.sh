@@ -13,8 +13,9 @@ python=${PYTHON:-python3}
   echo "no torch for $python (set PYTHON to an interpreter with torch installed)" >&2
   exit 1
 }
+# The bench executable's path (cargo's build messages and errors stay on stderr).
 bench_bin() {
-  cargo bench --bench "$1" --no-run --message-format=json 2>/dev/null |
+  cargo bench --bench "$1" --no-run --message-format=json |
     "$python" -c 'import json,sys
 for l in sys.stdin:
     m = json.loads(l)
@@ -23,6 +24,10 @@ for l in sys.stdin:
 }
 cyclevae=$(bench_bin cyclevae_step)
 behavior=$(bench_bin behavior)
+[ -x "$cyclevae" ] && [ -x "$behavior" ] || {
+  echo "bench executables not found (cyclevae_step: '$cyclevae', behavior: '$behavior')" >&2
+  exit 1
+}
 median() { tr ' ' '\n' | grep . | sort -g | awk '{v[NR]=$1} END {print v[int((NR+1)/2)]}'; }
 ours_ms() { grep -oE "$1" | grep -oE '^[0-9.]+'; }
 torch_ms() { "$python" benches/pytorch_reference.py "$1" --threads 2 | grep -oE 'median [0-9.]+' | grep -oE '[0-9.]+'; }

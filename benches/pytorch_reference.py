@@ -60,7 +60,8 @@ def top_eigenvectors(x, k):
     return vectors[:, -k:].flip(1)
 
 
-def cyclevae_step_fn(batch=128, latent=32, k=8, kl_weight=5e-4, lam_cycle=1.0, lam_align=1e-2):
+def cyclevae_step_fn(batch=128, latent=32, k=8, kl_weight=1e-2, lam_cycle=1.0, lam_align=1e-2):
+    # kl_weight: the value benches/cyclevae_step.rs passes to loss_terms.
     vae_h, vae_r = Vae(STEPS * HUMAN), Vae(STEPS * ROBOT)
     map_hr, map_rh = mlp([latent, 128, latent]), mlp([latent, 128, latent])
     params = [p for m in (vae_h, vae_r, map_hr, map_rh) for p in m.parameters()]

@@ -500,6 +500,31 @@ fn backward_into(
     }
 }
 
+/// The backward from the forward's output, log-sum-exp and output gradient:
+/// computes the row deltas and runs [`backward_into`] (rows = 0 and d = 0 are the
+/// caller's).
+fn backward_at(
+    (q, k, v): (&[f32], &[f32], &[f32]),
+    (out, lse, d_out): (&CpuStorage, &CpuStorage, &CpuStorage),
+    layout: AttentionLayout,
+    spec: &AttentionSpec,
+    grads: (SharedOut, SharedOut, SharedOut),
+) {
+    let g = d_out.as_slice();
+    let delta = row_deltas(out.as_slice(), g, &layout.out, spec);
+    let x = BackwardInputs {
+        q,
+        k,
+        v,
+        g,
+        lse: lse.as_slice(),
+        delta: &delta,
+        layout,
+    };
+    backward_into(&x, spec, grads);
+    pool::recycle(delta);
+}
+
 /// delta_i = dO_i . O_i = sum_j p_ij dp_ij per query row, the softmax-backward correction.
 fn row_deltas(o: &[f32], g: &[f32], layout: &HeadRows, spec: &AttentionSpec) -> Vec<f32> {
     let d = spec.head_dim;
@@ -583,25 +608,14 @@ impl CpuStorage {
         if rows == 0 || d == 0 {
             dq.fill(0.0);
         } else {
-            let layout = AttentionLayout::dense(spec);
-            let (o, g) = (out.as_slice(), d_out.as_slice());
-            let delta = row_deltas(o, g, &layout.out, spec);
-            let x = BackwardInputs {
-                q: q.as_slice(),
-                k: k.as_slice(),
-                v: v.as_slice(),
-                g,
-                lse: lse.as_slice(),
-                delta: &delta,
-                layout,
-            };
             let grads = (
                 SharedOut::new(&mut dq),
                 SharedOut::new(&mut dk),
                 SharedOut::new(&mut dv),
             );
-            backward_into(&x, spec, grads);
-            pool::recycle(delta);
+            let layout = AttentionLayout::dense(spec);
+            let (q, k, v) = (q.as_slice(), k.as_slice(), v.as_slice());
+            backward_at((q, k, v), (out, lse, d_out), layout, spec, grads);
         }
         (
             CpuStorage::from_vec(dq),
@@ -629,21 +643,16 @@ impl CpuStorage {
             d_qkv.fill(0.0);
             return CpuStorage::from_vec(d_qkv);
         }
-        let layout = AttentionLayout::packed(heads, spec);
-        let (o, g) = (out.as_slice(), d_out.as_slice());
-        let delta = row_deltas(o, g, &layout.out, spec);
-        let x = BackwardInputs {
-            q: qkv.as_slice(),
-            k: qkv.as_slice(),
-            v: qkv.as_slice(),
-            g,
-            lse: lse.as_slice(),
-            delta: &delta,
-            layout,
-        };
         let shared = SharedOut::new(&mut d_qkv);
-        backward_into(&x, spec, (shared, shared, shared));
-        pool::recycle(delta);
+        let layout = AttentionLayout::packed(heads, spec);
+        let x = qkv.as_slice();
+        backward_at(
+            (x, x, x),
+            (out, lse, d_out),
+            layout,
+            spec,
+            (shared, shared, shared),
+        );
         CpuStorage::from_vec(d_qkv)
     }
 }
