@@ -1,10 +1,11 @@
 //! Generates robot expert trajectories (in memory) and reports the acceptance rate per
-//! ball and the generation speed.
+//! ball, the generation speed, the toss line, and the peak use of every joint limit.
 //!
 //! cargo run --release --example expert_generate -- [N] [SEED]
 
-use xembody::sim::expert::generate;
-use xembody::sim::Ball;
+use xembody::sim::expert::{expert_line, generate};
+use xembody::sim::limits::check;
+use xembody::sim::{Ball, LimitKind, Panda};
 use xembody::{Error, Result};
 
 fn main() -> Result<()> {
@@ -16,8 +17,42 @@ fn main() -> Result<()> {
     };
     let n = arg(1, 100)? as usize;
     let seed = arg(2, 1)?;
+    let panda = Panda::shipped()?;
+    for ball in Ball::ALL {
+        let line = expert_line(panda, ball)?;
+        println!(
+            "{} ball toss line: yaw {:.3} rad, anchor {:?}, direction {:?} rad/m, design use {:.3}, capability {:.1} m/s^2 / {:.2} m/s at 95 %",
+            ball.name(),
+            line.yaw,
+            line.anchor,
+            line.direction,
+            line.design_use,
+            line.acceleration_capability(0.95),
+            line.speed_capability(0.95)
+        );
+    }
     let (items, stats) = generate(n, &Ball::ALL, seed)?;
     println!("{} trajectories of 128 frames", items.len());
     println!("{}", stats.summary());
+    // Peak use of each limit, per joint, over the accepted trajectories.
+    let mut peak = [[0.0f64; 7]; 6];
+    let mut passed = 0;
+    for item in &items {
+        let report = check(&item.trajectory, item.task.ball)?;
+        passed += usize::from(report.ok());
+        for (k, row) in report.peak_ratio_per_joint.iter().enumerate() {
+            for j in 0..7 {
+                peak[k][j] = peak[k][j].max(row[j]);
+            }
+        }
+    }
+    println!(
+        "{passed} of {} pass the limit check unchanged; peak use per joint (1 = at the limit):",
+        items.len()
+    );
+    for (k, kind) in LimitKind::ALL.iter().enumerate() {
+        let cells: Vec<String> = peak[k].iter().map(|v| format!("{v:.3}")).collect();
+        println!("  {:<13} {}", kind.name(), cells.join(" "));
+    }
     Ok(())
 }

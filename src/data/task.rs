@@ -24,14 +24,15 @@ pub struct TaskParams {
 impl TaskParams {
     /// Draws task parameters from the ranges used for the datasets.
     ///
-    /// Release speeds of 1.1-1.6 m/s: what the Panda reaches upward at the toss region
-    /// within its joint speed limits (2.175-2.61 rad/s); faster tosses are not feasible
-    /// for the arm (apex 0.062-0.13 m above release).
+    /// Release speeds of 1.15-1.35 m/s: what the Panda's stroke reaches inside every
+    /// joint limit with 5 % margin (`sim::expert`; apex 0.067-0.093 m above release);
+    /// release lifts of 0.10-0.16 m above the hold point: the stroke's own rise is
+    /// 0.15-0.19 m, so the expert dips by 0-0.09 m first.
     pub fn sample(rng: &mut Rng, ball: Ball) -> Self {
         Self {
             ball,
-            release_speed: rng.range(1.1, 1.6),
-            release_lift: rng.range(0.05, 0.15),
+            release_speed: rng.range(1.15, 1.35),
+            release_lift: rng.range(0.10, 0.16),
             lateral_offset: rng.range(-0.08, 0.08),
             release_phase: rng.range(0.30, 0.40),
         }

@@ -4,14 +4,17 @@
 //! Rules shared by every method (so the numbers compare):
 //! - each trajectory runs with the same [`EpisodeOptions`] (the caller passes one set for
 //!   all methods);
-//! - "without filter" executes the trajectory as generated; "with filter" first passes it
-//!   through [`limits::time_scale`] (angles clamped into the joint limits, then slowed down
-//!   uniformly until velocity, acceleration and jerk are within the Panda's limits);
+//! - "without filter" executes the trajectory as generated; "with filter" passes its 1 kHz
+//!   commands through libfranka's rate limiter first ([`EpisodeOptions::rate_limiter`]);
+//!   in both, a command that still breaks a joint limit aborts the trial at that tick
+//!   (failure "limit"), as libfranka does;
 //! - S_r ([`metrics::smoothness`]) is computed on the EXECUTED joint trajectory (the
 //!   measured arm angles at the input's 128 frame times, see `EpisodeOutcome::executed`),
 //!   summing the 7-joint Euclidean step over consecutive frames, rad;
 //! - T_gen is the caller's measured wall time per trajectory (input to a trajectory ready
-//!   to execute) with the device it ran on; the filtered rows add the filter's own time;
+//!   to execute) with the device it ran on (the rate limiter runs inside the controller,
+//!   tick by tick, and adds nothing to it);
+//! - every success ratio carries its 95 % Wilson score interval;
 //! - a trajectory the simulator refuses (first frame outside the joint limits), or a trial
 //!   for which the method produced no trajectory, is a failed trial, not an error of the
 //!   evaluation (it counts in N, has no S_r, and does not pass the limit check);
@@ -22,13 +25,13 @@
 
 use super::metrics::{
     arm_joints, joint_rmse, mean_position_error, median, smoothness, success_ratio,
+    wilson_interval,
 };
 use crate::data::{Embodiment, Trajectory};
 use crate::error::{Error, Result};
 use crate::sim::limits;
-use crate::sim::{Ball, Episode, EpisodeOptions, Failure, Panda};
+use crate::sim::{Ball, Episode, EpisodeOptions, Failure, LimitViolation, Panda};
 use rayon::prelude::*;
-use std::time::Instant;
 
 /// One generated robot trajectory to evaluate (or the reason the method produced none).
 #[derive(Clone, Debug)]
@@ -71,10 +74,10 @@ pub struct TrialRecord {
     pub success: bool,
     /// Why it failed: the episode's reason, or why the simulator refused the trajectory.
     pub failure: Option<String>,
+    /// The joint limit the commands broke, where the trial was aborted.
+    pub aborted: Option<LimitViolation>,
     /// S_r of the executed joints, rad (None when the simulator refused the trajectory).
     pub smoothness: Option<f64>,
-    /// Factor the filter slowed the trajectory down by (1 without the filter).
-    pub time_scale: f64,
     /// Ball height above the table over time, (t s, z m), for plots.
     pub ball_height: Vec<(f64, f64)>,
     /// What the simulator executed (measured joints, commanded synergies, observed ball).
@@ -88,7 +91,7 @@ pub struct MethodResult {
     pub method: String,
     /// The ball tossed.
     pub ball: Ball,
-    /// Whether trajectories went through the limit filter before execution.
+    /// Whether the commands went through libfranka's rate limiter before execution.
     pub limit_filter: bool,
     /// False for a method that could not be rebuilt: its row carries no numbers.
     pub reproduced: bool,
@@ -98,18 +101,20 @@ pub struct MethodResult {
     pub successes: usize,
     /// R_success = S / N * 100, %.
     pub success_ratio: f64,
+    /// 95 % Wilson score interval of R_success, % (low, high).
+    pub success_interval: (f64, f64),
+    /// Trials aborted at a joint limit.
+    pub limit_aborts: usize,
     /// Mean S_r over trials the simulator ran, rad.
     pub smoothness_mean: f64,
     /// Median S_r over trials the simulator ran, rad.
     pub smoothness_median: f64,
-    /// Mean generation time per trajectory, s (plus the filter's time when filtered).
+    /// Mean generation time per trajectory, s.
     pub t_gen_seconds: f64,
     /// Where the generation ran ("cpu, 2 threads", an adapter name, ...).
     pub device: String,
     /// Fraction of generated trajectories that pass `limits::check` unchanged, 0..1.
     pub limit_pass_fraction: f64,
-    /// Mean time-scaling factor of the filter (1 without it).
-    pub time_scale_mean: f64,
     /// Trials with an expert trajectory of the same task.
     pub paired_trials: usize,
     /// Mean joint RMSE against the expert over the paired trials, rad.
@@ -131,12 +136,13 @@ impl MethodResult {
             trials: 0,
             successes: 0,
             success_ratio: f64::NAN,
+            success_interval: (f64::NAN, f64::NAN),
+            limit_aborts: 0,
             smoothness_mean: f64::NAN,
             smoothness_median: f64::NAN,
             t_gen_seconds: f64::NAN,
             device: String::new(),
             limit_pass_fraction: f64::NAN,
-            time_scale_mean: f64::NAN,
             paired_trials: 0,
             joint_rmse: None,
             hand_error: None,
@@ -183,7 +189,7 @@ fn run_trial(
     ball: Ball,
     filter: bool,
     options: &EpisodeOptions,
-) -> Result<(TrialRecord, f64)> {
+) -> Result<TrialRecord> {
     let trajectory = match trajectory {
         Ok(t) => t,
         Err(reason) => {
@@ -191,32 +197,25 @@ fn run_trial(
                 index,
                 success: false,
                 failure: Some(format!("generation failed: {reason}")),
+                aborted: None,
                 smoothness: None,
-                time_scale: 1.0,
                 ball_height: Vec::new(),
                 executed: None,
             };
-            return Ok((record, 0.0));
+            return Ok(record);
         }
     };
-    let started = Instant::now();
-    let (executed_input, scale) = if filter {
-        limits::time_scale(trajectory)?
-    } else {
-        (trajectory.clone(), 1.0)
+    let options = EpisodeOptions {
+        rate_limiter: filter,
+        ..options.clone()
     };
-    let filter_seconds = if filter {
-        started.elapsed().as_secs_f64()
-    } else {
-        0.0
-    };
-    let record = match Episode::run(&executed_input, ball, options) {
+    let record = match Episode::run(trajectory, ball, &options) {
         Ok(out) => TrialRecord {
             index,
             success: out.success,
             failure: out.failure.map(|f: Failure| f.name().to_string()),
+            aborted: out.aborted.clone(),
             smoothness: Some(smoothness(&arm_joints(&out.executed)?)),
-            time_scale: scale,
             ball_height: out.ball_height.clone(),
             executed: Some(out.executed),
         },
@@ -226,21 +225,20 @@ fn run_trial(
             index,
             success: false,
             failure: Some(format!("refused by the simulator: {reason}")),
+            aborted: None,
             smoothness: None,
-            time_scale: scale,
             ball_height: Vec::new(),
             executed: None,
         },
         Err(e) => return Err(e),
     };
-    Ok((record, filter_seconds))
+    Ok(record)
 }
 
 /// What one condition's summary is made of.
 struct Condition<'a> {
     filter: bool,
     records: &'a [TrialRecord],
-    filter_seconds: &'a [f64],
 }
 
 /// Properties of the generated trajectories, shared by both conditions.
@@ -257,11 +255,7 @@ fn summarise(
     generated: &Generated,
     condition: &Condition,
 ) -> Result<MethodResult> {
-    let Condition {
-        filter,
-        records,
-        filter_seconds,
-    } = *condition;
+    let Condition { filter, records } = *condition;
     let Generated {
         inputs,
         limit_pass,
@@ -270,8 +264,9 @@ fn summarise(
     let successes: Vec<bool> = records.iter().map(|r| r.success).collect();
     let s: Vec<f64> = records.iter().filter_map(|r| r.smoothness).collect();
     let n = inputs.len() as f64;
-    let t_gen = inputs.iter().map(|i| i.gen_seconds).sum::<f64>() / n
-        + filter_seconds.iter().sum::<f64>() / n;
+    let t_gen = inputs.iter().map(|i| i.gen_seconds).sum::<f64>() / n;
+    let successes_n = successes.iter().filter(|&&x| x).count();
+    let (low, high) = wilson_interval(successes_n, records.len())?;
     let mean = |v: &[f64]| {
         if v.is_empty() {
             f64::NAN
@@ -285,14 +280,18 @@ fn summarise(
         limit_filter: filter,
         reproduced: true,
         trials: records.len(),
-        successes: successes.iter().filter(|&&x| x).count(),
+        successes: successes_n,
         success_ratio: success_ratio(&successes)?,
+        success_interval: (100.0 * low, 100.0 * high),
+        limit_aborts: records
+            .iter()
+            .filter(|r| r.aborted.is_some())
+            .count(),
         smoothness_mean: mean(&s),
         smoothness_median: median(&s).unwrap_or(f64::NAN),
         t_gen_seconds: t_gen,
         device: device.to_string(),
         limit_pass_fraction: limit_pass as f64 / n,
-        time_scale_mean: mean(&records.iter().map(|r| r.time_scale).collect::<Vec<_>>()),
         paired_trials: paired.len(),
         joint_rmse: (!paired.is_empty())
             .then(|| mean(&paired.iter().map(|p| p.0).collect::<Vec<_>>())),
@@ -353,7 +352,7 @@ pub fn evaluate_method(
             let Ok(trajectory) = &input.trajectory else {
                 return Ok((false, None));
             };
-            let pass = limits::check(trajectory)?.ok();
+            let pass = limits::check(trajectory, ball)?.ok();
             let paired = match &input.expert {
                 None => None,
                 Some(expert) => {
@@ -374,19 +373,16 @@ pub fn evaluate_method(
     let jobs: Vec<(usize, bool)> = (0..inputs.len())
         .flat_map(|i| [(i, false), (i, true)])
         .collect();
-    let runs: Vec<(TrialRecord, f64)> = jobs
+    let runs: Vec<TrialRecord> = jobs
         .par_iter()
         .map(|&(i, filter)| run_trial(i, &inputs[i].trajectory, ball, filter, options))
         .collect::<Result<_>>()?;
     let (mut raw, mut filtered) = (Vec::new(), Vec::new());
-    let (mut raw_secs, mut filtered_secs) = (Vec::new(), Vec::new());
-    for ((_, filter), (record, secs)) in jobs.iter().zip(runs) {
+    for ((_, filter), record) in jobs.iter().zip(runs) {
         if *filter {
             filtered.push(record);
-            filtered_secs.push(secs);
         } else {
             raw.push(record);
-            raw_secs.push(secs);
         }
     }
     let generated = Generated {
@@ -403,7 +399,6 @@ pub fn evaluate_method(
             &Condition {
                 filter: false,
                 records: &raw,
-                filter_seconds: &raw_secs,
             },
         )?,
         filtered: summarise(
@@ -414,7 +409,6 @@ pub fn evaluate_method(
             &Condition {
                 filter: true,
                 records: &filtered,
-                filter_seconds: &filtered_secs,
             },
         )?,
         raw_trials: raw,

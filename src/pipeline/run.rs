@@ -629,12 +629,12 @@ fn report_text(
     );
     let _ = writeln!(
         s,
-        "Executed as generated:\n\n{}",
+        "Executed as generated, as libfranka would (a command beyond a joint limit aborts the trial: failure \"limit\"):\n\n{}",
         table_one(results, false)?
     );
     let _ = writeln!(
         s,
-        "After the limit filter (time-scaling into the Panda's limits):\n\n{}",
+        "Through libfranka's rate limiter (limitRate: commanded velocity, acceleration and jerk clamped tick by tick; position and torque breaches still abort):\n\n{}",
         table_one(results, true)?
     );
     let table2: Vec<MethodResult> = results
@@ -661,23 +661,25 @@ fn report_text(
     );
     let _ = writeln!(s, "(The paper reports 7.78 -> 1.06 on its own, unnormalised scale; compare the ratio, not the values.)\n");
     let _ = writeln!(s, "## Paired-set errors and limits\n");
-    let _ = writeln!(s, "| method | ball | T_gen per trajectory (ms) | joint RMSE (rad) | hand error (m) | pass limit check unchanged | mean slow-down by the filter |\n|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "| method | ball | T_gen per trajectory (ms) | joint RMSE (rad) | hand error (m) | pass limit check unchanged | aborted at a limit (as generated / rate-limited) |\n|---|---|---|---|---|---|---|");
     for r in results.iter().filter(|r| r.reproduced && !r.limit_filter) {
         let f = |v: Option<f64>| v.map_or("—".to_string(), |x| format!("{x:.3}"));
-        let slow = results
+        let limited = results
             .iter()
             .find(|q| q.limit_filter && q.method == r.method && q.ball == r.ball)
-            .map_or(f64::NAN, |q| q.time_scale_mean);
+            .map_or(0, |q| q.limit_aborts);
         let _ = writeln!(
             s,
-            "| {} | {} | {:.3} | {} | {} | {:.0} % | {:.2}x |",
+            "| {} | {} | {:.3} | {} | {} | {:.0} % | {} / {} of {} |",
             r.method,
             r.ball.name(),
             1e3 * r.t_gen_seconds,
             f(r.joint_rmse),
             f(r.hand_error),
             100.0 * r.limit_pass_fraction,
-            slow
+            r.limit_aborts,
+            limited,
+            r.trials
         );
     }
     let _ = writeln!(

@@ -1,42 +1,65 @@
-//! One toss-and-catch episode: a robot trajectory executed in the rapier world and scored.
+//! One toss-and-catch episode: a robot trajectory executed in the rapier world and scored
+//! as a person at the bench would score it.
 //!
-//! The arm starts at the trajectory's first frame holding the ball; the trajectory's
-//! joints are interpolated to the control rate (natural cubic spline) and tracked by PD
-//! motors with a computed-torque feedforward (M(q_d) qdd_d + g(q_d), the gravity part being
-//! what Franka's controller compensates internally), clamped to the torque limits. The
-//! synergy s1 drives the grasp (see `hand.rs`). The ball channels of the input are ignored:
-//! the ball is simulated, and its observed position is what the executed trajectory carries.
+//! Execution, as libfranka does it: the trajectory's joints are interpolated to the 1 kHz
+//! control rate (natural cubic spline), optionally passed through libfranka's rate limiter
+//! ([`EpisodeOptions::rate_limiter`], see `rate_limit.rs`), and checked against every
+//! joint limit (position, velocity, acceleration, jerk, torque, torque rate; `limits.rs`).
+//! A command that breaks a limit is aborted at that tick, as libfranka's reflex aborts the
+//! motion: the episode ends there and fails with [`Failure::Limit`] (which joint, which
+//! limit, when). Otherwise the commands are tracked by PD motors with a computed-torque
+//! feedforward (M(q_d) qdd_d + g(q_d), the gravity part being what Franka's controller
+//! compensates internally), clamped to the torque limits. The synergy s1 drives the hand
+//! (see `hand.rs`): the ball leaves and is caught by contact. The input's ball channels are
+//! ignored: the ball is simulated, and its observed position is what the executed
+//! trajectory carries.
 //!
-//! Success: the ball is released, leaves the capture region, rises at least
-//! [`EpisodeOptions::min_apex`] above its release height, is grasped again before it touches
-//! anything but the palm (table, floor, other links), and is still held at the end
-//! (after [`EpisodeOptions::hold_after`] s of holding the last frame).
+//! Success, in the order of the task (the first unmet step is the failure reason):
+//! 1. no limit is broken ([`Failure::Limit`]);
+//! 2. the hand opens ([`Failure::NotReleased`]);
+//! 3. the ball leaves the hand: after the release, no palm contact for at least
+//!    [`EpisodeOptions::min_flight_without_contact`] and a rise of at least
+//!    [`EpisodeOptions::min_rise_in_palm`] above its resting point in the palm's frame
+//!    ([`Failure::NeverLeftHand`]);
+//! 4. it rises at least [`EpisodeOptions::min_apex`] above its release height
+//!    ([`Failure::TooLow`]);
+//! 5. it touches nothing but the palm before the catch ([`Failure::TouchedOther`]);
+//! 6. the fingers close on it in the palm ([`Failure::NotCaught`]);
+//! 7. it is still held, having touched nothing else, at the end, after
+//!    [`EpisodeOptions::hold_after`] s of holding the last frame ([`Failure::Dropped`]).
 
 use super::ball::Ball;
-use super::hand::{capture_center, GraspEvent, GraspLatch, CAPTURE_RADIUS};
+use super::hand::{capture_center, GraspEvent, GraspLatch, CATCH_RADIUS};
 use super::interpolate::{validate_robot, ControlSamples, CONTROL_RATE_HZ};
-use super::limits::{check_samples, LimitReport};
+use super::limits::{check_samples, LimitKind, LimitReport, LimitViolation};
 use super::panda::{Panda, DOF};
+use super::rate_limit::limit_rate;
 use super::world::{SimWorld, KD, KP};
 use crate::data::channels::{Embodiment, ROBOT_DIM};
 use crate::data::Trajectory;
 use crate::error::{Error, Result};
-use nalgebra::{SVector, Vector3};
+use nalgebra::{Point3, SVector, Vector3};
 
 /// Settings of an episode.
 #[derive(Clone, Debug)]
 pub struct EpisodeOptions {
     /// Control (and physics) rate, Hz.
     pub control_rate_hz: f64,
+    /// Pass the commands through libfranka's rate limiter before execution.
+    pub rate_limiter: bool,
     /// Time the last frame is held after the trajectory ends, s.
     pub hold_after: f64,
     /// Least rise of the ball above its release height for a toss to count, m.
     ///
-    /// 0.06 m by default: the real Panda's joint limits allow an upward palm speed of only
-    /// about 1.1-1.6 m/s at the toss region (the expert's range, `TaskParams::sample`),
-    /// an ideal apex of 0.062-0.13 m, so a 0.10 m minimum would reject most tosses the
-    /// arm can make; 0.06 m still needs the ball clearly thrown (about 1.1 m/s).
+    /// 0.06 m by default: the Panda's joint limits allow a release at about 1.1-1.4 m/s
+    /// (an ideal apex of 0.062-0.10 m); 0.06 m still needs the ball clearly thrown.
     pub min_apex: f64,
+    /// Shortest stretch without palm contact after the release for the ball to have left
+    /// the hand, s (0.08 s: visible to a person as a flight, not a jiggle in the palm).
+    pub min_flight_without_contact: f64,
+    /// Least rise of the ball above its resting point, in the palm's frame, for the ball
+    /// to have left the hand, m.
+    pub min_rise_in_palm: f64,
     /// Seconds between samples of the ball-height record.
     pub ball_record_dt: f64,
 }
@@ -45,8 +68,11 @@ impl Default for EpisodeOptions {
     fn default() -> Self {
         Self {
             control_rate_hz: CONTROL_RATE_HZ,
+            rate_limiter: false,
             hold_after: 0.3,
             min_apex: 0.06,
+            min_flight_without_contact: 0.08,
+            min_rise_in_palm: 0.02,
             ball_record_dt: 0.005,
         }
     }
@@ -55,9 +81,17 @@ impl Default for EpisodeOptions {
 /// Why an episode failed (the first reason found, in the order of the task).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Failure {
+    /// A commanded joint signal broke a limit: the motion was aborted (see
+    /// [`EpisodeOutcome::aborted`] for the tick and the value).
+    Limit {
+        /// Joint index 0..7.
+        joint: usize,
+        /// The limit broken.
+        kind: LimitKind,
+    },
     /// The hand never opened.
     NotReleased,
-    /// The hand opened but the ball never left the capture region.
+    /// The hand opened but the ball never left it (see the module notes).
     NeverLeftHand,
     /// The ball rose less than the minimum apex height.
     TooLow,
@@ -65,14 +99,15 @@ pub enum Failure {
     TouchedOther,
     /// The ball was not grasped again.
     NotCaught,
-    /// The ball was caught but dropped before the end.
+    /// The ball was caught but dropped (or it touched something else) before the end.
     Dropped,
 }
 
 impl Failure {
-    /// Short lower-case description.
+    /// Short lower-case description ("limit" for every limit breach).
     pub fn name(self) -> &'static str {
         match self {
+            Failure::Limit { .. } => "limit",
             Failure::NotReleased => "not released",
             Failure::NeverLeftHand => "never left the hand",
             Failure::TooLow => "toss too low",
@@ -92,12 +127,18 @@ pub struct EpisodeOutcome {
     pub success: bool,
     /// The first reason it failed, if it did.
     pub failure: Option<Failure>,
+    /// The limit breach the motion was aborted at, if any.
+    pub aborted: Option<LimitViolation>,
     /// Time the hand let the ball go, s.
     pub release_time: Option<f64>,
     /// Ball height at release, m.
     pub release_height: Option<f64>,
     /// Highest ball height after release minus the release height, m.
     pub apex_above_release: Option<f64>,
+    /// Longest stretch without palm contact between release and catch, s.
+    pub longest_flight: f64,
+    /// Highest rise of the ball above its resting point in the palm's frame after release, m.
+    pub rise_in_palm: f64,
     /// Time the hand grasped the ball again, s.
     pub catch_time: Option<f64>,
     /// Distance of the ball centre from the cup point when it was caught, m.
@@ -113,10 +154,12 @@ pub struct EpisodeOutcome {
     pub peak_torque_fraction: [f64; DOF],
     /// Largest joint tracking error, rad, per joint.
     pub peak_tracking_error: [f64; DOF],
-    /// The input trajectory against the Panda's limits at the control rate.
+    /// The executed commands (after the rate limiter when it is on) against the Panda's
+    /// limits at the control rate.
     pub limits: LimitReport,
     /// What was executed, at the input's frame times: measured joint angles, the commanded
-    /// synergies, the simulated ball position (12 robot channels).
+    /// synergies, the simulated ball position (12 robot channels). After an abort the
+    /// frames repeat the state at the abort.
     pub executed: Trajectory,
     /// Ball height over time: (t s, z m), every `ball_record_dt`.
     pub ball_height: Vec<(f64, f64)>,
@@ -145,6 +188,21 @@ impl EpisodeOutcome {
     }
 }
 
+/// What the ball did between release and catch, tick by tick.
+#[derive(Default)]
+struct FlightRecord {
+    release: Option<(f64, f64)>,
+    caught: Option<(f64, f64)>,
+    apex: f64,
+    /// Start of the current stretch without palm contact.
+    free_since: Option<f64>,
+    longest_free: f64,
+    rise_in_palm: f64,
+    touched_table: bool,
+    touched_arm: bool,
+    touched_before_catch: bool,
+}
+
 /// The toss-and-catch episode runner.
 pub struct Episode;
 
@@ -168,8 +226,15 @@ impl Episode {
                 "control rate must be >= 100 Hz",
             ));
         }
-        let samples = ControlSamples::from_trajectory(traj, options.control_rate_hz)?;
-        let limits = check_samples(&samples);
+        let mut samples = ControlSamples::from_trajectory(traj, options.control_rate_hz)?;
+        if options.rate_limiter {
+            samples = limit_rate(&samples);
+        }
+        let limits = check_samples(panda, &samples, ball);
+        let aborted = limits.first().cloned();
+        let abort_tick = aborted
+            .as_ref()
+            .map(|v| (v.start / samples.dt).round() as usize);
         let dt = samples.dt;
         let q0 = samples.q[0];
         if !panda.within_limits(&q0) {
@@ -186,6 +251,7 @@ impl Episode {
         let traj_ticks = samples.len();
         let total_ticks =
             traj_ticks + (options.hold_after * options.control_rate_hz).round() as usize;
+        let run_ticks = abort_tick.map_or(total_ticks, |k| k.min(total_ticks));
         let frame_every = traj.dt * options.control_rate_hz;
         let ball_every =
             ((options.ball_record_dt * options.control_rate_hz).round() as usize).max(1);
@@ -195,16 +261,13 @@ impl Episode {
         let mut ball_height = Vec::new();
         let mut peak_tau = [0.0f64; DOF];
         let mut peak_err = [0.0f64; DOF];
-        let mut release: Option<(f64, f64)> = None;
-        let mut left_hand = false;
-        let mut apex = f64::NEG_INFINITY;
-        let mut caught: Option<(f64, f64)> = None;
-        let mut touched_table = false;
-        let mut touched_arm = false;
-        let mut touched_before_catch = false;
+        let mut flight = FlightRecord {
+            apex: f64::NEG_INFINITY,
+            ..FlightRecord::default()
+        };
         let zero = [0.0; DOF];
 
-        for k in 0..total_ticks {
+        for k in 0..run_ticks {
             let t = k as f64 * dt;
             let i = k.min(traj_ticks - 1);
             let (q_ref, qd_ref, qdd_ref) = if k < traj_ticks {
@@ -215,8 +278,9 @@ impl Episode {
             let (q, qd) = sim.joint_state()?;
             let ball_pos = sim.ball_position();
             let palm = sim.palm_pose();
-            let in_region = (palm.inverse() * nalgebra::Point3::from(ball_pos)).coords - cup;
-            let in_region = in_region.norm() < CAPTURE_RADIUS;
+            let in_palm_frame = (palm.inverse() * Point3::from(ball_pos)).coords;
+            let from_cup = (in_palm_frame - cup).norm();
+            let contacts = sim.ball_contacts();
 
             // Record the executed frame at the input's frame times.
             while next_frame < traj.steps()
@@ -232,35 +296,35 @@ impl Episode {
                 ball_height.push((t, ball_pos.z));
             }
 
-            match latch.update(t, samples.s1[i], in_region) {
+            let in_palm = contacts.palm && from_cup < CATCH_RADIUS;
+            match latch.update(t, samples.s1[i], in_palm) {
                 GraspEvent::Release => {
                     sim.release();
-                    if release.is_none() {
-                        release = Some((t, ball_pos.z));
+                    if flight.release.is_none() {
+                        flight.release = Some((t, ball_pos.z));
                     }
                 }
                 GraspEvent::Grasp => {
-                    if release.is_some() && caught.is_none() {
-                        let err = (palm.inverse() * nalgebra::Point3::from(ball_pos)).coords - cup;
-                        caught = Some((t, err.norm()));
+                    if flight.release.is_some() && flight.caught.is_none() {
+                        flight.caught = Some((t, from_cup));
                     }
                     sim.grasp();
                 }
                 GraspEvent::None => {}
             }
-            if release.is_some() && caught.is_none() {
-                if !in_region {
-                    left_hand = true;
+            if flight.release.is_some() && flight.caught.is_none() {
+                flight.apex = flight.apex.max(ball_pos.z);
+                flight.rise_in_palm = flight.rise_in_palm.max(in_palm_frame.z - cup.z);
+                if contacts.palm {
+                    flight.free_since = None;
+                } else {
+                    let since = *flight.free_since.get_or_insert(t);
+                    flight.longest_free = flight.longest_free.max(t - since);
                 }
-                apex = apex.max(ball_pos.z);
             }
 
             // Computed-torque feedforward at the reference, plus the held ball's weight.
-            let payload = if sim.grasped() {
-                Some((ball.mass(), cup))
-            } else {
-                None
-            };
+            let payload = sim.grasped().then_some((ball.mass(), cup));
             let g = panda.gravity_torques(&q_ref, payload);
             let m = panda.mass_matrix(&q_ref);
             let inertial = m * SVector::<f64, DOF>::from_column_slice(&qdd_ref);
@@ -277,10 +341,10 @@ impl Episode {
 
             let contacts = sim.ball_contacts();
             if contacts.table_or_floor || contacts.arm {
-                touched_table |= contacts.table_or_floor;
-                touched_arm |= contacts.arm;
-                if caught.is_none() {
-                    touched_before_catch = true;
+                flight.touched_table |= contacts.table_or_floor;
+                flight.touched_arm |= contacts.arm;
+                if flight.caught.is_none() {
+                    flight.touched_before_catch = true;
                 }
             }
             if !sim.ball_position().iter().all(|v| v.is_finite()) {
@@ -289,7 +353,7 @@ impl Episode {
                 )));
             }
         }
-        // Frames whose time rounds past the last tick (none for whole-ms time steps).
+        // Frames after an abort, or whose time rounds past the last tick: the state now.
         while executed.len() < traj.values.len() {
             let (q, _) = sim.joint_state()?;
             let frame = traj.frame(executed.len() / ROBOT_DIM);
@@ -298,18 +362,25 @@ impl Episode {
             executed.extend(sim.ball_position().iter().map(|v| *v as f32));
         }
         let held_at_end = latch.holding();
-        let apex_above = release.map(|(_, z)| apex - z);
-        let failure = if release.is_none() {
+        let apex_above = flight.release.map(|(_, z)| flight.apex - z);
+        let left_hand = flight.longest_free >= options.min_flight_without_contact - 0.5 * dt
+            && flight.rise_in_palm >= options.min_rise_in_palm;
+        let failure = if let Some(v) = &aborted {
+            Some(Failure::Limit {
+                joint: v.joint,
+                kind: v.kind,
+            })
+        } else if flight.release.is_none() {
             Some(Failure::NotReleased)
         } else if !left_hand {
             Some(Failure::NeverLeftHand)
         } else if apex_above.unwrap_or(0.0) < options.min_apex {
             Some(Failure::TooLow)
-        } else if touched_before_catch {
+        } else if flight.touched_before_catch {
             Some(Failure::TouchedOther)
-        } else if caught.is_none() {
+        } else if flight.caught.is_none() {
             Some(Failure::NotCaught)
-        } else if !held_at_end || touched_table || touched_arm {
+        } else if !held_at_end || flight.touched_table || flight.touched_arm {
             Some(Failure::Dropped)
         } else {
             None
@@ -318,20 +389,23 @@ impl Episode {
             ball,
             success: failure.is_none(),
             failure,
-            release_time: release.map(|r| r.0),
-            release_height: release.map(|r| r.1),
+            aborted,
+            release_time: flight.release.map(|r| r.0),
+            release_height: flight.release.map(|r| r.1),
             apex_above_release: apex_above,
-            catch_time: caught.map(|c| c.0),
-            catch_position_error: caught.map(|c| c.1),
-            touched_table_or_floor: touched_table,
-            touched_arm,
+            longest_flight: flight.longest_free,
+            rise_in_palm: flight.rise_in_palm,
+            catch_time: flight.caught.map(|c| c.0),
+            catch_position_error: flight.caught.map(|c| c.1),
+            touched_table_or_floor: flight.touched_table,
+            touched_arm: flight.touched_arm,
             held_at_end,
             peak_torque_fraction: peak_tau,
             peak_tracking_error: peak_err,
             limits,
             executed: Trajectory::new(Embodiment::Robot, traj.dt, executed)?,
             ball_height,
-            sim_time: total_ticks as f64 * dt,
+            sim_time: run_ticks as f64 * dt,
         })
     }
 }

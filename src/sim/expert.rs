@@ -1,108 +1,167 @@
-//! The scripted robot expert: toss-and-catch trajectories from task parameters.
+//! The scripted robot expert: toss-and-catch trajectories inside every limit of the Panda.
 //!
-//! The physics it respects: once the grasp opens, a ball on an upward-facing palm only
-//! leaves it if the palm then accelerates away faster than gravity, or moves out from
-//! under it. The Panda cannot pull the palm down much faster than g (its joint limits give
-//! about 1.0-1.3 g at the hold point), far too little to open a gap of the capture radius
-//! before the ball comes back. So the expert releases at peak upward speed with the palm
-//! decelerating a little faster than g, then lets the palm fall with the ball while it
-//! slides sideways out from under it and back (see [`plan`]): in the ball's free-falling
-//! frame the palm makes a small excursion, which needs about g of sideways acceleration
-//! rather than several g of vertical deceleration. The palm meets the ball again moving
-//! with it, so the catch is soft, and the hand closes as they meet.
+//! All joints move along one straight joint-space line ([`TossLine`]: the cup point goes
+//! straight up, the palm does not tilt) with one jerk-limited time law ([`TimeLaw`]), so
+//! every joint's speed, acceleration and jerk are a fixed multiple of the law's and the
+//! limits are met by construction (checked again at 1 kHz for every trajectory, torque and
+//! torque rate included). The toss, from rest at the hold point:
+//! 1. a slow dip (or rise) along the line to the stroke's start, so that the release
+//!    happens [`TaskParams::release_lift`] above the hold point;
+//! 2. the stroke: acceleration ramps up to about 10 m/s^2 (its level sets the release
+//!    speed), holds, then ramps down through zero (where the hand opens) to
+//!    -[`DECELERATION`]; the ball separates by itself when the palm's acceleration passes
+//!    -g, with the palm's speed, and flies ballistically while the palm keeps falling away
+//!    from it faster than g for [`FALL_TIME`];
+//! 3. braking: the acceleration ramps up to at most [`BRAKE_LIMIT`] and back to zero,
+//!    ending at rest; the ball lands on the palm while it is still moving down (a soft
+//!    catch), and the hand starts closing [`CLOSE_LEAD`] before the planned landing.
+//!
+//! Ramps from and to zero last [`RAMP`] (three frames), swings across zero [`SWITCH`]
+//! (five frames), and every breakpoint falls on a frame time,
+//! so the 1 kHz interpolation reproduces the law exactly. The lateral offset of the task
+//! is not performed by the robot (the palm meets the ball only on a vertical line); the
+//! human model still performs it.
 //!
 //! Every planned trajectory is executed in the simulator; only successful ones are kept,
 //! with the ball channels replaced by the ball position the simulation observed.
 
 use super::ball::Ball;
-use super::episode::{ballistic, Episode, EpisodeOptions};
+use super::episode::{Episode, EpisodeOptions};
 use super::hand::{capture_center, S_CLOSE, S_OPEN};
-use super::ik::IkOptions;
 use super::panda::{Panda, DOF, GRAVITY};
+use super::time_law::{Piece, TimeLaw};
+use super::toss_line::TossLine;
 use crate::data::channels::{Embodiment, STEPS};
 use crate::data::{TaskParams, Trajectory};
 use crate::error::{Error, Result};
 use crate::rng::Rng;
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, Vector3};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 
 /// Seconds between frames of expert trajectories (the datasets' 50 Hz, 128 frames = 2.54 s).
 pub const FRAME_DT: f64 = crate::data::channels::DT;
-/// Where the ball is held at the start (cup point), m in the robot base frame.
-pub const HOLD_POINT: [f64; 3] = [0.50, 0.0, 0.45];
-/// Heading of the fingers (palm x) about the vertical, rad: +y, sideways. In this posture
-/// the Panda's joints can move the palm sideways at about g while it falls at g (checked
-/// with the Jacobian over the toss region), which a fingers-back posture cannot.
+/// Duration of every acceleration ramp of the law, s (three frames: a datasheet-jerk
+/// switch of a few ms cannot be carried by 20 ms frames).
+pub const RAMP: f64 = 3.0 * FRAME_DT;
+/// Duration of the two ramps that swing the acceleration across zero (up to down at the
+/// release, down to braking), s: five frames, because a faster swing of joint 2's torque
+/// breaks the 1000 Nm/s torque-rate limit.
+pub const SWITCH: f64 = 5.0 * FRAME_DT;
+/// Deceleration of the palm after the release, m/s^2 (above g, so the ball separates).
+pub const DECELERATION: f64 = 11.0;
+/// How long the palm holds [`DECELERATION`], s.
+pub const FALL_TIME: f64 = 0.2;
+/// Largest braking acceleration after the catch, m/s^2.
+pub const BRAKE_LIMIT: f64 = 10.0;
+/// Time the hand needs to open fully (s1 from 1 to 0) and to close (0 to 1), s.
+pub const SYNERGY_SWITCH: f64 = 0.06;
+/// The hand starts closing (s1 through S_CLOSE) this long before the planned landing, s:
+/// the fingers then reach the ball [`super::hand::FINGER_REACH_TIME`] later, once it
+/// lies in the palm.
+pub const CLOSE_LEAD: f64 = 0.1;
+/// The centre of the toss region (the cup point at the line's anchor), m in the base frame:
+/// where other planners (the RRT* baseline) put their hold point.
+pub const HOLD_POINT: [f64; 3] = super::toss_line::TOSS_ANCHOR;
+/// The palm yaw of the expert's posture, rad (the one [`TossLine::expert`] finds; a test
+/// checks that they agree).
 pub const PALM_YAW: f64 = std::f64::consts::FRAC_PI_2;
-/// Joint configuration near which the hold pose is solved (palm up, fingers along +y).
+/// The expert's anchor posture (the one [`TossLine::expert`] finds for the light ball; a
+/// test checks that they agree), a seed for poses in the toss region.
 pub const HOLD_SEED: [f64; DOF] = [-0.07, 0.07, -0.35, -2.09, 1.35, 1.21, 0.94];
-/// Duration of the upward stroke ending at release, s.
-pub const STROKE_TIME: f64 = 0.30;
-/// Palm acceleration beyond gravity at release, m/s^2 (downward, so the ball separates).
-pub const RELEASE_EXTRA_DECEL: f64 = 2.5;
-/// Sideways (towards the wrist, -y) excursion of the palm away from the flying ball, m.
-pub const EXCURSION_SIDE: f64 = 0.048;
-/// Downward excursion of the palm below the flying ball, m.
-pub const EXCURSION_DOWN: f64 = 0.025;
-/// Shortest flight from release to catch, s (the time the excursion needs).
-pub const MIN_FLIGHT: f64 = 0.27;
-/// Duration of the stop after the catch, s.
-pub const STOP_TIME: f64 = 0.5;
-/// The hand opens (s1 through S_OPEN) this long before the planned release, s.
-pub const OPEN_LEAD: f64 = 0.02;
-/// The hand closes (s1 through S_CLOSE) this long before the planned catch, s.
-pub const CLOSE_LEAD: f64 = 0.04;
+/// Where the release happens on the line, m above the anchor (the anchor sits between
+/// release and catch, where the line is straightest).
+const RELEASE_ABOVE_ANCHOR: f64 = 0.03;
+/// Duration of the dip before the stroke, s.
+const DIP_TIME: f64 = 0.4;
 
-/// A quintic polynomial segment matching position, velocity and acceleration at both ends.
-#[derive(Clone, Copy, Debug)]
-struct Quintic {
-    t0: f64,
-    t1: f64,
-    c: [Vector3<f64>; 6],
+/// Rounds a time to the frame grid.
+fn on_frames(t: f64) -> f64 {
+    (t / FRAME_DT).round() * FRAME_DT
 }
 
-type State = (Vector3<f64>, Vector3<f64>, Vector3<f64>);
+/// The stroke (from rest, at time 0 and position 0) for an upward acceleration `a_up` held
+/// for `hold_up` s, then falling at [`DECELERATION`] and braking to rest.
+fn stroke_pieces(a_up: f64, hold_up: f64) -> Vec<Piece> {
+    let down = DECELERATION;
+    let mut pieces = vec![
+        Piece::new(RAMP, 0.0, a_up),
+        Piece::new(hold_up, a_up, a_up),
+        Piece::new(SWITCH, a_up, -down),
+        Piece::new(FALL_TIME, -down, -down),
+    ];
+    // The speed the braking must cancel (the down level's share of the swing counted
+    // here), then the shortest frame-aligned braking hold with the brake level at most
+    // BRAKE_LIMIT: v + a_b (SWITCH / 2 + hold + RAMP / 2) = 0.
+    let v = a_up * (0.5 * RAMP + hold_up + 0.5 * SWITCH) - down * (0.5 * SWITCH + FALL_TIME);
+    let mut hold = 0.0;
+    let brake = loop {
+        let a_b = -v / (0.5 * SWITCH + hold + 0.5 * RAMP);
+        if a_b <= BRAKE_LIMIT || hold > 1.0 {
+            break a_b;
+        }
+        hold += FRAME_DT;
+    };
+    pieces.push(Piece::new(SWITCH, -down, brake));
+    if hold > 0.0 {
+        pieces.push(Piece::new(hold, brake, brake));
+    }
+    pieces.push(Piece::new(RAMP, brake, 0.0));
+    pieces
+}
 
-impl Quintic {
-    fn new(t0: f64, t1: f64, start: State, end: State) -> Quintic {
-        let tau = t1 - t0;
-        let (p0, v0, a0) = start;
-        let (p1, v1, a1) = end;
-        let (t2, t3, t4, t5) = (tau * tau, tau.powi(3), tau.powi(4), tau.powi(5));
-        let c3 =
-            (20.0 * (p1 - p0) - (8.0 * v1 + 12.0 * v0) * tau - (3.0 * a0 - a1) * t2) / (2.0 * t3);
-        let c4 = (-30.0 * (p1 - p0) + (14.0 * v1 + 16.0 * v0) * tau + (3.0 * a0 - 2.0 * a1) * t2)
-            / (2.0 * t4);
-        let c5 = (12.0 * (p1 - p0) - 6.0 * (v1 + v0) * tau - (a0 - a1) * t2) / (2.0 * t5);
-        Quintic {
-            t0,
-            t1,
-            c: [p0, v0, 0.5 * a0, c3, c4, c5],
+/// Time (s from the law's start) at which the law's acceleration first falls to `level`
+/// during the release ramp (piece 2), found by bisection on the linear ramp.
+fn ramp_crossing(law: &TimeLaw, level: f64) -> Option<f64> {
+    let (t0, t1) = (law.piece_start(2)?, law.piece_start(3)?);
+    if !(law.eval(t0 + 1e-9)[2] >= level && law.eval(t1 - 1e-9)[2] <= level) {
+        return None;
+    }
+    let (mut lo, mut hi) = (t0, t1);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if law.eval(mid)[2] > level {
+            lo = mid;
+        } else {
+            hi = mid;
         }
     }
-
-    fn eval(&self, t: f64) -> State {
-        let u = (t - self.t0).clamp(0.0, self.t1 - self.t0);
-        let c = &self.c;
-        let p = c[0] + u * (c[1] + u * (c[2] + u * (c[3] + u * (c[4] + u * c[5]))));
-        let v = c[1] + u * (2.0 * c[2] + u * (3.0 * c[3] + u * (4.0 * c[4] + u * 5.0 * c[5])));
-        let a = 2.0 * c[2] + u * (6.0 * c[3] + u * (12.0 * c[4] + u * 20.0 * c[5]));
-        (p, v, a)
-    }
+    Some(0.5 * (lo + hi))
 }
 
-/// A bump 64 u^3 (1 - u)^3 over [t0, t0 + span]: 0 with zero velocity and acceleration at
-/// both ends, 1 in the middle; value, first and second time derivative.
-fn bump(t: f64, t0: f64, span: f64) -> [f64; 3] {
-    let u = ((t - t0) / span).clamp(0.0, 1.0);
-    let w = u * (1.0 - u);
-    let dw = 1.0 - 2.0 * u;
-    [
-        64.0 * w.powi(3),
-        64.0 * 3.0 * w * w * dw / span,
-        64.0 * (6.0 * w * dw * dw - 6.0 * w * w) / (span * span),
-    ]
+/// The stroke whose ball leaves the palm at `speed` m/s: the hold of the upward
+/// acceleration on the frame grid (the shortest that keeps the level at or below 10.5
+/// m/s^2), the level by bisection. Returns the pieces and the separation time and state.
+fn stroke_for_speed(speed: f64) -> Result<(Vec<Piece>, f64)> {
+    let separation_speed = |a_up: f64, hold: f64| -> Option<f64> {
+        let law = TimeLaw::new(0.0, 0.0, &stroke_pieces(a_up, hold));
+        ramp_crossing(&law, -GRAVITY).map(|t| law.eval(t)[1])
+    };
+    for k in 0..20 {
+        let hold = k as f64 * FRAME_DT;
+        let top = 10.0;
+        if separation_speed(top, hold).is_none_or(|v| v < speed) {
+            continue;
+        }
+        let (mut lo, mut hi) = (1.0, top);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if separation_speed(mid, hold).is_some_and(|v| v < speed) {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        let pieces = stroke_pieces(hi, hold);
+        let law = TimeLaw::new(0.0, 0.0, &pieces);
+        let t_sep = ramp_crossing(&law, -GRAVITY)
+            .ok_or_else(|| Error::invalid("expert", "stroke without separation"))?;
+        return Ok((pieces, t_sep));
+    }
+    Err(Error::invalid(
+        "expert task",
+        format!("release speed {speed} m/s is beyond the arm's stroke"),
+    ))
 }
 
 /// Smooth step from 0 to 1 over [t0, t0 + w] (cubic 3u^2 - 2u^3).
@@ -131,16 +190,18 @@ fn smoothstep_at(level: f64) -> f64 {
 pub struct ExpertPlan {
     /// The 128-frame robot trajectory (ball channels: the planned ball position).
     pub trajectory: Trajectory,
-    /// Planned release time, s.
+    /// Planned release time (the ball separates from the palm), s.
     pub release_time: f64,
     /// Planned ball velocity at release, m/s.
     pub release_velocity: Vector3<f64>,
     /// Planned release point (cup point), m.
     pub release_point: Vector3<f64>,
-    /// Planned catch time, s.
+    /// Planned catch (landing) time, s.
     pub catch_time: f64,
     /// Planned catch point, m.
     pub catch_point: Vector3<f64>,
+    /// Horizontal distance of the ball from the cup point at the planned landing, m.
+    pub catch_offset: f64,
 }
 
 /// The frame whose pose the expert plans: the cup point, rigidly attached to panda_link8.
@@ -148,17 +209,20 @@ pub fn cup_tool(panda: &Panda, ball: Ball) -> Isometry3<f64> {
     panda.hand_mount() * Translation3::from(capture_center(ball))
 }
 
-/// Plans the toss-and-catch for `task` (no simulation).
-///
-/// The cup point is planned in Cartesian space with the palm up and the fingers sideways:
-/// hold; a dip; an upward stroke ending at the release point with the release velocity
-/// and a downward acceleration of g + [`RELEASE_EXTRA_DECEL`] (so the ball separates);
-/// then the palm falls with the ball (its acceleration is the ball's, -g, plus a smooth
-/// excursion of [`EXCURSION_SIDE`] sideways and [`EXCURSION_DOWN`] down that takes the cup
-/// point more than the capture radius away from the ball and back: the ball leaves the
-/// hand); it meets the ball again at the catch, moving with it, while the hand closes;
-/// then palm and ball stop together. Each frame is mapped to joint angles by inverse
-/// kinematics seeded with the previous frame.
+/// The expert's toss line for `ball`, searched once per process.
+pub fn expert_line(panda: &Panda, ball: Ball) -> Result<&'static TossLine> {
+    static LINES: std::sync::OnceLock<[std::result::Result<TossLine, String>; 2]> =
+        std::sync::OnceLock::new();
+    let lines = LINES.get_or_init(|| {
+        Ball::ALL.map(|b| TossLine::expert(panda, b).map_err(|e| e.to_string()))
+    });
+    let k = Ball::ALL.iter().position(|b| *b == ball).unwrap_or(0);
+    lines[k]
+        .as_ref()
+        .map_err(|e| Error::Robot(format!("expert toss line: {e}")))
+}
+
+/// Plans the toss-and-catch for `task` (no simulation; see the module notes).
 pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
     let duration = (STEPS - 1) as f64 * FRAME_DT;
     let params = [
@@ -176,95 +240,100 @@ pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
             format!("unusable parameters {task:?}"),
         ));
     }
-    let g = GRAVITY;
-    let z = Vector3::zeros();
-    let hold = Vector3::from(HOLD_POINT);
-    let t_hold = 0.10;
-    let t_r = task.release_phase * duration;
-    let t_d = t_r - STROKE_TIME;
-    if t_d < t_hold + 0.2 {
+    let line = expert_line(panda, task.ball)?;
+    let (stroke, sep_in_stroke) = stroke_for_speed(task.release_speed)?;
+    let stroke_law = TimeLaw::new(0.0, 0.0, &stroke);
+    let rise_to_release = stroke_law.eval(sep_in_stroke)[0];
+    // Positions on the line (m of cup travel from the anchor).
+    let stroke_start = RELEASE_ABOVE_ANCHOR - rise_to_release;
+    let hold = RELEASE_ABOVE_ANCHOR - task.release_lift;
+    // Times: the stroke starts on a frame so that the release is near the task's phase.
+    let t_stroke = on_frames(task.release_phase * duration - sep_in_stroke);
+    let t_dip = t_stroke - FRAME_DT - DIP_TIME;
+    if t_dip < 0.1 {
         return Err(Error::invalid(
             "expert task",
-            format!("release at {t_r:.3} s leaves no time to wind up"),
+            format!("release at {:.3} s leaves no time to wind up", task.release_phase * duration),
         ));
     }
-    let v = task.release_speed;
-    let flight = (2.0 * v / g + 0.02).max(MIN_FLIGHT);
-    let t_c = t_r + flight;
-    let t_e = t_c + STOP_TIME;
-    if t_e > duration - 0.1 {
-        return Err(Error::invalid(
-            "expert task",
-            format!("catch at {t_c:.3} s is too late"),
-        ));
-    }
-    let release_point = hold + Vector3::new(0.0, 0.0, task.release_lift);
-    let v_r = Vector3::new(0.0, task.lateral_offset / flight, v);
-    let a_r = Vector3::new(0.0, 0.0, -(g + RELEASE_EXTRA_DECEL));
-    let dip_point = release_point - Vector3::new(0.0, 0.0, 0.55 * v * STROKE_TIME);
-    let ball_at = |t: f64| ballistic(&release_point, &v_r, t - t_r);
-    let catch_point = ball_at(t_c);
-    let v_c = v_r - Vector3::new(0.0, 0.0, g * flight);
-    let a_ball = Vector3::new(0.0, 0.0, -g);
-    let stop_point = catch_point + v_c * (0.5 * STOP_TIME);
-    let wind_up = Quintic::new(t_hold, t_d, (hold, z, z), (dip_point, z, z));
-    let stroke = Quintic::new(t_d, t_r, (dip_point, z, z), (release_point, v_r, a_r));
-    // The extra deceleration at release fades out over the first third of the flight.
-    let fade = Quintic::new(
-        t_r,
-        t_r + flight / 3.0,
-        (z, z, Vector3::new(0.0, 0.0, RELEASE_EXTRA_DECEL)),
-        (z, z, z),
-    );
-    let stop = Quintic::new(t_c, t_e, (catch_point, v_c, a_ball), (stop_point, z, z));
-    let excursion = Vector3::new(0.0, EXCURSION_SIDE, EXCURSION_DOWN);
-    let cup_at = |t: f64| -> Vector3<f64> {
-        if t <= t_hold {
-            hold
-        } else if t <= t_d {
-            wind_up.eval(t).0
-        } else if t <= t_r {
-            stroke.eval(t).0
-        } else if t <= t_c {
-            let [b, _, _] = bump(t, t_r, flight);
-            let extra = if t <= fade.t1 { fade.eval(t).0 } else { z };
-            ball_at(t) - excursion * b - extra
-        } else {
-            stop.eval(t).0
-        }
+    // The dip: ramp to -a, ramp to +a, ramp to 0 (quarter, half, quarter), moving by
+    // (stroke_start - hold); its distance is linear in a.
+    let dip = |a: f64| {
+        let q = DIP_TIME / 4.0;
+        [
+            Piece::new(q, 0.0, -a),
+            Piece::new(2.0 * q, -a, a),
+            Piece::new(q, a, 0.0),
+        ]
     };
+    let unit = TimeLaw::new(0.0, 0.0, &dip(1.0)).end_state().0;
+    let a_dip = (stroke_start - hold) / unit;
+    let mut pieces: Vec<Piece> = dip(a_dip).to_vec();
+    pieces.push(Piece::new(FRAME_DT, 0.0, 0.0));
+    pieces.extend(stroke);
+    let law = TimeLaw::new(t_dip, hold, &pieces);
+    if law.end_time() > duration - 0.3 {
+        return Err(Error::invalid(
+            "expert task",
+            format!("the toss ends at {:.3} s, too late", law.end_time()),
+        ));
+    }
 
-    // Synergy 1: through S_OPEN just before release, through S_CLOSE just before the catch.
-    let w = 0.06;
-    let open_start = t_r - OPEN_LEAD - smoothstep_at(1.0 - S_OPEN) * w;
+    // The ball: separates at t_r with the cup point's velocity, then flies ballistically.
+    let tool = cup_tool(panda, task.ball);
+    let cup_at = |t: f64| -> (Vector3<f64>, Vector3<f64>) {
+        let [s, v, _, _] = law.eval(t);
+        let q = line.at(s);
+        let p = (panda.forward_kinematics(&q) * tool).translation.vector;
+        let jac = panda.jacobian(&q, &tool);
+        let qd = nalgebra::SVector::<f64, DOF>::from_iterator(line.direction.iter().map(|d| d * v));
+        (p, (jac * qd).fixed_rows::<3>(0).into_owned())
+    };
+    let t_r = t_stroke + sep_in_stroke;
+    let (release_point, release_velocity) = cup_at(t_r);
+    let ball_at = |t: f64| super::episode::ballistic(&release_point, &release_velocity, t - t_r);
+    // Landing: the first time after the apex at which the ball is back at the cup point's
+    // height (1 ms steps, then bisection).
+    let gap = |t: f64| ball_at(t).z - cup_at(t).0.z;
+    let mut t_c = t_r + release_velocity.z / GRAVITY;
+    while gap(t_c) > 0.0 {
+        t_c += 1e-3;
+        if t_c > law.end_time() {
+            return Err(Error::invalid("expert task", "the ball lands after the stroke"));
+        }
+    }
+    let (mut lo, mut hi) = (t_c - 1e-3, t_c);
+    for _ in 0..40 {
+        let mid = 0.5 * (lo + hi);
+        if gap(mid) > 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let t_c = hi;
+    let catch_point = ball_at(t_c);
+    let catch_offset = (catch_point - cup_at(t_c).0).xy().norm();
+
+    // Synergy 1: through S_OPEN where the stroke's acceleration crosses zero (the ball is
+    // pressed on the palm until then), through S_CLOSE CLOSE_LEAD before the landing.
+    let zero_crossing = t_stroke
+        + ramp_crossing(&stroke_law, 0.0)
+            .ok_or_else(|| Error::invalid("expert", "stroke without a zero crossing"))?;
+    let w = SYNERGY_SWITCH;
+    let open_start = zero_crossing - smoothstep_at(1.0 - S_OPEN) * w;
     let close_start = t_c - CLOSE_LEAD - smoothstep_at(S_CLOSE) * w;
     let s1_at = |t: f64| 1.0 - smoothstep(t, open_start, w) + smoothstep(t, close_start, w);
 
-    let tool = cup_tool(panda, task.ball);
-    let palm = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), PALM_YAW);
-    let ik = IkOptions {
-        max_iterations: 100,
-        ..IkOptions::default()
-    };
-    let mut seed = HOLD_SEED;
     let mut values = Vec::with_capacity(STEPS * 12);
     for i in 0..STEPS {
         let t = i as f64 * FRAME_DT;
-        let p = cup_at(t);
-        let target = Isometry3::from_parts(Translation3::from(p), palm);
-        let opts = if i == 0 {
-            IkOptions {
-                max_iterations: 500,
-                ..ik
-            }
+        let q = line.at(law.eval(t)[0]);
+        let ball = if t > t_r && t < t_c {
+            ball_at(t)
         } else {
-            ik
+            cup_at(t).0
         };
-        let q = panda
-            .inverse_kinematics_tool(&target, &tool, &seed, &opts)
-            .map_err(|e| Error::Robot(format!("expert frame {i} (t = {t:.2} s): {e}")))?;
-        seed = q;
-        let ball = if t > t_r && t < t_c { ball_at(t) } else { p };
         values.extend(q.iter().map(|v| *v as f32));
         values.push(s1_at(t) as f32);
         values.push(0.0);
@@ -273,10 +342,11 @@ pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
     Ok(ExpertPlan {
         trajectory: Trajectory::new(Embodiment::Robot, FRAME_DT, values)?,
         release_time: t_r,
-        release_velocity: v_r,
+        release_velocity,
         release_point,
         catch_time: t_c,
         catch_point,
+        catch_offset,
     })
 }
 

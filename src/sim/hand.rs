@@ -1,17 +1,25 @@
-//! The two-synergy hand (modelled on the qb SoftHand 2 Research): capture region and grasp.
+//! The two-synergy hand (modelled on the qb SoftHand 2 Research): release and catch by
+//! contact.
 //!
 //! The SoftHand's 19 finger joints are driven by two synergies: s1 closes the hand
 //! (0 open, 1 closed) and s2 shapes it (-1..1). Like the paper, only s1 matters for the
 //! task here; s2 is carried in the data but has no mechanical effect. The fingers are not
-//! simulated: what they do is summarised by a capture region (a sphere above the palm) and
-//! a grasp, a fixed joint between palm and ball.
+//! simulated as bodies: the palm is a collider (soft: no bounce, friction 1), and a closed
+//! grasp is a fixed joint between palm and ball.
 //!
-//! Grasp rule (hysteresis on s1, with the fingers' travel time):
-//! - when s1 rises through [`S_CLOSE`] the fingers start wrapping; if during the next
-//!   [`CLOSING_TIME`] seconds (while s1 stays >= [`S_OPEN`]) the ball centre is inside the
-//!   capture region, the ball is grasped at that instant, where it is;
-//! - once the closing window has passed without a ball, the hand is closed and empty: it must
-//!   open (s1 < [`S_OPEN`]) before it can grasp again (a fist does not catch);
+//! Release: when s1 falls below [`S_OPEN`] the grasp joint is removed; the ball then lies
+//! on the palm and leaves it only by physics (the palm decelerating faster than g).
+//!
+//! Catch (a grasp forms only where a person would see the fingers close on the ball):
+//! - when s1 rises through [`S_CLOSE`] the fingers start to close; they need
+//!   [`CLOSING_TIME`] to close fully, and reach a ball lying on the palm after
+//!   [`FINGER_REACH_TIME`];
+//! - the grasp forms at the first tick in [`FINGER_REACH_TIME`, `CLOSING_TIME`] after the
+//!   start of closing at which the ball touches the palm and its centre is within
+//!   [`CATCH_RADIUS`] of the cup centre; a ball that passes near the cup without touching
+//!   it, or lands after the fingers have closed, is not caught;
+//! - once the closing time has passed without a ball, the hand is a fist: it must open
+//!   (s1 < [`S_OPEN`]) before it can catch again;
 //! - a grasp is released when s1 falls below [`S_OPEN`].
 //!
 //! The gap between the thresholds keeps small wiggles of s1 from grasping and releasing.
@@ -23,11 +31,17 @@ use nalgebra::Vector3;
 pub const S_CLOSE: f64 = 0.6;
 /// s1 below which the hand opens and lets the ball go.
 pub const S_OPEN: f64 = 0.4;
-/// Time the fingers take to wrap after s1 crosses [`S_CLOSE`], s (the SoftHand closes in
-/// a few tenths of a second).
-pub const CLOSING_TIME: f64 = 0.25;
-/// Radius of the capture region around the cup point, m.
-pub const CAPTURE_RADIUS: f64 = 0.05;
+/// Time the fingers take to close fully after s1 crosses [`S_CLOSE`], s. The qb SoftHand
+/// family closes in a few tenths of a second (qbrobotics does not publish a closing time
+/// we could cite; 0.3 s is a round value in that range, and slower than the grasp of the
+/// previous model, which closed on a ball anywhere within 5 cm at once).
+pub const CLOSING_TIME: f64 = 0.3;
+/// Time after the start of closing at which the fingertips reach a ball lying on the palm,
+/// s (a third of the closing stroke: the ball fills the rest).
+pub const FINGER_REACH_TIME: f64 = 0.1;
+/// Largest distance of the ball centre from the cup centre at which closing fingers
+/// enclose it, m.
+pub const CATCH_RADIUS: f64 = 0.03;
 
 /// The cup point, in the palm frame: where a ball of this size rests on the palm.
 pub fn capture_center(ball: Ball) -> Vector3<f64> {
@@ -81,9 +95,10 @@ impl GraspLatch {
         self.fingers == Fingers::Holding
     }
 
-    /// Advances to time `t` (s) with closure `s1` and whether the ball centre is in the
-    /// capture region; returns what changed.
-    pub fn update(&mut self, t: f64, s1: f64, ball_in_region: bool) -> GraspEvent {
+    /// Advances to time `t` (s) with closure `s1` and whether the ball can be enclosed now
+    /// (it touches the palm with its centre within [`CATCH_RADIUS`] of the cup centre);
+    /// returns what changed.
+    pub fn update(&mut self, t: f64, s1: f64, ball_in_palm: bool) -> GraspEvent {
         match self.fingers {
             Fingers::Holding => {
                 if s1 < S_OPEN {
@@ -94,17 +109,18 @@ impl GraspLatch {
             Fingers::Open => {
                 if s1 >= S_CLOSE {
                     self.fingers = Fingers::Closing(t);
-                    return self.update(t, s1, ball_in_region);
+                    return self.update(t, s1, ball_in_palm);
                 }
             }
             Fingers::Closing(since) => {
+                let closing_for = t - since;
                 if s1 < S_OPEN {
                     self.fingers = Fingers::Open;
-                } else if ball_in_region {
+                } else if closing_for > CLOSING_TIME {
+                    self.fingers = Fingers::ClosedEmpty;
+                } else if ball_in_palm && closing_for >= FINGER_REACH_TIME {
                     self.fingers = Fingers::Holding;
                     return GraspEvent::Grasp;
-                } else if t - since > CLOSING_TIME {
-                    self.fingers = Fingers::ClosedEmpty;
                 }
             }
             Fingers::ClosedEmpty => {
@@ -128,38 +144,41 @@ mod tests {
         assert_eq!(h.update(0.0, 0.5, true), GraspEvent::None);
         assert!(h.holding());
         assert_eq!(h.update(0.1, S_OPEN - 1e-6, true), GraspEvent::Release);
-        // Rising back into the band (below S_CLOSE) does not grasp even with the ball there.
+        // Rising back into the band (below S_CLOSE) does not start closing.
         assert_eq!(h.update(0.2, 0.55, true), GraspEvent::None);
+        assert_eq!(h.update(0.2 + FINGER_REACH_TIME, 0.55, true), GraspEvent::None);
         assert!(!h.holding());
-        // Crossing S_CLOSE with the ball in the region grasps.
-        assert_eq!(h.update(0.3, S_CLOSE, true), GraspEvent::Grasp);
+        // Crossing S_CLOSE starts closing; the fingers reach the ball after the reach time.
+        assert_eq!(h.update(0.5, S_CLOSE, true), GraspEvent::None);
+        assert_eq!(
+            h.update(0.5 + 0.9 * FINGER_REACH_TIME, 0.8, true),
+            GraspEvent::None
+        );
+        assert_eq!(h.update(0.5 + FINGER_REACH_TIME, 0.8, true), GraspEvent::Grasp);
         // Falling into the band keeps the grasp.
-        assert_eq!(h.update(0.4, 0.45, false), GraspEvent::None);
+        assert_eq!(h.update(0.8, 0.45, false), GraspEvent::None);
         assert!(h.holding());
     }
 
     #[test]
-    fn closing_window_then_closed_empty_until_reopened() {
+    fn a_ball_not_in_the_palm_is_not_grasped_and_a_fist_needs_reopening() {
         let mut h = GraspLatch::new(false);
         assert_eq!(h.update(1.0, 0.9, false), GraspEvent::None);
-        // Ball arrives within the closing time: grasp.
+        // The ball lands mid-closing: grasped.
         let mut g = h;
         assert_eq!(
-            g.update(1.0 + 0.8 * CLOSING_TIME, 1.0, true),
+            g.update(1.0 + 0.5 * CLOSING_TIME, 1.0, true),
             GraspEvent::Grasp
         );
-        // Ball arrives too late: the hand is a fist by then.
-        assert_eq!(
-            h.update(1.0 + 1.2 * CLOSING_TIME, 1.0, false),
-            GraspEvent::None
-        );
-        assert_eq!(
-            h.update(1.0 + 1.3 * CLOSING_TIME, 1.0, true),
-            GraspEvent::None
-        );
+        // Never in the palm while closing: the hand becomes a fist.
+        assert_eq!(h.update(1.0 + 0.5 * CLOSING_TIME, 1.0, false), GraspEvent::None);
+        assert_eq!(h.update(1.0 + 1.1 * CLOSING_TIME, 1.0, false), GraspEvent::None);
+        // A ball landing on the fist is not caught.
+        assert_eq!(h.update(1.0 + 1.2 * CLOSING_TIME, 1.0, true), GraspEvent::None);
         assert!(!h.holding());
         // Opening below S_OPEN and closing again re-arms it.
         assert_eq!(h.update(2.0, 0.3, true), GraspEvent::None);
-        assert_eq!(h.update(2.1, 0.7, true), GraspEvent::Grasp);
+        assert_eq!(h.update(2.1, 0.7, true), GraspEvent::None);
+        assert_eq!(h.update(2.1 + FINGER_REACH_TIME, 0.7, true), GraspEvent::Grasp);
     }
 }

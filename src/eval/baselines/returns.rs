@@ -6,8 +6,8 @@
 //! - apex: the ball's rise above its release height over the success threshold
 //!   ([`EpisodeOptions::min_apex`]), clamped to [0, 1]; 0 when the ball never left the hand;
 //! - catch: 1 - (distance of the ball from the cup point at the catch) / the capture
-//!   radius, clamped to [0, 1]; 0 when the ball was not caught, never left the hand, or
-//!   touched something before the catch.
+//!   catch radius, clamped to [0, 1]; 0 when the ball was not caught, never left the hand,
+//!   touched something before the catch, or the motion was aborted at a limit.
 //!
 //! So R lies in [0, [`MAX_RETURN`]] = [0, 2]: a success with a full toss and a centred catch
 //! approaches 2, a good toss that is dropped earns up to 1, a hand that never opens earns 0.
@@ -17,7 +17,7 @@
 //! The reward arrives once, at the end of the episode (the outcome is only known then), so
 //! the return-to-go equals R at every frame of a trajectory.
 
-use crate::sim::hand::CAPTURE_RADIUS;
+use crate::sim::hand::CATCH_RADIUS;
 use crate::sim::{EpisodeOptions, EpisodeOutcome, Failure};
 
 /// Weight of the success indicator in the return.
@@ -57,7 +57,7 @@ impl ReturnTerms {
     fn ball_left_hand(&self) -> bool {
         !matches!(
             self.failure,
-            Some(Failure::NotReleased) | Some(Failure::NeverLeftHand)
+            Some(Failure::Limit { .. }) | Some(Failure::NotReleased) | Some(Failure::NeverLeftHand)
         )
     }
 
@@ -76,7 +76,7 @@ impl ReturnTerms {
             return 0.0;
         }
         self.catch_position_error
-            .map_or(0.0, |e| (1.0 - e / CAPTURE_RADIUS).clamp(0.0, 1.0))
+            .map_or(0.0, |e| (1.0 - e / CATCH_RADIUS).clamp(0.0, 1.0))
     }
 
     /// The return R (see the module notes).

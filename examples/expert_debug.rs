@@ -1,0 +1,53 @@
+//! Plans and runs a few expert tosses and prints what happened (a development aid).
+//!
+//! cargo run --release --example expert_debug -- [N]
+use xembody::data::TaskParams;
+use xembody::rng::Rng;
+use xembody::sim::expert::plan;
+use xembody::sim::{Ball, Episode, EpisodeOptions, Panda};
+
+fn main() -> xembody::Result<()> {
+    let n: u64 = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(4);
+    let panda = Panda::shipped()?;
+    for j in 0..n {
+        let mut rng = Rng::for_item(1, j);
+        let ball = Ball::ALL[(j % 2) as usize];
+        let task = TaskParams::sample(&mut rng, ball);
+        let p = match plan(panda, &task) {
+            Ok(p) => p,
+            Err(e) => {
+                println!("{j}: plan failed: {e}");
+                continue;
+            }
+        };
+        println!(
+            "{j}: {} v {:.3} lift {:.3} phase {:.3}: release t {:.3} at {:?} v {:?}; catch t {:.3} at {:?}",
+            ball.name(), task.release_speed, task.release_lift, task.release_phase,
+            p.release_time, p.release_point.as_slice(), p.release_velocity.as_slice(), p.catch_time, p.catch_point.as_slice()
+        );
+        println!("   planned catch offset {:.4} m", p.catch_offset);
+        let out = Episode::run(&p.trajectory, ball, &EpisodeOptions::default())?;
+        println!(
+            "   success {} failure {:?} aborted {:?}\n   release {:?} apex {:?} flight {:.3} rise {:.3} catch {:?} err {:?} held {} touched table {} arm {}\n   {}",
+            out.success, out.failure, out.aborted.as_ref().map(|v| v.to_string()), out.release_time, out.apex_above_release,
+            out.longest_flight, out.rise_in_palm, out.catch_time, out.catch_position_error, out.held_at_end,
+            out.touched_table_or_floor, out.touched_arm, out.limits
+        );
+        if j == 1 {
+            let tool = xembody::sim::expert::cup_tool(panda, ball);
+            for f in 40..80 {
+                let fr = out.executed.frame(f);
+                let q: [f64; 7] = std::array::from_fn(|k| fr[k] as f64);
+                let cup = (panda.forward_kinematics(&q) * tool).translation.vector;
+                let b = nalgebra::Vector3::new(fr[9] as f64, fr[10] as f64, fr[11] as f64);
+                let d = b - cup;
+                let planned = p.trajectory.frame(f);
+                println!(
+                    "   t {:.2} s1 {:.2} cup z {:.4} ball-cup [{:.4} {:.4} {:.4}] planned ball z {:.4}",
+                    f as f64 * 0.02, fr[7], cup.z, d.x, d.y, d.z, planned[11]
+                );
+            }
+        }
+    }
+    Ok(())
+}
