@@ -94,6 +94,8 @@ fn row(
     r.trials = trials;
     r.successes = successes;
     r.success_ratio = 100.0 * successes as f64 / trials as f64;
+    let (lo, hi) = xembody::eval::metrics::wilson_interval(successes, trials).unwrap();
+    r.success_interval = (100.0 * lo, 100.0 * hi);
     r.smoothness_mean = sr;
     r.smoothness_median = sr;
     r.t_gen_seconds = t_gen;
@@ -115,28 +117,35 @@ fn tables_and_csv_have_the_papers_layout_and_values() {
     let lines: Vec<&str> = t1.lines().collect();
     assert_eq!(lines.len(), 4);
     assert!(lines[0].starts_with(
-        "| Method | R_success A (%) | R_success B (%) | S_r A (rad) | S_r B (rad) | T_gen avg (ms)"
+        "| Method | R_success A (%, 95 % CI) | R_success B (%, 95 % CI) | S_r A (rad) | S_r B (rad) | T_gen avg (ms)"
     ));
     // T_gen weighted by trials: (10 * 0.5 + 30 * 1.5) / 40 = 1.25 s.
     assert_eq!(
         lines[2],
-        "| Ours | 90.0 | 50.0 | 1.25 | 2.50 | 1250.00 | cpu, 2 threads |"
+        "| Ours | 90.0 (59.6-98.2) | 50.0 (33.2-66.8) | 1.25 | 2.50 | 1250.00 | cpu, 2 threads |"
     );
     assert!(lines[3].starts_with("| DAMON | not reproduced |"));
     // No rows for the other condition.
     assert_eq!(table_one(&results, true).unwrap().lines().count(), 2);
     let t2 = table_two(&results, false).unwrap();
-    // Pooled: 24 / 40 = 60 %, S_r (10 * 1.25 + 30 * 2.5) / 40 = 2.1875.
-    assert!(t2.contains("| Ours | 60.0 | 2.19 | 1250.00 |"), "{t2}");
+    // Pooled: 24 / 40 = 60 % (Wilson 44.6-73.7), S_r (10 * 1.25 + 30 * 2.5) / 40 = 2.1875.
+    assert!(
+        t2.contains("| Ours | 60.0 (44.6-73.7) | 2.19 | 1250.00 |"),
+        "{t2}"
+    );
     assert!(t2.contains("| DAMON | not reproduced |"));
     let csv = csv_text(&results);
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(lines.len(), 5);
     assert_eq!(lines[0], CSV_COLUMNS.join(","));
     // A comma in a field is quoted; missing numbers are empty.
+    let (lo, hi) = results[0].success_interval;
+    assert!((lo - 59.585).abs() < 1e-3 && (hi - 98.212).abs() < 1e-3);
     assert_eq!(
         lines[1],
-        "Ours,light,false,true,10,9,90,1.25,1.25,0.5,\"cpu, 2 threads\",0.5,1,0,,,"
+        format!(
+            "Ours,light,false,true,10,9,90,{lo},{hi},1.25,1.25,0.5,\"cpu, 2 threads\",0.5,1,0,,,"
+        )
     );
     assert!(lines[4].starts_with("DAMON,tennis,false,false,0,0,,"));
     let dir = std::env::temp_dir().join(format!("xembody-eval-csv-{}", std::process::id()));

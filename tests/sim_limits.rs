@@ -23,11 +23,11 @@ fn swing(amp: f64, hz: f64, dt: f64) -> Trajectory {
 #[test]
 fn slow_motion_passes_and_fast_motion_is_reported() {
     // 0.2 rad at 0.5 Hz: peak speed 0.63 rad/s, acceleration 2.0 rad/s^2, jerk 6.2 rad/s^3.
-    let slow = check(&swing(0.2, 0.5, 0.02)).unwrap();
+    let slow = check(&swing(0.2, 0.5, 0.02), Ball::Light).unwrap();
     assert!(slow.ok(), "{slow}");
     assert!((slow.peak_ratio[1] - 0.2 * std::f64::consts::TAU * 0.5 / DQ_MAX[1]).abs() < 0.01);
     // 0.5 rad at 2 Hz: peak speed 6.28 rad/s > 2.175, acceleration 79 rad/s^2 > 7.5.
-    let fast = check(&swing(0.5, 2.0, 0.02)).unwrap();
+    let fast = check(&swing(0.5, 2.0, 0.02), Ball::Light).unwrap();
     assert!(!fast.ok());
     let v = fast
         .violations
@@ -41,13 +41,35 @@ fn slow_motion_passes_and_fast_motion_is_reported() {
     );
     assert_eq!(v.limit.abs(), DQ_MAX[1]);
     assert!(fast.count(LimitKind::Acceleration) > 0);
+    // 79 rad/s^2 on joint 2 needs far more than its 87 Nm (its inertia is over 1 kg m^2),
+    // and a 2 Hz swing changes that torque faster than 1000 Nm/s.
+    assert!(fast.count(LimitKind::Torque) > 0, "{fast}");
+    assert!(fast.count(LimitKind::TorqueRate) > 0, "{fast}");
+    // The first breach is where a 1 kHz controller would abort: no later than any worst
+    // value, and a velocity breach starts before the peak speed of its stretch.
+    let first = fast.first().unwrap();
+    assert!(fast
+        .violations
+        .iter()
+        .all(|v| v.start >= first.start && v.start <= v.time));
     assert_eq!(fast.count(LimitKind::Position), 0);
-    // Only joint 2 moves.
-    assert!(fast.violations.iter().all(|v| v.joint == 1));
+    // Only joint 2 moves (its acceleration loads the other joints' torques through the
+    // mass matrix, so only the kinematic limits are joint 2's alone).
+    let kinematic = [
+        LimitKind::Position,
+        LimitKind::Velocity,
+        LimitKind::Acceleration,
+        LimitKind::Jerk,
+    ];
+    assert!(fast
+        .violations
+        .iter()
+        .filter(|v| kinematic.contains(&v.kind))
+        .all(|v| v.joint == 1));
     // Time scaling makes it legal.
     let (scaled, k) = time_scale(&swing(0.5, 2.0, 0.02)).unwrap();
     assert!(k > 1.0);
-    assert!(check(&scaled).unwrap().ok());
+    assert!(check(&scaled, Ball::Light).unwrap().ok());
 }
 
 #[test]
@@ -56,7 +78,7 @@ fn position_violation_names_joint_four_bound() {
     for f in 60..70 {
         t.values[f * 12 + 3] = 0.0; // joint 4 above its q_max of -0.0698
     }
-    let r = check(&t).unwrap();
+    let r = check(&t, Ball::Light).unwrap();
     let v = r
         .violations
         .iter()

@@ -10,6 +10,7 @@
 //! - S_r ([`metrics::smoothness`]) is computed on the EXECUTED joint trajectory (the
 //!   measured arm angles at the input's 128 frame times, see `EpisodeOutcome::executed`),
 //!   summing the 7-joint Euclidean step over consecutive frames, rad;
+//! - every success ratio carries its 95 % Wilson score interval;
 //! - T_gen is the caller's measured wall time per trajectory (input to a trajectory ready
 //!   to execute) with the device it ran on; the filtered rows add the filter's own time;
 //! - a trajectory the simulator refuses (first frame outside the joint limits), or a trial
@@ -21,7 +22,7 @@
 //!   trajectory).
 
 use super::metrics::{
-    arm_joints, joint_rmse, mean_position_error, median, smoothness, success_ratio,
+    arm_joints, joint_rmse, mean_position_error, median, smoothness, success_ratio, wilson_interval,
 };
 use crate::data::{Embodiment, Trajectory};
 use crate::error::{Error, Result};
@@ -98,6 +99,8 @@ pub struct MethodResult {
     pub successes: usize,
     /// R_success = S / N * 100, %.
     pub success_ratio: f64,
+    /// 95 % Wilson score interval of R_success, % (low, high).
+    pub success_interval: (f64, f64),
     /// Mean S_r over trials the simulator ran, rad.
     pub smoothness_mean: f64,
     /// Median S_r over trials the simulator ran, rad.
@@ -131,6 +134,7 @@ impl MethodResult {
             trials: 0,
             successes: 0,
             success_ratio: f64::NAN,
+            success_interval: (f64::NAN, f64::NAN),
             smoothness_mean: f64::NAN,
             smoothness_median: f64::NAN,
             t_gen_seconds: f64::NAN,
@@ -272,6 +276,8 @@ fn summarise(
     let n = inputs.len() as f64;
     let t_gen = inputs.iter().map(|i| i.gen_seconds).sum::<f64>() / n
         + filter_seconds.iter().sum::<f64>() / n;
+    let successes_n = successes.iter().filter(|&&x| x).count();
+    let (low, high) = wilson_interval(successes_n, records.len())?;
     let mean = |v: &[f64]| {
         if v.is_empty() {
             f64::NAN
@@ -285,8 +291,9 @@ fn summarise(
         limit_filter: filter,
         reproduced: true,
         trials: records.len(),
-        successes: successes.iter().filter(|&&x| x).count(),
+        successes: successes_n,
         success_ratio: success_ratio(&successes)?,
+        success_interval: (100.0 * low, 100.0 * high),
         smoothness_mean: mean(&s),
         smoothness_median: median(&s).unwrap_or(f64::NAN),
         t_gen_seconds: t_gen,
@@ -353,7 +360,7 @@ pub fn evaluate_method(
             let Ok(trajectory) = &input.trajectory else {
                 return Ok((false, None));
             };
-            let pass = limits::check(trajectory)?.ok();
+            let pass = limits::check(trajectory, ball)?.ok();
             let paired = match &input.expert {
                 None => None,
                 Some(expert) => {

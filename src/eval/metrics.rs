@@ -12,6 +12,36 @@ pub fn success_ratio(successes: &[bool]) -> Result<f64> {
     Ok(100.0 * successes.iter().filter(|&&s| s).count() as f64 / successes.len() as f64)
 }
 
+/// The 95 % Wilson score interval of a success proportion: (low, high) as fractions.
+///
+/// For k successes in n trials, p = k / n and z = 1.959964 (the 97.5 % normal quantile):
+/// centre (p + z^2 / 2n) / (1 + z^2 / n), half-width z sqrt(p (1 - p) / n + z^2 / 4n^2)
+/// / (1 + z^2 / n) (Wilson 1927). Unlike the normal interval it stays inside [0, 1] and is
+/// not empty at 0 or n successes.
+pub fn wilson_interval(successes: usize, trials: usize) -> Result<(f64, f64)> {
+    if trials == 0 || successes > trials {
+        return Err(Error::invalid(
+            "wilson_interval",
+            format!("{successes} successes in {trials} trials"),
+        ));
+    }
+    let z = 1.959_963_984_540_054;
+    let n = trials as f64;
+    let p = successes as f64 / n;
+    let denom = 1.0 + z * z / n;
+    let centre = (p + z * z / (2.0 * n)) / denom;
+    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / denom;
+    // The bounds are exactly 0 at no successes and 1 at all (centre -+ half cancels there
+    // up to rounding).
+    let low = if successes == 0 { 0.0 } else { centre - half };
+    let high = if successes == trials {
+        1.0
+    } else {
+        centre + half
+    };
+    Ok((low, high))
+}
+
 /// S_r = sum_i || theta_i - theta_(i+1) ||_2 over consecutive frames of the 7 arm joints
 /// (radians; synergies and ball excluded), the paper's smoothness measure: lower is smoother.
 ///
@@ -99,6 +129,22 @@ pub fn median(values: &[f64]) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn wilson_interval_matches_its_closed_forms() {
+        let z2 = 1.959_963_984_540_054f64.powi(2);
+        // No successes: [0, z^2 / (n + z^2)]; all successes: [n / (n + z^2), 1].
+        let (lo, hi) = wilson_interval(0, 50).unwrap();
+        assert_eq!(lo, 0.0);
+        assert!((hi - z2 / (50.0 + z2)).abs() < 1e-12);
+        let (lo, hi) = wilson_interval(50, 50).unwrap();
+        assert!((lo - 50.0 / (50.0 + z2)).abs() < 1e-12);
+        assert!((hi - 1.0).abs() < 1e-12);
+        // 10 of 20: the tabulated 0.2993-0.7007, symmetric about 0.5.
+        let (lo, hi) = wilson_interval(10, 20).unwrap();
+        assert!((lo - 0.2993).abs() < 1e-4 && (hi - 0.7007).abs() < 1e-4);
+        assert!(wilson_interval(3, 2).is_err() && wilson_interval(0, 0).is_err());
+    }
 
     #[test]
     fn metrics_match_hand_computed_cases() {

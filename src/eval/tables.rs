@@ -1,6 +1,7 @@
 //! Method results as a CSV file and as the paper's Table I and Table II in Markdown.
 
 use super::harness::MethodResult;
+use super::metrics::wilson_interval;
 use crate::error::{Error, Result};
 use crate::fsutil::write_atomic;
 use crate::sim::Ball;
@@ -8,7 +9,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 /// Column names of [`write_csv`], in order.
-pub const CSV_COLUMNS: [&str; 17] = [
+pub const CSV_COLUMNS: [&str; 19] = [
     "method",
     "ball",
     "limit_filter",
@@ -16,6 +17,8 @@ pub const CSV_COLUMNS: [&str; 17] = [
     "trials",
     "successes",
     "success_ratio_pct",
+    "success_ci95_low_pct",
+    "success_ci95_high_pct",
     "smoothness_mean_rad",
     "smoothness_median_rad",
     "t_gen_s",
@@ -62,6 +65,8 @@ pub fn csv_text(results: &[MethodResult]) -> String {
             r.trials.to_string(),
             r.successes.to_string(),
             num(r.success_ratio),
+            num(r.success_interval.0),
+            num(r.success_interval.1),
             num(r.smoothness_mean),
             num(r.smoothness_median),
             num(r.t_gen_seconds),
@@ -114,6 +119,19 @@ fn cell(v: f64, digits: usize) -> String {
     }
 }
 
+/// A success ratio with its 95 % Wilson interval: "24.0 (14.3-37.4)".
+fn with_interval(r: &MethodResult) -> String {
+    if !r.success_ratio.is_finite() {
+        return "—".to_string();
+    }
+    format!(
+        "{} ({}-{})",
+        cell(r.success_ratio, 1),
+        cell(r.success_interval.0, 1),
+        cell(r.success_interval.1, 1)
+    )
+}
+
 /// Table I in the paper's layout: method | R_success (%) A, B | S_r (rad) A, B | T_gen avg (ms),
 /// with A the light and B the tennis ball, for the rows with `limit_filter` as given.
 /// T_gen is averaged over the balls weighted by trials; the device is listed per method.
@@ -125,7 +143,7 @@ pub fn table_one(results: &[MethodResult], limit_filter: bool) -> Result<String>
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "| Method | R_success A (%) | R_success B (%) | S_r A (rad) | S_r B (rad) | T_gen avg (ms) | device |"
+        "| Method | R_success A (%, 95 % CI) | R_success B (%, 95 % CI) | S_r A (rad) | S_r B (rad) | T_gen avg (ms) | device |"
     );
     let _ = writeln!(out, "|---|---|---|---|---|---|---|");
     for method in methods(results) {
@@ -140,7 +158,7 @@ pub fn table_one(results: &[MethodResult], limit_filter: bool) -> Result<String>
             let _ = writeln!(out, "| {method} | not reproduced | | | | | {note} |");
             continue;
         }
-        let ratio = |r: Option<&MethodResult>| r.map_or("—".into(), |r| cell(r.success_ratio, 1));
+        let ratio = |r: Option<&MethodResult>| r.map_or("—".into(), with_interval);
         let sr = |r: Option<&MethodResult>| r.map_or("—".into(), |r| cell(r.smoothness_mean, 2));
         let n: usize = rows.iter().filter(|r| r.reproduced).map(|r| r.trials).sum();
         let t_gen = rows
@@ -174,7 +192,10 @@ pub fn table_two(results: &[MethodResult], limit_filter: bool) -> Result<String>
         return Err(Error::invalid("table_two", "no results"));
     }
     let mut out = String::new();
-    let _ = writeln!(out, "| Method | R_success (%) | S_r (rad) | T_gen (ms) |");
+    let _ = writeln!(
+        out,
+        "| Method | R_success (%, 95 % CI) | S_r (rad) | T_gen (ms) |"
+    );
     let _ = writeln!(out, "|---|---|---|---|");
     for method in methods(results) {
         let rows: Vec<&MethodResult> = results
@@ -187,13 +208,16 @@ pub fn table_two(results: &[MethodResult], limit_filter: bool) -> Result<String>
             continue;
         }
         let s: usize = rows.iter().map(|r| r.successes).sum();
+        let (low, high) = wilson_interval(s, n)?;
         let weighted = |f: &dyn Fn(&MethodResult) -> f64| {
             rows.iter().map(|r| f(r) * r.trials as f64).sum::<f64>() / n as f64
         };
         let _ = writeln!(
             out,
-            "| {method} | {} | {} | {} |",
+            "| {method} | {} ({}-{}) | {} | {} |",
             cell(100.0 * s as f64 / n as f64, 1),
+            cell(100.0 * low, 1),
+            cell(100.0 * high, 1),
             cell(weighted(&|r| r.smoothness_mean), 2),
             cell(1e3 * weighted(&|r| r.t_gen_seconds), 2)
         );

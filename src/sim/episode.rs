@@ -169,7 +169,7 @@ impl Episode {
             ));
         }
         let samples = ControlSamples::from_trajectory(traj, options.control_rate_hz)?;
-        let limits = check_samples(&samples);
+        let limits = check_samples(panda, &samples, ball);
         let dt = samples.dt;
         let q0 = samples.q[0];
         if !panda.within_limits(&q0) {

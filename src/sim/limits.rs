@@ -2,10 +2,15 @@
 //!
 //! Values from Franka's datasheet / "Robot and interface specifications"
 //! (https://frankaemika.github.io/docs/control_parameters.html): what libfranka's
-//! 1 kHz controller refuses when a commanded joint signal exceeds them.
+//! 1 kHz controller refuses when a commanded joint signal exceeds them. Torque is the
+//! inverse dynamics of the commanded motion ([`Panda::inverse_dynamics`]) with the ball
+//! counted as resting in the palm throughout, an upper bound during the flight; torque
+//! rate is its difference quotient at 1 kHz.
 
+use super::ball::Ball;
+use super::hand::capture_center;
 use super::interpolate::{validate_robot, ControlSamples, CONTROL_RATE_HZ};
-use super::panda::DOF;
+use super::panda::{Panda, DOF};
 use crate::data::channels::ROBOT_CHANNELS;
 use crate::data::Trajectory;
 use crate::error::Result;
@@ -25,6 +30,8 @@ pub const DDQ_MAX: [f64; DOF] = [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0];
 pub const DDDQ_MAX: [f64; DOF] = [7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0];
 /// Largest joint torques, Nm.
 pub const TAU_MAX: [f64; DOF] = [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0];
+/// Largest rate of change of joint torque, Nm/s (libfranka's `kMaxTorqueRate`).
+pub const TAU_RATE_MAX: [f64; DOF] = [1000.0; DOF];
 
 /// Which limit a violation breaks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -37,24 +44,32 @@ pub enum LimitKind {
     Acceleration,
     /// |joint jerk| above dddq_max.
     Jerk,
+    /// |joint torque| the motion needs above tau_max.
+    Torque,
+    /// |rate of change of that torque| above 1000 Nm/s.
+    TorqueRate,
 }
 
 impl LimitKind {
     /// All kinds, in report order.
-    pub const ALL: [LimitKind; 4] = [
+    pub const ALL: [LimitKind; 6] = [
         LimitKind::Position,
         LimitKind::Velocity,
         LimitKind::Acceleration,
         LimitKind::Jerk,
+        LimitKind::Torque,
+        LimitKind::TorqueRate,
     ];
 
-    /// Lower-case name with the unit of its values.
+    /// Lower-case name.
     pub fn name(self) -> &'static str {
         match self {
             LimitKind::Position => "position",
             LimitKind::Velocity => "velocity",
             LimitKind::Acceleration => "acceleration",
             LimitKind::Jerk => "jerk",
+            LimitKind::Torque => "torque",
+            LimitKind::TorqueRate => "torque rate",
         }
     }
 
@@ -65,6 +80,20 @@ impl LimitKind {
             LimitKind::Velocity => "rad/s",
             LimitKind::Acceleration => "rad/s^2",
             LimitKind::Jerk => "rad/s^3",
+            LimitKind::Torque => "Nm",
+            LimitKind::TorqueRate => "Nm/s",
+        }
+    }
+
+    /// The bound of joint `j` for a kind other than position.
+    fn bound(self, j: usize) -> f64 {
+        match self {
+            LimitKind::Position => Q_MAX[j],
+            LimitKind::Velocity => DQ_MAX[j],
+            LimitKind::Acceleration => DDQ_MAX[j],
+            LimitKind::Jerk => DDDQ_MAX[j],
+            LimitKind::Torque => TAU_MAX[j],
+            LimitKind::TorqueRate => TAU_RATE_MAX[j],
         }
     }
 }
@@ -76,6 +105,9 @@ pub struct LimitViolation {
     pub joint: usize,
     /// Which limit.
     pub kind: LimitKind,
+    /// Time of the first tick over the limit, s from the trajectory's start (where
+    /// libfranka would abort).
+    pub start: f64,
     /// Time of the worst value, s from the trajectory's start.
     pub time: f64,
     /// Duration of the stretch, s.
@@ -90,7 +122,7 @@ impl fmt::Display for LimitViolation {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "{} {} {:.4} {} at t = {:.3} s (limit {:.4} {}, for {:.3} s)",
+            "{} {} {:.4} {} at t = {:.3} s (limit {:.4} {}, from t = {:.3} s for {:.3} s)",
             ROBOT_CHANNELS[self.joint],
             self.kind.name(),
             self.value,
@@ -98,6 +130,7 @@ impl fmt::Display for LimitViolation {
             self.time,
             self.limit,
             self.kind.unit(),
+            self.start,
             self.duration
         )
     }
@@ -110,7 +143,9 @@ pub struct LimitReport {
     pub violations: Vec<LimitViolation>,
     /// Largest |value| / limit over all joints, per kind in [`LimitKind::ALL`] order
     /// (position: how far into its range, 1.0 = at a bound).
-    pub peak_ratio: [f64; 4],
+    pub peak_ratio: [f64; 6],
+    /// Largest |value| / limit per kind ([`LimitKind::ALL`] order) and joint.
+    pub peak_ratio_per_joint: [[f64; DOF]; 6],
 }
 
 impl LimitReport {
@@ -123,15 +158,31 @@ impl LimitReport {
     pub fn count(&self, kind: LimitKind) -> usize {
         self.violations.iter().filter(|v| v.kind == kind).count()
     }
+
+    /// The violation that starts first: where a 1 kHz controller would abort.
+    pub fn first(&self) -> Option<&LimitViolation> {
+        self.violations
+            .iter()
+            .min_by(|a, b| a.start.total_cmp(&b.start))
+    }
+
+    /// Peak use of one kind of limit, over all joints.
+    pub fn peak(&self, kind: LimitKind) -> f64 {
+        self.peak_ratio[kind_index(kind)]
+    }
+}
+
+fn kind_index(kind: LimitKind) -> usize {
+    LimitKind::ALL.iter().position(|k| *k == kind).unwrap_or(0)
 }
 
 impl fmt::Display for LimitReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(
-            f,
-            "peak use of limits: position {:.2}, velocity {:.2}, acceleration {:.2}, jerk {:.2}",
-            self.peak_ratio[0], self.peak_ratio[1], self.peak_ratio[2], self.peak_ratio[3]
-        )?;
+        write!(f, "peak use of limits:")?;
+        for (k, kind) in LimitKind::ALL.iter().enumerate() {
+            let sep = if k == 0 { "" } else { "," };
+            write!(f, "{sep} {} {:.2}", kind.name(), self.peak_ratio[k])?;
+        }
         if self.violations.is_empty() {
             return write!(f, "; no violations");
         }
@@ -143,21 +194,44 @@ impl fmt::Display for LimitReport {
     }
 }
 
-/// Checks a robot trajectory against the Panda's position, velocity, acceleration and
-/// jerk limits after cubic interpolation to 1 kHz.
-pub fn check(traj: &Trajectory) -> Result<LimitReport> {
+/// Checks a robot trajectory tossing `ball` against the Panda's position, velocity,
+/// acceleration, jerk, torque and torque-rate limits after cubic interpolation to 1 kHz.
+pub fn check(traj: &Trajectory, ball: Ball) -> Result<LimitReport> {
     validate_robot(traj, "limits::check")?;
     let samples = ControlSamples::from_trajectory(traj, CONTROL_RATE_HZ)?;
-    Ok(check_samples(&samples))
+    Ok(check_samples(Panda::shipped()?, &samples, ball))
+}
+
+/// Joint torques (Nm) the commanded motion needs at every tick: the arm's inverse dynamics,
+/// with `ball` resting in the palm throughout (an upper bound while it flies; switching
+/// its 10-58 g on and off would make steps in the torque that no real contact makes).
+pub fn joint_torques(panda: &Panda, s: &ControlSamples, ball: Ball) -> Vec<[f64; DOF]> {
+    let payload = Some((ball.mass(), capture_center(ball)));
+    (0..s.len())
+        .map(|i| panda.inverse_dynamics(&s.q[i], &s.qd[i], &s.qdd[i], payload))
+        .collect()
 }
 
 /// The limit check on already interpolated control samples.
-pub fn check_samples(s: &ControlSamples) -> LimitReport {
+pub fn check_samples(panda: &Panda, s: &ControlSamples, ball: Ball) -> LimitReport {
+    let torque = joint_torques(panda, s, ball);
+    let torque_rate: Vec<[f64; DOF]> = (0..torque.len())
+        .map(|i| {
+            let mut r = [0.0; DOF];
+            if i > 0 {
+                for j in 0..DOF {
+                    r[j] = (torque[i][j] - torque[i - 1][j]) / s.dt;
+                }
+            }
+            r
+        })
+        .collect();
     let mut report = LimitReport::default();
     for joint in 0..DOF {
         for (k, kind) in LimitKind::ALL.iter().enumerate() {
             // value(tick) -> (signed value, limit it is compared to, ratio of use)
             let eval = |i: usize| -> (f64, f64, f64) {
+                let signed = |v: f64| (v, kind.bound(joint), v.abs() / kind.bound(joint));
                 match kind {
                     LimitKind::Position => {
                         let q = s.q[i][joint];
@@ -167,18 +241,11 @@ pub fn check_samples(s: &ControlSamples) -> LimitReport {
                         let bound = if q >= mid { hi } else { lo };
                         (q, bound, (q - mid).abs() / half)
                     }
-                    LimitKind::Velocity => {
-                        let v = s.qd[i][joint];
-                        (v, DQ_MAX[joint], v.abs() / DQ_MAX[joint])
-                    }
-                    LimitKind::Acceleration => {
-                        let v = s.qdd[i][joint];
-                        (v, DDQ_MAX[joint], v.abs() / DDQ_MAX[joint])
-                    }
-                    LimitKind::Jerk => {
-                        let v = s.qddd[i][joint];
-                        (v, DDDQ_MAX[joint], v.abs() / DDDQ_MAX[joint])
-                    }
+                    LimitKind::Velocity => signed(s.qd[i][joint]),
+                    LimitKind::Acceleration => signed(s.qdd[i][joint]),
+                    LimitKind::Jerk => signed(s.qddd[i][joint]),
+                    LimitKind::Torque => signed(torque[i][joint]),
+                    LimitKind::TorqueRate => signed(torque_rate[i][joint]),
                 }
             };
             let mut run: Option<(usize, usize, f64)> = None; // (start, worst tick, worst ratio)
@@ -187,6 +254,8 @@ pub fn check_samples(s: &ControlSamples) -> LimitReport {
                 let (_, _, ratio) = if inside { eval(i) } else { (0.0, 0.0, 0.0) };
                 if inside {
                     report.peak_ratio[k] = report.peak_ratio[k].max(ratio);
+                    let per = &mut report.peak_ratio_per_joint[k][joint];
+                    *per = per.max(ratio);
                 }
                 // A tiny tolerance keeps values exactly at a limit (clamped data) legal.
                 if inside && ratio > 1.0 + 1e-9 {
@@ -205,6 +274,7 @@ pub fn check_samples(s: &ControlSamples) -> LimitReport {
                     report.violations.push(LimitViolation {
                         joint,
                         kind: *kind,
+                        start: start as f64 * s.dt,
                         time: worst as f64 * s.dt,
                         duration: (i - start) as f64 * s.dt,
                         value,
@@ -220,7 +290,7 @@ pub fn check_samples(s: &ControlSamples) -> LimitReport {
 /// A trajectory slowed down uniformly (dt scaled by a factor >= 1) so that its velocity,
 /// acceleration and jerk stay within the limits, with angles clamped into the position
 /// limits; returns it with the factor used. Time scaling by k divides velocity by k,
-/// acceleration by k^2 and jerk by k^3.
+/// acceleration by k^2 and jerk by k^3 (torque is not considered).
 pub fn time_scale(traj: &Trajectory) -> Result<(Trajectory, f64)> {
     validate_robot(traj, "limits::time_scale")?;
     let mut clamped = traj.clone();
@@ -230,8 +300,13 @@ pub fn time_scale(traj: &Trajectory) -> Result<(Trajectory, f64)> {
             frame[j] = frame[j].clamp(Q_MIN[j] as f32, Q_MAX[j] as f32);
         }
     }
-    let report = check(&clamped)?;
-    let [_, v, a, j] = report.peak_ratio;
+    // The ball only enters the torque, which the scaling does not use.
+    let report = check(&clamped, Ball::Light)?;
+    let [v, a, j] = [
+        report.peak(LimitKind::Velocity),
+        report.peak(LimitKind::Acceleration),
+        report.peak(LimitKind::Jerk),
+    ];
     // 0.5 % margin so the slowed trajectory is inside, not on, the limits.
     let k = (v.max(a.sqrt()).max(j.cbrt()) * 1.005).max(1.0);
     clamped.dt *= k;

@@ -1,6 +1,7 @@
 //! Simulation: the Panda arm with a two-synergy hand in rapier, and the toss-and-catch task.
 
 pub mod ball;
+pub mod dynamics;
 pub mod episode;
 pub mod expert;
 pub mod hand;
@@ -8,8 +9,11 @@ pub mod ik;
 pub mod interpolate;
 pub mod limits;
 pub mod panda;
+pub mod rate_limit;
 pub mod render;
 pub mod spline;
+pub mod time_law;
+pub mod toss_line;
 pub mod world;
 
 pub use ball::Ball;

@@ -36,14 +36,14 @@ pub struct JointLimit {
 
 /// Mass properties of one rigid part, in the frame of the link it belongs to.
 #[derive(Clone, Copy, Debug)]
-struct Inertial {
+pub(super) struct Inertial {
     /// Index of the frame: 0..=7 panda_link0..7, 8 panda_link8, 9 the palm.
-    frame: usize,
-    mass: f64,
+    pub(super) frame: usize,
+    pub(super) mass: f64,
     /// Centre of mass in that frame.
-    com: Vector3<f64>,
+    pub(super) com: Vector3<f64>,
     /// Inertia about the centre of mass, in that frame's axes.
-    inertia: Matrix3<f64>,
+    pub(super) inertia: Matrix3<f64>,
 }
 
 /// The arm + hand model: kinematic chain, limits and inertials from a URDF.
@@ -59,7 +59,7 @@ pub struct Panda {
     flange: Isometry3<f64>,
     /// panda_link8 -> softhand_palm.
     hand_mount: Isometry3<f64>,
-    inertials: Vec<Inertial>,
+    pub(super) inertials: Vec<Inertial>,
 }
 
 fn urdf_pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
@@ -246,7 +246,10 @@ impl Panda {
     }
 
     /// Joint axes (world) and joint positions (world) for joints 1..7.
-    fn axes(&self, frames: &[Isometry3<f64>; 10]) -> [(Vector3<f64>, Vector3<f64>); DOF] {
+    pub(super) fn axes(
+        &self,
+        frames: &[Isometry3<f64>; 10],
+    ) -> [(Vector3<f64>, Vector3<f64>); DOF] {
         let mut out = [(Vector3::zeros(), Vector3::zeros()); DOF];
         for (i, o) in out.iter_mut().enumerate() {
             // Joint i rotates frame i+1 about its axis; the axis passes through frame i+1's origin.
@@ -261,7 +264,7 @@ impl Panda {
 
     /// Geometric Jacobian of a point rigidly attached to the chain after `joints_used`
     /// joints (points on link k use joints 1..=k), at world position `p`.
-    fn point_jacobian(
+    pub(super) fn point_jacobian(
         axes: &[(Vector3<f64>, Vector3<f64>); DOF],
         joints_used: usize,
         p: &Vector3<f64>,

@@ -1,0 +1,191 @@
+//! Inverse dynamics of the arm and hand: the joint torques a motion needs.
+//!
+//! Each rigid part (links 1..8, the palm, an optional point payload) contributes its
+//! Newton-Euler wrench projected through its Jacobian (the principle of virtual work):
+//!
+//! tau = sum_parts J_v^T m (a_c + g e_z) + J_w^T (I w' + w x I w),
+//!
+//! with a_c = J_v qdd + (dJ_v/dt) qd and w' = J_w qdd + (dJ_w/dt) qd. The Jacobian's time
+//! derivative along the motion is a central difference of J along qd, which is exact to
+//! O(h^2) and keeps this file free of a second, hand-derived kinematics. The result is
+//! M(q) qdd + C(q, qd) qd + g(q), the torque libfranka's torque limits apply to.
+
+use super::panda::{Jacobian, Panda, DOF, GRAVITY};
+use nalgebra::{Matrix3, Point3, SVector, Vector3};
+
+/// A point mass carried by the hand: (kg, position in the palm frame, m).
+pub type Payload = Option<(f64, Vector3<f64>)>;
+
+/// One rigid part at one configuration: its Jacobian at the centre of mass, its mass and
+/// its inertia about the centre of mass in world axes.
+struct PartState {
+    jacobian: Jacobian,
+    mass: f64,
+    inertia: Matrix3<f64>,
+}
+
+impl Panda {
+    /// Every moving part (and the payload) at configuration `q`, in a fixed order.
+    fn part_states(&self, q: &[f64; DOF], payload: Payload) -> Vec<PartState> {
+        let frames = self.frames(q);
+        let axes = self.axes(&frames);
+        let mut out: Vec<PartState> = self
+            .inertials
+            .iter()
+            .filter(|p| p.frame > 0)
+            .map(|part| {
+                let f = &frames[part.frame];
+                let c = f * Point3::from(part.com);
+                let r = f.rotation.to_rotation_matrix();
+                PartState {
+                    jacobian: Self::point_jacobian(&axes, part.frame.min(DOF), &c.coords),
+                    mass: part.mass,
+                    inertia: r.matrix() * part.inertia * r.matrix().transpose(),
+                }
+            })
+            .collect();
+        if let Some((mass, point)) = payload {
+            let c = frames[9] * Point3::from(point);
+            out.push(PartState {
+                jacobian: Self::point_jacobian(&axes, DOF, &c.coords),
+                mass,
+                inertia: Matrix3::zeros(),
+            });
+        }
+        out
+    }
+
+    /// Joint torques (Nm) that give the arm and hand (and `payload`) the acceleration
+    /// `qdd` at joint angles `q` and speeds `qd` under gravity along -Z:
+    /// M(q) qdd + C(q, qd) qd + g(q).
+    pub fn inverse_dynamics(
+        &self,
+        q: &[f64; DOF],
+        qd: &[f64; DOF],
+        qdd: &[f64; DOF],
+        payload: Payload,
+    ) -> [f64; DOF] {
+        let qd_v = SVector::<f64, DOF>::from_column_slice(qd);
+        let qdd_v = SVector::<f64, DOF>::from_column_slice(qdd);
+        // Step of the central difference, s: small against the motion's time scale (a joint
+        // moves at most 2.6e-6 rad), large against f64 rounding of the poses.
+        let h = 1e-6;
+        let shifted = |sign: f64| -> [f64; DOF] {
+            let mut p = *q;
+            for (v, d) in p.iter_mut().zip(qd) {
+                *v += sign * h * d;
+            }
+            p
+        };
+        let now = self.part_states(q, payload);
+        let ahead = self.part_states(&shifted(1.0), payload);
+        let behind = self.part_states(&shifted(-1.0), payload);
+        let mut tau = SVector::<f64, DOF>::zeros();
+        for ((part, a), b) in now.iter().zip(&ahead).zip(&behind) {
+            let j = &part.jacobian;
+            // (dJ/dt) qd along the motion q(t) with dq/dt = qd.
+            let jdot_qd = (a.jacobian - b.jacobian) * qd_v / (2.0 * h);
+            let acc = j * qdd_v + jdot_qd;
+            let w = j.fixed_rows::<3>(3) * qd_v;
+            let force = part.mass * (acc.fixed_rows::<3>(0) + Vector3::new(0.0, 0.0, GRAVITY));
+            let moment = part.inertia * acc.fixed_rows::<3>(3) + w.cross(&(part.inertia * w));
+            tau += j.fixed_rows::<3>(0).transpose() * force
+                + j.fixed_rows::<3>(3).transpose() * moment;
+        }
+        let mut out = [0.0; DOF];
+        out.copy_from_slice(tau.as_slice());
+        out
+    }
+
+    /// Kinetic plus gravitational potential energy of the arm, hand and payload, J
+    /// (potential measured from z = 0 of panda_link0).
+    pub fn energy(&self, q: &[f64; DOF], qd: &[f64; DOF], payload: Payload) -> f64 {
+        let qd_v = SVector::<f64, DOF>::from_column_slice(qd);
+        let frames = self.frames(q);
+        let mut potential = 0.0;
+        for part in self.inertials.iter().filter(|p| p.frame > 0) {
+            potential += part.mass * GRAVITY * (frames[part.frame] * Point3::from(part.com)).z;
+        }
+        if let Some((mass, point)) = payload {
+            potential += mass * GRAVITY * (frames[9] * Point3::from(point)).z;
+        }
+        let kinetic: f64 = self
+            .part_states(q, payload)
+            .iter()
+            .map(|p| {
+                let v = p.jacobian.fixed_rows::<3>(0) * qd_v;
+                let w = p.jacobian.fixed_rows::<3>(3) * qd_v;
+                0.5 * p.mass * v.norm_squared() + 0.5 * w.dot(&(p.inertia * w))
+            })
+            .sum();
+        kinetic + potential
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const Q: [f64; DOF] = [0.3, -0.4, 0.2, -2.0, 0.5, 1.6, 0.7];
+
+    #[test]
+    fn at_rest_it_is_mass_matrix_times_acceleration_plus_gravity() {
+        let panda = Panda::load().unwrap();
+        let qdd = [1.0, -2.0, 0.5, 3.0, -1.0, 2.0, 4.0];
+        let payload = Some((0.058, Vector3::new(0.0, 0.0, 0.0335)));
+        let tau = panda.inverse_dynamics(&Q, &[0.0; DOF], &qdd, payload);
+        let m = panda.mass_matrix(&Q);
+        let g = panda.gravity_torques(&Q, payload);
+        // mass_matrix has no payload: add its point-mass term by hand.
+        let mut expected = m * SVector::<f64, DOF>::from_column_slice(&qdd);
+        let parts = panda.part_states(&Q, payload);
+        let p = parts.last().unwrap();
+        let jv = p.jacobian.fixed_rows::<3>(0);
+        expected += p.mass * jv.transpose() * (jv * SVector::<f64, DOF>::from_column_slice(&qdd));
+        for j in 0..DOF {
+            assert!(
+                (tau[j] - expected[j] - g[j]).abs() < 1e-6 * (1.0 + tau[j].abs()),
+                "joint {j}: {} vs {}",
+                tau[j],
+                expected[j] + g[j]
+            );
+        }
+    }
+
+    #[test]
+    fn power_of_the_torques_is_the_rate_of_change_of_energy() {
+        // Along q(t) = Q + a sin(w t): qd . tau = dE/dt (no friction, no other forces).
+        let panda = Panda::load().unwrap();
+        let amp = [0.4, 0.3, -0.5, 0.4, 0.6, -0.5, 0.8];
+        let omega = [3.0, 2.0, 4.0, 2.5, 5.0, 3.5, 6.0];
+        let state = |t: f64| {
+            let mut q = Q;
+            let mut qd = [0.0; DOF];
+            let mut qdd = [0.0; DOF];
+            for j in 0..DOF {
+                let (s, c) = (omega[j] * t).sin_cos();
+                q[j] += amp[j] * s;
+                qd[j] = amp[j] * omega[j] * c;
+                qdd[j] = -amp[j] * omega[j] * omega[j] * s;
+            }
+            (q, qd, qdd)
+        };
+        let payload = Some((0.058, Vector3::new(0.0, 0.0, 0.0335)));
+        for &t in &[0.1, 0.37, 0.8] {
+            let (q, qd, qdd) = state(t);
+            let tau = panda.inverse_dynamics(&q, &qd, &qdd, payload);
+            let power: f64 = tau.iter().zip(&qd).map(|(a, b)| a * b).sum();
+            let dt = 1e-5;
+            let e = |t: f64| {
+                let (q, qd, _) = state(t);
+                panda.energy(&q, &qd, payload)
+            };
+            let de = (e(t + dt) - e(t - dt)) / (2.0 * dt);
+            // The velocity-product terms matter here: without them the balance fails.
+            assert!(
+                (power - de).abs() < 1e-4 * (1.0 + de.abs()),
+                "t = {t}: power {power} W, dE/dt {de} W"
+            );
+        }
+    }
+}
