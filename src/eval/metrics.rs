@@ -31,7 +31,15 @@ pub fn wilson_interval(successes: usize, trials: usize) -> Result<(f64, f64)> {
     let denom = 1.0 + z * z / n;
     let centre = (p + z * z / (2.0 * n)) / denom;
     let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / denom;
-    Ok(((centre - half).max(0.0), (centre + half).min(1.0)))
+    // The bounds are exactly 0 at no successes and 1 at all (centre -+ half cancels there
+    // up to rounding).
+    let low = if successes == 0 { 0.0 } else { centre - half };
+    let high = if successes == trials {
+        1.0
+    } else {
+        centre + half
+    };
+    Ok((low, high))
 }
 
 /// S_r = sum_i || theta_i - theta_(i+1) ||_2 over consecutive frames of the 7 arm joints

@@ -286,3 +286,29 @@ pub fn check_samples(panda: &Panda, s: &ControlSamples, ball: Ball) -> LimitRepo
     }
     report
 }
+
+/// A trajectory slowed down uniformly (dt scaled by a factor >= 1) so that its velocity,
+/// acceleration and jerk stay within the limits, with angles clamped into the position
+/// limits; returns it with the factor used. Time scaling by k divides velocity by k,
+/// acceleration by k^2 and jerk by k^3 (torque is not considered).
+pub fn time_scale(traj: &Trajectory) -> Result<(Trajectory, f64)> {
+    validate_robot(traj, "limits::time_scale")?;
+    let mut clamped = traj.clone();
+    let dim = traj.dim();
+    for frame in clamped.values.chunks_mut(dim) {
+        for j in 0..DOF {
+            frame[j] = frame[j].clamp(Q_MIN[j] as f32, Q_MAX[j] as f32);
+        }
+    }
+    // The ball only enters the torque, which the scaling does not use.
+    let report = check(&clamped, Ball::Light)?;
+    let [v, a, j] = [
+        report.peak(LimitKind::Velocity),
+        report.peak(LimitKind::Acceleration),
+        report.peak(LimitKind::Jerk),
+    ];
+    // 0.5 % margin so the slowed trajectory is inside, not on, the limits.
+    let k = (v.max(a.sqrt()).max(j.cbrt()) * 1.005).max(1.0);
+    clamped.dt *= k;
+    Ok((clamped, k))
+}

@@ -246,7 +246,10 @@ impl Panda {
     }
 
     /// Joint axes (world) and joint positions (world) for joints 1..7.
-    pub(super) fn axes(&self, frames: &[Isometry3<f64>; 10]) -> [(Vector3<f64>, Vector3<f64>); DOF] {
+    pub(super) fn axes(
+        &self,
+        frames: &[Isometry3<f64>; 10],
+    ) -> [(Vector3<f64>, Vector3<f64>); DOF] {
         let mut out = [(Vector3::zeros(), Vector3::zeros()); DOF];
         for (i, o) in out.iter_mut().enumerate() {
             // Joint i rotates frame i+1 about its axis; the axis passes through frame i+1's origin.

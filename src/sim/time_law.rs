@@ -74,7 +74,12 @@ impl TimeLaw {
             return [s, 0.0, 0.0, 0.0];
         }
         if t >= self.end.0 {
-            return [self.end.1 + self.end.2 * (t - self.end.0), self.end.2, 0.0, 0.0];
+            return [
+                self.end.1 + self.end.2 * (t - self.end.0),
+                self.end.2,
+                0.0,
+                0.0,
+            ];
         }
         // The last piece starting at or before t.
         let k = self.pieces.partition_point(|p| p.0 <= t).saturating_sub(1);

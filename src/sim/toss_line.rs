@@ -25,7 +25,7 @@ use nalgebra::{
 
 /// Where the cup point is at the anchor of the toss line, m in panda_link0 (in front of
 /// the base, where the arm's vertical deceleration capability is high; found by a scan
-/// over x = 0.5-0.75 m and z = 0.35-0.6 m with `examples/expert_generate.rs --scan`).
+/// over x = 0.5-0.75 m and z = 0.35-0.6 m with `examples/toss_scan.rs`).
 pub const TOSS_ANCHOR: [f64; 3] = [0.65, 0.20, 0.45];
 /// Acceleration the line is designed for, m/s^2 of the cup (the time law's largest).
 pub const DESIGN_ACCELERATION: f64 = 11.0;
@@ -105,8 +105,9 @@ impl TossLine {
                 let Ok(q) = panda.inverse_kinematics_tool(&target, &tool, seed, &ik) else {
                     continue;
                 };
-                let inside = (0..DOF)
-                    .all(|j| q[j] > Q_MIN[j] + POSITION_MARGIN && q[j] < Q_MAX[j] - POSITION_MARGIN);
+                let inside = (0..DOF).all(|j| {
+                    q[j] > Q_MIN[j] + POSITION_MARGIN && q[j] < Q_MAX[j] - POSITION_MARGIN
+                });
                 if !inside {
                     continue;
                 }
@@ -199,4 +200,35 @@ fn best_direction(
     }
     let d = direction(&alpha);
     Some((std::array::from_fn(|j| d[j]), value))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_expert_line_moves_the_cup_up_inside_the_limits() {
+        let panda = Panda::load().unwrap();
+        let ball = Ball::Tennis;
+        let line = TossLine::expert(&panda, ball).unwrap();
+        let tool = panda.hand_mount() * Translation3::from(capture_center(ball));
+        // The anchor puts the cup point at TOSS_ANCHOR with the palm facing up.
+        let pose = panda.forward_kinematics(&line.anchor) * tool;
+        assert!((pose.translation.vector - Vector3::from(TOSS_ANCHOR)).norm() < 1e-4);
+        assert!((pose.rotation * Vector3::z()).z > 0.999);
+        // d moves the cup by e_z per metre and tilts the palm at most MAX_TILT_RATE.
+        let d = SVector::<f64, DOF>::from_column_slice(&line.direction);
+        let v = panda.jacobian(&line.anchor, &tool) * d;
+        assert!((v.fixed_rows::<3>(0) - Vector3::z()).norm() < 1e-9, "{v}");
+        assert!(v[3].hypot(v[4]) <= MAX_TILT_RATE * (1.0 + 1e-6));
+        // Feasible at the design acceleration and speed, and the capabilities agree with it.
+        assert!(line.design_use < 1.0, "{}", line.design_use);
+        assert!(line.acceleration_capability(1.0) >= DESIGN_ACCELERATION);
+        assert!(line.speed_capability(1.0) >= DESIGN_SPEED);
+        // A metre along the line is a metre of cup travel near the anchor.
+        let up = (panda.forward_kinematics(&line.at(1e-4)) * tool)
+            .translation
+            .vector;
+        assert!(((up - pose.translation.vector) / 1e-4 - Vector3::z()).norm() < 1e-2);
+    }
 }
