@@ -9,6 +9,10 @@ use xembody::sim::{Ball, Episode, EpisodeOptions, Panda};
 fn main() -> xembody::Result<()> {
     let n: u64 = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(4);
     let panda = Panda::shipped()?;
+    for ball in Ball::ALL {
+        let l = xembody::sim::expert::expert_line(panda, ball)?;
+        println!("{} line: use {:.3}, curvature {:?}", ball.name(), l.design_use, l.curvature);
+    }
     for j in 0..n {
         let mut rng = Rng::for_item(1, j);
         let ball = Ball::ALL[(j % 2) as usize];

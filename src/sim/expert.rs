@@ -282,11 +282,11 @@ pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
     // The ball: separates at t_r with the cup point's velocity, then flies ballistically.
     let tool = cup_tool(panda, task.ball);
     let cup_at = |t: f64| -> (Vector3<f64>, Vector3<f64>) {
-        let [s, v, _, _] = law.eval(t);
-        let q = line.at(s);
+        let [s, v, a, _] = law.eval(t);
+        let [q, qd, _] = line.state(s, v, a);
         let p = (panda.forward_kinematics(&q) * tool).translation.vector;
         let jac = panda.jacobian(&q, &tool);
-        let qd = nalgebra::SVector::<f64, DOF>::from_iterator(line.direction.iter().map(|d| d * v));
+        let qd = nalgebra::SVector::<f64, DOF>::from_column_slice(&qd);
         (p, (jac * qd).fixed_rows::<3>(0).into_owned())
     };
     let t_r = t_stroke + sep_in_stroke;
