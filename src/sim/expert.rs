@@ -69,9 +69,13 @@ pub const PALM_YAW: f64 = std::f64::consts::FRAC_PI_2;
 /// The expert's anchor posture (the one [`TossLine::expert`] finds for the light ball; a
 /// test checks that they agree), a seed for poses in the toss region.
 pub const HOLD_SEED: [f64; DOF] = [-0.07, 0.07, -0.35, -2.09, 1.35, 1.21, 0.94];
-/// Where the release happens on the line, m above the anchor (the anchor sits between
-/// release and catch, where the line is straightest).
-const RELEASE_ABOVE_ANCHOR: f64 = 0.03;
+/// Where the release happens on the line, m above the anchor. A straight joint line bends
+/// the cup's path by c s^2 / 2 (c the horizontal curvature at the anchor); the ball leaves
+/// with the tangent's horizontal speed c s_r v_r and lands, after tau, off the cup by
+/// c (s_r^2 / 2 + s_r v_r tau - s_c^2 / 2), which is zero for s_r of about 0.012 m at
+/// v_r = 1.25 m/s, tau = 0.33 s and a landing 0.11 m below the release (WIP finding: the
+/// planned offset fell from 1.2-2.0 cm at 0.03 m to 1.6-4.9 mm).
+const RELEASE_ABOVE_ANCHOR: f64 = 0.012;
 /// Duration of the dip before the stroke, s.
 const DIP_TIME: f64 = 0.4;
 

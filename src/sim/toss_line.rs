@@ -32,7 +32,7 @@ pub const DESIGN_ACCELERATION: f64 = 11.0;
 /// Speed the line is designed for, m/s of the cup (the time law's largest).
 pub const DESIGN_SPEED: f64 = 1.5;
 /// Fraction of the path's curvature the second-order term removes (see `search`).
-pub const STRAIGHTENING: f64 = 1.0;
+pub const STRAIGHTENING: f64 = 0.0;
 /// How far the stroke reaches from the anchor, m (the straightening term's effect on joint
 /// speed grows with it).
 pub const STROKE_REACH: f64 = 0.2;
