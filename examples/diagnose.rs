@@ -33,7 +33,7 @@ use xembody::model::{
     robot_contexts, synthesize_batch, BehaviorTransformer, CycleVae, Sampling, SynthesisOptions,
     DEFAULT_CONTEXT_POOL,
 };
-use xembody::pipeline::run::BEHAVIOR_PREFIX;
+use xembody::pipeline::methods::BEHAVIOR_PREFIX;
 use xembody::sim::{Ball, Episode, EpisodeOptions};
 use xembody::{Device, Error, Result};
 

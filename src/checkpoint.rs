@@ -169,6 +169,23 @@ impl Checkpoint {
         write_atomic(path, &buffer)
     }
 
+    /// Builds a model with `build` from the checkpoint at `path`: a checkpoint file, or a
+    /// training folder holding one (see [`crate::train::checkpoint_path`]). An
+    /// invalid-argument error of `build` (not this kind of model) names the file.
+    pub fn load_model<T>(path: &Path, build: impl FnOnce(&Checkpoint) -> Result<T>) -> Result<T> {
+        let file = if path.is_dir() {
+            crate::train::checkpoint_path(path)
+        } else {
+            path.to_path_buf()
+        };
+        build(&Checkpoint::load(&file)?).map_err(|e| match e {
+            Error::InvalidArgument { reason, what } => {
+                Error::format(&file, format!("{what}: {reason}"))
+            }
+            other => other,
+        })
+    }
+
     /// Reads a checkpoint written by [`Checkpoint::save`] (or any F32 safetensors file).
     pub fn load(path: &Path) -> Result<Checkpoint> {
         let buffer = std::fs::read(path).map_err(|e| Error::io(path, e))?;

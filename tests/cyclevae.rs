@@ -352,6 +352,35 @@ fn checkpoint_round_trip_gives_identical_outputs() {
     std::fs::remove_file(&path).unwrap();
 }
 
+/// `CycleVae::load` reads a checkpoint file or a training folder holding one, and names
+/// the file when it holds another model.
+#[test]
+fn load_reads_a_file_or_a_training_folder() {
+    let model = tiny_model(14);
+    let demos = trajectories(&random_rows(2, STEPS * HUMAN_DIM, 15), Embodiment::Human);
+    let dir = std::env::temp_dir().join(format!("xembody-cvae-load-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut ck = Checkpoint::new();
+    model.save_into(&mut ck).unwrap();
+    let file = xembody::train::checkpoint_path(&dir);
+    ck.save(&file).unwrap();
+    let expected = model.human_to_robot(&demos).unwrap();
+    for path in [&dir, &file] {
+        let back = CycleVae::load(path, &Device::cpu()).unwrap();
+        assert_eq!(back.human_to_robot(&demos).unwrap(), expected);
+    }
+    let other = dir.join("other.safetensors");
+    Checkpoint::new().save(&other).unwrap();
+    let err = CycleVae::load(&other, &Device::cpu())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("other.safetensors") && err.contains("cyclevae.config"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// A CycleVAE with the temporal decoder (4 frames from 2 coarse ones) rebuilds from its
 /// checkpoint's config and weights exactly.
 #[test]

@@ -2,14 +2,8 @@
 //! name every method, and a second run reuses the finished stages.
 
 use xembody::data::mcap::read_dataset;
-use xembody::eval::baselines::bc::PolicyConfig;
-use xembody::eval::baselines::decision::DecisionConfig;
 use xembody::eval::baselines::{LabelledSet, MAX_RETURN};
-use xembody::model::{BehaviorConfig, CycleVaeConfig};
-use xembody::pipeline::cyclevae_stage::TrainingBudget;
-use xembody::pipeline::run::{run, PipelineConfig};
-use xembody::pipeline::{DatasetSizes, PairedBaseline, PairedSet};
-use xembody::Device;
+use xembody::pipeline::{run, PairedSet, PipelineConfig};
 
 #[test]
 fn tiny_pipeline_writes_every_promised_file() {
@@ -17,69 +11,9 @@ fn tiny_pipeline_writes_every_promised_file() {
     let _ = std::fs::remove_dir_all(&out);
     let cfg = PipelineConfig {
         out: out.clone(),
-        sizes: DatasetSizes {
-            human: 40,
-            robot: 16,
-            paired_per_ball: 2,
-        },
-        cyclevae: CycleVaeConfig {
-            hidden: vec![32],
-            latent: 6,
-            map_hidden: 8,
-            top_k: 3,
-            ..CycleVaeConfig::default()
-        },
-        budget: TrainingBudget {
-            steps: 4,
-            batch: 8,
-            lr: 1e-3,
-        },
-        behavior: BehaviorConfig {
-            d_model: 16,
-            layers: 1,
-            heads: 2,
-            mlp_width: 32,
-            context: 128,
-        },
-        behavior_budget: TrainingBudget {
-            steps: 3,
-            batch: 4,
-            lr: 1e-3,
-        },
-        bc: PolicyConfig {
-            d_model: 16,
-            layers: 1,
-            heads: 2,
-            mlp_width: 32,
-            batch: 4,
-            steps: 3,
-            lr: 1e-3,
-        },
-        decision: DecisionConfig {
-            policy: PolicyConfig {
-                d_model: 16,
-                layers: 1,
-                heads: 2,
-                mlp_width: 32,
-                batch: 4,
-                steps: 3,
-                lr: 1e-3,
-            },
-            copies: 1,
-        },
-        paired: PairedBaseline {
-            per_ball: 2,
-            budget: TrainingBudget {
-                steps: 4,
-                batch: 4,
-                lr: 1e-3,
-            },
-        },
-        seed: 5,
-        fresh: false,
-        scale: "tiny".into(),
-        device: Device::cpu(),
+        ..PipelineConfig::tiny()
     };
+    let paired_per_ball = cfg.paired.per_ball;
     run(&cfg).unwrap();
     for f in [
         "report.md",
@@ -153,7 +87,7 @@ fn tiny_pipeline_writes_every_promised_file() {
     // The paired training split shares no task with the evaluation set.
     let train = PairedSet::read_training(&out.join("data")).unwrap();
     let eval = read_dataset(&out.join("data/paired_robot.mcap")).unwrap();
-    assert_eq!(train.human.len(), 4);
+    assert_eq!(train.human.len(), 2 * paired_per_ball);
     for t in train.robot.info() {
         assert!(
             eval.info().iter().all(|e| e.task != t.task),

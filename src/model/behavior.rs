@@ -544,14 +544,9 @@ impl BehaviorTransformer {
         Ok(model)
     }
 
-    /// Loads a model from a checkpoint file.
+    /// Loads a model from a checkpoint file, or from the checkpoint in a training folder
+    /// (its `checkpoint.safetensors`).
     pub fn load(path: &Path, device: &Device) -> Result<BehaviorTransformer> {
-        let ck = Checkpoint::load(path)?;
-        BehaviorTransformer::from_checkpoint(&ck, device).map_err(|e| match e {
-            Error::InvalidArgument { reason, what } => {
-                Error::format(path, format!("{what}: {reason}"))
-            }
-            other => other,
-        })
+        Checkpoint::load_model(path, |ck| BehaviorTransformer::from_checkpoint(ck, device))
     }
 }

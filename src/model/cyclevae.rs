@@ -13,6 +13,7 @@ use crate::nn::{Activation, Mlp, Param};
 use crate::rng::Rng;
 use crate::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
+use std::path::Path;
 
 /// Architecture and loss weights of a CycleVAE.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -498,6 +499,12 @@ impl CycleVae {
         )?;
         ck.load_params(&model.params(), device)?;
         Ok(model)
+    }
+
+    /// Loads a model from a checkpoint file, or from the checkpoint in a training folder
+    /// (its `checkpoint.safetensors`).
+    pub fn load(path: &Path, device: &Device) -> Result<CycleVae> {
+        Checkpoint::load_model(path, |ck| CycleVae::from_checkpoint(ck, device))
     }
 }
 

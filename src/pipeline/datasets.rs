@@ -197,4 +197,21 @@ impl Datasets {
     pub fn exist(dir: &Path) -> bool {
         dataset_paths(dir).iter().all(|p| p.exists())
     }
+
+    /// Reads the datasets from `dir` when all four files exist (and `fresh` is not set),
+    /// else generates them with `sizes` and `seed` and writes them there; returns them and
+    /// whether they were read.
+    pub fn read_or_generate(
+        dir: &Path,
+        sizes: DatasetSizes,
+        seed: u64,
+        fresh: bool,
+    ) -> Result<(Datasets, bool)> {
+        if !fresh && Datasets::exist(dir) {
+            return Ok((Datasets::read(dir)?, true));
+        }
+        let d = Datasets::generate_logged(sizes, seed)?;
+        d.write(dir)?;
+        Ok((d, false))
+    }
 }

@@ -7,7 +7,8 @@
 //! The estimate ignores fixed costs and cache effects, so it is a guide (tens of percent),
 //! not a measurement.
 
-use super::run::PipelineConfig;
+use super::config::PipelineConfig;
+use super::stage::Stage;
 use crate::data::{HUMAN_DIM, ROBOT_DIM};
 use crate::error::{Error, Result};
 use crate::fsutil::write_atomic;
@@ -23,7 +24,9 @@ pub struct ScaleEstimate {
     /// Label of the measured scale.
     pub measured: String,
     /// (stage, measured seconds, work ratio, estimated seconds).
-    pub stages: Vec<(String, f64, f64, f64)>,
+    pub stages: Vec<(Stage, f64, f64, f64)>,
+    /// Names in `stages.json` that are no stage of this version (left out of the total).
+    pub unknown: Vec<String>,
 }
 
 impl ScaleEstimate {
@@ -35,11 +38,24 @@ impl ScaleEstimate {
     /// One line for the console.
     pub fn summary(&self) -> String {
         format!(
-            "estimated time of the {} scale on this machine: {:.0} min (extrapolated from this {} run's stage times)",
+            "estimated time of the {} scale on this machine: {:.0} min (extrapolated from this {} run's stage times){}",
             self.target,
             self.total_seconds() / 60.0,
-            self.measured
+            self.measured,
+            self.unknown_note()
         )
+    }
+
+    /// The stages left out of the estimate, as a sentence ("" when none).
+    fn unknown_note(&self) -> String {
+        if self.unknown.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "; not estimated (no stage of this version): {}",
+                self.unknown.join(", ")
+            )
+        }
     }
 
     /// The estimate as a markdown section.
@@ -48,14 +64,21 @@ impl ScaleEstimate {
             "\n## Estimated time of the {} scale\n\nEach stage of this {} run scaled by the ratio of the work it would do (simulated trajectories, training multiply-adds, trials); a guide, not a measurement.\n\n| stage | measured (s) | work ratio | estimated (s) |\n|---|---|---|---|\n",
             self.target, self.measured
         );
-        for (name, secs, ratio, est) in &self.stages {
-            s += &format!("| {name} | {secs:.1} | {ratio:.1}x | {est:.0} |\n");
+        for (stage, secs, ratio, est) in &self.stages {
+            s += &format!(
+                "| {} | {secs:.1} | {ratio:.1}x | {est:.0} |\n",
+                stage.label()
+            );
         }
-        s + &format!(
+        s += &format!(
             "| total | | | {:.0} ({:.0} min) |\n",
             self.total_seconds(),
             self.total_seconds() / 60.0
-        )
+        );
+        if !self.unknown.is_empty() {
+            s += &format!("\nNot estimated{}.\n", self.unknown_note());
+        }
+        s
     }
 
     /// Appends [`ScaleEstimate::markdown`] to `report.md` in `run_dir` (rewritten
@@ -106,8 +129,8 @@ fn ratio(target: f64, measured: f64) -> f64 {
     }
 }
 
-/// The work ratio (target / measured) of the stage called `name`.
-fn stage_ratio(name: &str, m: &PipelineConfig, t: &PipelineConfig) -> f64 {
+/// The work ratio (target / measured) of `stage`.
+fn stage_ratio(stage: Stage, m: &PipelineConfig, t: &PipelineConfig) -> f64 {
     // Expert trajectories simulated: the robot set and both paired sets of each ball.
     let experts = |c: &PipelineConfig| (c.sizes.robot + 2 * c.sizes.paired_per_ball) as f64;
     let cyclevae = |c: &PipelineConfig| {
@@ -116,12 +139,10 @@ fn stage_ratio(name: &str, m: &PipelineConfig, t: &PipelineConfig) -> f64 {
     let policy = |p: &crate::eval::baselines::bc::PolicyConfig| {
         transformer_token_macs(p.d_model, p.layers, p.mlp_width) * (p.batch * p.steps) as f64
     };
-    if name == "data" {
-        ratio(experts(t), experts(m))
-    } else if name.starts_with("train CycleVAE") {
-        ratio(cyclevae(t), cyclevae(m))
-    } else if name == "train behavior transformer" {
-        ratio(
+    match stage {
+        Stage::Data => ratio(experts(t), experts(m)),
+        Stage::TrainCycleVae(_) => ratio(cyclevae(t), cyclevae(m)),
+        Stage::TrainBehavior => ratio(
             behavior_macs(
                 &t.behavior,
                 t.behavior_budget.batch,
@@ -132,30 +153,27 @@ fn stage_ratio(name: &str, m: &PipelineConfig, t: &PipelineConfig) -> f64 {
                 m.behavior_budget.batch,
                 m.behavior_budget.steps,
             ),
-        )
-    } else if name.starts_with("train imitation-learning") {
-        ratio(policy(&t.bc), policy(&m.bc))
-    } else if name.starts_with("train Decision Transformer") {
-        ratio(policy(&t.decision.policy), policy(&m.decision.policy))
-    } else if name.starts_with("label returns") {
-        ratio(
+        ),
+        Stage::TrainImitation => ratio(policy(&t.bc), policy(&m.bc)),
+        Stage::TrainDecision => ratio(policy(&t.decision.policy), policy(&m.decision.policy)),
+        Stage::LabelReturns => ratio(
             (t.decision.copies * t.sizes.robot) as f64,
             (m.decision.copies * m.sizes.robot) as f64,
-        )
-    } else if name.starts_with("paired training data") {
-        ratio(t.paired.per_ball as f64, m.paired.per_ball as f64)
-    } else if name.starts_with("train paired") {
-        let work = |c: &PipelineConfig| {
-            cyclevae_step_macs(&c.cyclevae) * (c.paired.budget.batch * c.paired.budget.steps) as f64
-        };
-        ratio(work(t), work(m))
-    } else if name.starts_with("evaluate") {
-        ratio(
+        ),
+        Stage::PairedData => ratio(t.paired.per_ball as f64, m.paired.per_ball as f64),
+        Stage::TrainPaired => {
+            let work = |c: &PipelineConfig| {
+                cyclevae_step_macs(&c.cyclevae)
+                    * (c.paired.budget.batch * c.paired.budget.steps) as f64
+            };
+            ratio(work(t), work(m))
+        }
+        Stage::Evaluate => ratio(
             t.sizes.paired_per_ball as f64,
             m.sizes.paired_per_ball as f64,
-        )
-    } else {
-        1.0
+        ),
+        // Fixed work: 400 + 400 latents and one t-SNE; the tables and a few pictures.
+        Stage::LatentAlignment | Stage::Report => 1.0,
     }
 }
 
@@ -168,17 +186,21 @@ pub fn paper_scale_estimate(
     let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
     let times: BTreeMap<String, f64> = serde_json::from_str(&text)
         .map_err(|e| Error::format(&path, format!("stage times: {e}")))?;
-    let stages = times
-        .into_iter()
-        .map(|(name, secs)| {
-            let r = stage_ratio(&name, measured, target);
-            (name, secs, r, secs * r)
-        })
-        .collect();
+    let (mut stages, mut unknown) = (Vec::new(), Vec::new());
+    for (name, secs) in times {
+        match Stage::from_label(&name) {
+            Some(stage) => {
+                let r = stage_ratio(stage, measured, target);
+                stages.push((stage, secs, r, secs * r));
+            }
+            None => unknown.push(name),
+        }
+    }
     Ok(ScaleEstimate {
-        target: target.scale.clone(),
-        measured: measured.scale.clone(),
+        target: target.scale.name().to_string(),
+        measured: measured.scale.name().to_string(),
         stages,
+        unknown,
     })
 }
 
@@ -199,5 +221,49 @@ mod tests {
         let enc = (62.0 * 3.0 + 6.0) + (24.0 * 3.0 + 6.0);
         let dec = (3.0 + 186.0) + (3.0 + 72.0);
         assert_eq!(cyclevae_step_macs(&cfg), 3.0 * (2.0 * enc + 3.0 * dec));
+    }
+
+    #[test]
+    fn every_stage_scales_by_its_own_work() {
+        let (m, t) = (PipelineConfig::default_scale(), PipelineConfig::paper());
+        // 200 + 2 * 20 experts against 1,000 + 2 * 50.
+        assert_eq!(stage_ratio(Stage::Data, &m, &t), 1100.0 / 240.0);
+        assert_eq!(stage_ratio(Stage::Evaluate, &m, &t), 2.5);
+        assert_eq!(stage_ratio(Stage::PairedData, &m, &t), 5.0);
+        assert_eq!(stage_ratio(Stage::LabelReturns, &m, &t), 5.0);
+        assert_eq!(stage_ratio(Stage::Report, &m, &t), 1.0);
+        for stage in Stage::all() {
+            assert_eq!(stage_ratio(stage, &m, &m), 1.0, "{}", stage.label());
+        }
+        // Training: MACs per step x batch x steps, paper over default.
+        let cyclevae = stage_ratio(
+            Stage::TrainCycleVae(crate::pipeline::VariantId::Full),
+            &m,
+            &t,
+        );
+        let expected = cyclevae_step_macs(&t.cyclevae) * (128.0 * 3000.0)
+            / (cyclevae_step_macs(&m.cyclevae) * (64.0 * 1000.0));
+        assert_eq!(cyclevae, expected);
+        assert_eq!(stage_ratio(Stage::TrainImitation, &m, &t), 1.0);
+        assert!(stage_ratio(Stage::TrainBehavior, &m, &t) > 1.0);
+    }
+
+    #[test]
+    fn unknown_stage_names_are_listed_not_guessed() {
+        let mut m = PipelineConfig::tiny();
+        m.out = std::env::temp_dir().join(format!("xembody-estimate-{}", std::process::id()));
+        std::fs::create_dir_all(&m.out).unwrap();
+        std::fs::write(
+            m.out.join("stages.json"),
+            r#"{"data": 2.0, "train CycleVAE full": 3.0, "an old stage": 5.0}"#,
+        )
+        .unwrap();
+        let e = paper_scale_estimate(&m, &PipelineConfig::paper()).unwrap();
+        assert_eq!(e.unknown, vec!["an old stage".to_string()]);
+        assert_eq!(e.stages.len(), 2);
+        assert_eq!(e.stages[0].0, Stage::Data);
+        assert!(e.summary().contains("an old stage"));
+        assert!(e.markdown().contains("Not estimated"));
+        std::fs::remove_dir_all(&m.out).unwrap();
     }
 }

@@ -1,0 +1,203 @@
+//! Methods as values: every method and baseline of Table I behind one trait, named by an
+//! enum whose labels are the tables' display strings.
+
+use super::cyclevae_stage::VariantId;
+use crate::data::dataset::Dataset;
+use crate::data::Trajectory;
+use crate::error::{Error, Result};
+use crate::eval::harness::TrialInput;
+use crate::sim::Ball;
+
+/// A method or baseline of the experiment.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum MethodId {
+    /// The scripted expert's own trajectories (the reference).
+    ScriptedExpert,
+    /// A CycleVAE variant mapping the paired human demonstrations (human -> robot).
+    CycleVae(VariantId),
+    /// Behavior-transformer continuations of the demonstrations, mapped by the CycleVAE.
+    BehaviorDemos,
+    /// The no-expert path from each task's initial robot state.
+    NoHuman,
+    /// Kinematic retargeting by damped-least-squares IK.
+    Retargeting,
+    /// The dynamic RRT* planner.
+    Rrt,
+    /// The transformer behaviour-cloning policy.
+    ImitationLearning,
+    /// The return-conditioned Decision Transformer.
+    DecisionTransformer,
+    /// The paired supervised mapping (upper bound).
+    PairedMapping,
+    /// DAMON (not reproduced).
+    Damon,
+    /// Vid2Robot (not reproduced).
+    Vid2Robot,
+}
+
+/// The paper's baselines that are not rebuilt: their rows carry a note instead of numbers.
+pub const NOT_REPRODUCED: [MethodId; 2] = [MethodId::Damon, MethodId::Vid2Robot];
+
+impl MethodId {
+    /// The method's name in the tables and results.csv.
+    pub fn label(self) -> &'static str {
+        match self {
+            MethodId::ScriptedExpert => "Scripted expert (reference)",
+            MethodId::CycleVae(VariantId::Full) => "Ours (CycleVAE)",
+            MethodId::CycleVae(VariantId::NoCycle) => "Ours without L_cycle",
+            MethodId::CycleVae(VariantId::NoAlign) => "Ours without L_mean + L_cov",
+            MethodId::CycleVae(VariantId::NoCov) => "Ours without L_cov",
+            MethodId::CycleVae(VariantId::Unaligned) => "Ours unaligned (lambda1 = lambda2 = 0)",
+            MethodId::BehaviorDemos => "Ours (behavior transformer demos -> CycleVAE)",
+            MethodId::NoHuman => "Ours (behavior transformer, no human)",
+            MethodId::Retargeting => "Kinematic retargeting (DLS IK)",
+            MethodId::Rrt => "Dynamic RRT*",
+            MethodId::ImitationLearning => "Imitation learning (transformer BC)",
+            MethodId::DecisionTransformer => "Decision Transformer (return-conditioned)",
+            MethodId::PairedMapping => "Supervised paired mapping (upper bound)",
+            MethodId::Damon => "DAMON",
+            MethodId::Vid2Robot => "Vid2Robot",
+        }
+    }
+
+    /// Why a method is not reproduced (None for the methods that are).
+    pub fn not_reproduced_note(self) -> Option<&'static str> {
+        match self {
+            MethodId::Damon => {
+                Some("the authors' latent-space planner: code not public, not rebuilt")
+            }
+            MethodId::Vid2Robot => {
+                Some("needs video demonstrations: not applicable to keypoint data")
+            }
+            _ => None,
+        }
+    }
+
+    /// Whether the method generates its trajectories (everything but the expert).
+    pub fn is_generated(self) -> bool {
+        self != MethodId::ScriptedExpert
+    }
+}
+
+/// Paired tasks given to a method: each task's human demonstration, the expert robot
+/// trajectory of the same task, and its ball, in the same order.
+#[derive(Clone, Debug)]
+pub struct PairedTasks {
+    /// Human demonstrations of the tasks.
+    pub demos: Vec<Trajectory>,
+    /// Expert robot trajectories of the same tasks.
+    pub experts: Vec<Trajectory>,
+    /// The ball of each task.
+    pub balls: Vec<Ball>,
+}
+
+impl PairedTasks {
+    /// The tasks of a paired set (human and robot datasets in the same order) that toss
+    /// `ball` (by the robot metadata's ball), in dataset order.
+    pub fn of_ball(human: &Dataset, robot: &Dataset, ball: Ball) -> Result<PairedTasks> {
+        check_paired(human, robot)?;
+        let idx: Vec<usize> = robot
+            .info()
+            .iter()
+            .enumerate()
+            .filter(|(_, i)| i.ball == Some(ball))
+            .map(|(k, _)| k)
+            .collect();
+        Ok(PairedTasks {
+            demos: idx
+                .iter()
+                .map(|&i| human.trajectories()[i].clone())
+                .collect(),
+            experts: idx
+                .iter()
+                .map(|&i| robot.trajectories()[i].clone())
+                .collect(),
+            balls: vec![ball; idx.len()],
+        })
+    }
+
+    /// The first `n` tasks of a paired set, whatever their ball (a task without one is
+    /// taken as the tennis ball's).
+    pub fn first(human: &Dataset, robot: &Dataset, n: usize) -> Result<PairedTasks> {
+        check_paired(human, robot)?;
+        let n = n.min(robot.len());
+        Ok(PairedTasks {
+            demos: human.trajectories()[..n].to_vec(),
+            experts: robot.trajectories()[..n].to_vec(),
+            balls: robot.info()[..n]
+                .iter()
+                .map(|i| i.ball.unwrap_or(Ball::Tennis))
+                .collect(),
+        })
+    }
+
+    /// Number of tasks.
+    pub fn len(&self) -> usize {
+        self.experts.len()
+    }
+
+    /// Whether there are no tasks.
+    pub fn is_empty(&self) -> bool {
+        self.experts.is_empty()
+    }
+
+    /// Each task's first robot frame (the initial state the robot-only methods start from).
+    pub fn robot_starts(&self) -> Result<Vec<Trajectory>> {
+        self.experts.iter().map(|e| e.first_frames(1)).collect()
+    }
+}
+
+fn check_paired(human: &Dataset, robot: &Dataset) -> Result<()> {
+    if human.len() != robot.len() {
+        return Err(Error::invalid(
+            "paired tasks",
+            format!(
+                "{} human demonstrations but {} robot trajectories",
+                human.len(),
+                robot.len()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// A method of the experiment: makes one robot trajectory per paired task, timing the
+/// generation itself.
+pub trait Method {
+    /// Which method this is.
+    fn id(&self) -> MethodId;
+
+    /// Where it generates ("cpu, 2 threads", an adapter name, ...).
+    fn device(&self) -> String;
+
+    /// One trial per task, in task order, each with the task's expert trajectory and the
+    /// measured generation time per trajectory.
+    fn generate(&self, tasks: &PairedTasks) -> Result<Vec<TrialInput>>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ablation_labels_follow_the_variant_descriptions() {
+        for v in [VariantId::NoCycle, VariantId::NoAlign, VariantId::NoCov] {
+            let label = format!("Ours {}", v.description().trim_start_matches("ablation: "));
+            assert_eq!(MethodId::CycleVae(v).label(), label);
+        }
+        assert_eq!(
+            MethodId::CycleVae(VariantId::Full).label(),
+            "Ours (CycleVAE)"
+        );
+    }
+
+    #[test]
+    fn only_damon_and_vid2robot_carry_a_note() {
+        for id in NOT_REPRODUCED {
+            assert!(id.not_reproduced_note().is_some());
+        }
+        assert_eq!(MethodId::Rrt.not_reproduced_note(), None);
+        assert!(!MethodId::ScriptedExpert.is_generated());
+        assert!(MethodId::NoHuman.is_generated());
+    }
+}
