@@ -3,6 +3,7 @@
 //!
 //! cargo run --release --example train_mlp [-- --steps 300]
 
+use clap::Parser;
 use std::time::Instant;
 use xembody::nn::{Activation, Mlp, Sgd};
 use xembody::rng::Rng;
@@ -23,14 +24,16 @@ fn batch(rng: &mut Rng, n: usize, device: &Device) -> Result<(Tensor, Tensor)> {
     ))
 }
 
+/// Trains a small MLP through `backward()` and reports the validation loss drop.
+#[derive(Parser)]
+struct Args {
+    /// Optimiser steps.
+    #[arg(long, default_value_t = 300)]
+    steps: usize,
+}
+
 fn main() -> Result<()> {
-    let args: Vec<String> = std::env::args().collect();
-    let steps = args
-        .iter()
-        .position(|a| a == "--steps")
-        .and_then(|i| args.get(i + 1))
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(300usize);
+    let steps = Args::parse().steps;
     let device = Device::from_env()?;
     println!("device: {}", device.describe());
     let mut rng = Rng::new(1);

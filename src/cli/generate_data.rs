@@ -1,0 +1,65 @@
+//! `xembody generate-data`: the experiment's datasets as MCAP files.
+
+use super::Run;
+use crate::error::Result;
+use crate::pipeline::config::DEFAULT_SEED;
+use crate::pipeline::{DatasetSizes, Datasets};
+use clap::Parser;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Arguments of `generate-data`.
+#[derive(Clone, Debug, Parser)]
+#[command(
+    about = "Writes the experiment's datasets as MCAP: unpaired human demonstrations and robot expert trajectories, and a paired evaluation set"
+)]
+pub struct GenerateDataArgs {
+    /// Folder for the MCAP files.
+    #[arg(long, default_value = "data")]
+    pub out: PathBuf,
+    /// Paper scale: 10,000 human and 1,000 robot trajectories, 50 paired tasks per ball.
+    #[arg(long)]
+    pub paper: bool,
+    /// Number of human demonstrations [default: the scale's, 2000 or 10000].
+    #[arg(long)]
+    pub human: Option<usize>,
+    /// Number of robot trajectories [default: the scale's, 200 or 1000].
+    #[arg(long)]
+    pub robot: Option<usize>,
+    /// Paired evaluation tasks per ball [default: the scale's, 20 or 50].
+    #[arg(long)]
+    pub paired: Option<usize>,
+    /// Seed of the whole run.
+    #[arg(long, default_value_t = DEFAULT_SEED)]
+    pub seed: u64,
+}
+
+impl GenerateDataArgs {
+    /// The dataset sizes the flags ask for.
+    pub fn sizes(&self) -> DatasetSizes {
+        let base = if self.paper {
+            DatasetSizes::PAPER
+        } else {
+            DatasetSizes::DEFAULT
+        };
+        DatasetSizes {
+            human: self.human.unwrap_or(base.human),
+            robot: self.robot.unwrap_or(base.robot),
+            paired_per_ball: self.paired.unwrap_or(base.paired_per_ball),
+        }
+    }
+}
+
+impl Run for GenerateDataArgs {
+    fn run(self) -> Result<()> {
+        let start = Instant::now();
+        let data = Datasets::generate_logged(self.sizes(), self.seed)?;
+        data.write(&self.out)?;
+        println!(
+            "wrote {} in {:.1} s",
+            self.out.display(),
+            start.elapsed().as_secs_f64()
+        );
+        Ok(())
+    }
+}

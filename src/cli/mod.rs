@@ -1,0 +1,136 @@
+//! The `xembody` command line: one subcommand per job (`xembody --help`), built with clap.
+//! The examples of the same names are thin wrappers around the same argument structs
+//! ([`main_of`]), so a flag and its default are stated once, here.
+
+pub mod completions;
+pub mod device;
+pub mod diagnose;
+pub mod expert_generate;
+pub mod generate_data;
+pub mod generate_demos;
+pub mod pipeline;
+pub mod simulate;
+pub mod synthesize;
+pub mod train_behavior;
+pub mod train_cyclevae;
+
+pub use device::DeviceArg;
+
+use crate::error::Result;
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// A command of the `xembody` binary.
+pub trait Run {
+    /// Runs the command with its parsed arguments.
+    fn run(self) -> Result<()>;
+}
+
+/// Cross-embodiment motion transfer: data, models, the simulator and the main job.
+#[derive(Debug, Parser)]
+#[command(name = "xembody", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands of `xembody`.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// The main job: data, every model, every method in the simulator, report.md,
+    /// results.csv and pictures in one run folder.
+    Pipeline(pipeline::PipelineArgs),
+    /// Writes the datasets as MCAP: unpaired human and robot sets and a paired set.
+    GenerateData(generate_data::GenerateDataArgs),
+    /// Trains a CycleVAE on unpaired human and robot MCAP datasets.
+    TrainCyclevae(train_cyclevae::TrainCycleVaeArgs),
+    /// Trains the human behavior transformer on a human MCAP dataset.
+    TrainBehavior(train_behavior::TrainBehaviorArgs),
+    /// Maps human demonstrations to robot trajectories with a trained CycleVAE.
+    Synthesize(synthesize::SynthesizeArgs),
+    /// Generates human demonstrations with a behavior transformer (or robot ones without
+    /// a human, with --to-robot).
+    GenerateDemos(generate_demos::GenerateDemosArgs),
+    /// Replays a robot trajectory in the simulated Panda and pictures the episode.
+    Simulate(simulate::SimulateArgs),
+    /// Executes a trained CycleVAE's paired tasks several ways and prints what fails.
+    Diagnose(diagnose::DiagnoseArgs),
+    /// The scripted robot expert's acceptance rate and speed.
+    ExpertGenerate(expert_generate::ExpertGenerateArgs),
+    /// Prints a shell completion script for xembody.
+    Completions(completions::CompletionsArgs),
+}
+
+impl Run for Command {
+    fn run(self) -> Result<()> {
+        match self {
+            Command::Pipeline(a) => a.run(),
+            Command::GenerateData(a) => a.run(),
+            Command::TrainCyclevae(a) => a.run(),
+            Command::TrainBehavior(a) => a.run(),
+            Command::Synthesize(a) => a.run(),
+            Command::GenerateDemos(a) => a.run(),
+            Command::Simulate(a) => a.run(),
+            Command::Diagnose(a) => a.run(),
+            Command::ExpertGenerate(a) => a.run(),
+            Command::Completions(a) => a.run(),
+        }
+    }
+}
+
+/// The `xembody` binary: parses the process arguments and runs the subcommand.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    finish("xembody", cli.command.run())
+}
+
+/// An example's `main`: parses the process arguments as the command `A` (its usage named
+/// `name`) and runs it.
+pub fn main_of<A: Parser + Run>(name: &'static str) -> ExitCode {
+    let matches = A::command().name(name).bin_name(name).get_matches();
+    let args = A::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    finish(name, args.run())
+}
+
+fn finish(name: &str, result: Result<()>) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{name} failed: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn the_command_line_is_consistent() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn subcommands_parse_with_their_defaults() {
+        let cli =
+            Cli::try_parse_from(["xembody", "pipeline", "--tiny", "--out", "/tmp/x"]).unwrap();
+        let Command::Pipeline(p) = cli.command else {
+            panic!("not the pipeline: {cli:?}");
+        };
+        let cfg = p.config().unwrap();
+        assert_eq!(cfg.scale, crate::pipeline::Scale::Tiny);
+        assert_eq!(cfg.out, std::path::PathBuf::from("/tmp/x"));
+        assert_eq!(cfg.seed, crate::pipeline::config::DEFAULT_SEED);
+        assert!(Cli::try_parse_from(["xembody", "pipeline", "--tiny", "--paper"]).is_err());
+        assert!(Cli::try_parse_from(["xembody", "pipeline", "--step", "3"]).is_err());
+        let cli = Cli::try_parse_from(["xembody", "simulate", "--ball", "light"]).unwrap();
+        let Command::Simulate(s) = cli.command else {
+            panic!("not simulate: {cli:?}");
+        };
+        assert_eq!((s.seed, s.episode), (1, 0));
+        assert_eq!(s.ball, Some(simulate::BallArg::Light));
+    }
+}

@@ -1,0 +1,7 @@
+//! The `xembody` command: `xembody --help` lists the subcommands (`cargo install --path .`).
+
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    xembody::cli::main()
+}
