@@ -370,7 +370,11 @@ fn load_reads_a_file_or_a_training_folder() {
         assert_eq!(back.human_to_robot(&demos).unwrap(), expected);
     }
     let other = dir.join("other.safetensors");
-    Checkpoint::new().save(&other).unwrap();
+    let mut not_a_cyclevae = Checkpoint::new();
+    not_a_cyclevae
+        .put("w", &xembody::Tensor::zeros(&[2], &Device::cpu()).unwrap())
+        .unwrap();
+    not_a_cyclevae.save(&other).unwrap();
     let err = CycleVae::load(&other, &Device::cpu())
         .unwrap_err()
         .to_string();
