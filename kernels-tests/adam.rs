@@ -107,7 +107,7 @@ fn adam_and_adamw_track_scalar_reference_for_300_steps() {
                 .iter()
                 .zip(&ref_p)
                 .map(|(&a, b)| (a as f64 - b).abs())
-                .fold(0.0, f64::max);
+                .fold(0.0, crate::common::worst_of);
             worst = worst.max(err);
             assert!(
                 err < 1e-5,

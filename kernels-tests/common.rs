@@ -12,16 +12,42 @@ pub fn random_vec(n: usize, lo: f32, hi: f32, seed: u64) -> Vec<f32> {
         .collect()
 }
 
-/// Largest |a - b| / (atol + rtol |b|) over the elements; <= 1 means close.
+/// Error of one element against its reference, NaN-aware: 0 when both are equal (equal
+/// infinities included) or both NaN, infinite when exactly one is NaN or non-finite,
+/// else |x - y|. (`f32::max` returns the non-NaN argument, so a NaN error folded with it
+/// would vanish: a NaN from a kernel against a finite reference would pass.)
+pub fn element_error(x: f32, y: f32) -> f32 {
+    if x == y || (x.is_nan() && y.is_nan()) {
+        0.0
+    } else if !(x.is_finite() && y.is_finite()) {
+        f32::INFINITY
+    } else {
+        (x - y).abs()
+    }
+}
+
+/// The larger of two errors, NaN-propagating (a NaN error stays NaN and fails every
+/// `<` or `<=` check), for folds of f64 error terms.
+pub fn worst_of(acc: f64, e: f64) -> f64 {
+    if acc.is_nan() || e.is_nan() {
+        f64::NAN
+    } else {
+        acc.max(e)
+    }
+}
+
+/// Largest |a - b| / (atol + rtol |b|) over the elements; <= 1 means close (NaN-aware,
+/// see [`element_error`]).
 pub fn closeness(a: &[f32], b: &[f32], atol: f32, rtol: f32) -> f32 {
     assert_eq!(a.len(), b.len(), "length mismatch");
     a.iter()
         .zip(b)
         .map(|(x, y)| {
-            if x.is_nan() && y.is_nan() {
-                0.0
+            let e = element_error(*x, *y);
+            if e == 0.0 || e.is_infinite() {
+                e
             } else {
-                (x - y).abs() / (atol + rtol * y.abs())
+                e / (atol + rtol * y.abs())
             }
         })
         .fold(0.0f32, f32::max)
@@ -36,14 +62,14 @@ pub fn assert_close(what: &str, a: &[f32], b: &[f32], atol: f32, rtol: f32) {
         &a[..a.len().min(8)],
         &b[..b.len().min(8)]
     );
-    assert!(c.is_finite(), "{what}: non-finite difference");
 }
 
-/// Largest absolute difference.
+/// Largest element error (NaN-aware, see [`element_error`]).
 pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len(), "length mismatch");
     a.iter()
         .zip(b)
-        .map(|(x, y)| (x - y).abs())
+        .map(|(x, y)| element_error(*x, *y))
         .fold(0.0, f32::max)
 }
 
@@ -216,4 +242,22 @@ pub fn compare_on_gpu(cases: &[GpuCase], gpu: &Device) -> (Vec<String>, Vec<(Str
         worst.push((case.name.clone(), max_abs_diff(&got, &want)));
     }
     (failures, worst)
+}
+
+#[test]
+fn a_nan_or_infinity_against_a_finite_reference_fails_the_checks() {
+    // The flaw this guards against: folding errors with f32::max drops a NaN.
+    assert!(closeness(&[0.5, f32::NAN], &[0.5, 1.0], 1e-3, 1e-3) > 1.0);
+    assert!(closeness(&[1.0], &[f32::NAN], 1e-3, 1e-3) > 1.0);
+    assert!(closeness(&[f32::INFINITY], &[1.0], 1e-3, 1e-3) > 1.0);
+    assert_eq!(max_abs_diff(&[f32::NAN, 0.0], &[0.0, 0.0]), f32::INFINITY);
+    let caught = std::panic::catch_unwind(|| assert_close("nan", &[f32::NAN], &[2.0], 1.0, 1.0));
+    assert!(caught.is_err(), "assert_close passed a NaN against 2.0");
+    // Agreement in the IEEE sense still passes: both NaN, equal infinities, exact values.
+    let same = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 3.0];
+    assert_eq!(closeness(&same, &same, 0.0, 0.0), 0.0);
+    // Finite errors are scaled by the tolerance as before: 0.1 / (0.1 + 0.1 * 1) = 0.5.
+    assert!((closeness(&[1.1], &[1.0], 0.1, 0.1) - 0.5).abs() < 1e-6);
+    assert!(worst_of(0.0, f64::NAN).is_nan() && worst_of(f64::NAN, 1.0).is_nan());
+    assert_eq!(worst_of(0.5, 0.25), 0.5);
 }

@@ -110,12 +110,15 @@ fn eigh_reconstructs_and_is_orthogonal_across_spectra_and_sizes() {
             let (rec, orth) = residuals(&a, &l, &v, n);
             let mut sorted = spectrum.clone();
             sorted.sort_by(f64::total_cmp);
+            // Relative to the largest |eigenvalue|; absolute for the zero matrix (the n = 1
+            // rank-deficient case), where the relative error is 0 / 0.
             let scale = sorted.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            let scale = if scale > 0.0 { scale } else { 1.0 };
             let val_err = l
                 .iter()
                 .zip(&sorted)
                 .map(|(&x, y)| (x as f64 - y).abs() / scale)
-                .fold(0.0, f64::max);
+                .fold(0.0, crate::common::worst_of);
             // f32 inputs and outputs: errors of a few ulps times sqrt(n).
             let tol = 2e-7 * (n as f64).sqrt().max(1.0) * 4.0;
             assert!(

@@ -245,7 +245,7 @@ fn gpu_eigh_matches_cpu_and_decomposes() {
                 .iter()
                 .zip(&lc)
                 .map(|(a, b)| (a - b).abs() as f64 / scale)
-                .fold(0.0, f64::max);
+                .fold(0.0, crate::common::worst_of);
             let (rec, orth) = residuals(&a, &lg, &vg, n);
             // f32 Jacobi: rounding of ~10 n rotations per entry, so errors grow like n ulps.
             let tol_val = 1e-7 * n as f64 + 1e-6;

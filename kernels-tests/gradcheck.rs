@@ -272,11 +272,7 @@ fn grad_matmul_bias_and_its_values() {
         let b = Tensor::from_vec(random_vec(n, -1.0, 1.0, seed + 2), &[n], &dev).unwrap();
         let fused = x.matmul_bias(&w, &b).unwrap().to_vec().unwrap();
         let plain = x.matmul(&w).unwrap().add(&b).unwrap().to_vec().unwrap();
-        let worst = fused
-            .iter()
-            .zip(&plain)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
+        let worst = crate::common::max_abs_diff(&fused, &plain);
         assert!(
             worst <= 1e-4,
             "[{m}, {k}] @ [{k}, {n}] + [{n}]: max difference {worst}"

@@ -106,7 +106,7 @@ fn million_normals_have_normal_statistics() {
                 .abs()
                 .max(((i + 1) as f64 / n as f64 - f).abs())
         })
-        .fold(0.0, f64::max);
+        .fold(0.0, crate::common::worst_of);
     println!(
         "randn 1e6 draws: mean {mean:.2e}, variance {var:.5}, kurtosis {kurt:.4}, KS D = {ks:.2e} (sqrt(n) D = {:.3})",
         ks * (n as f64).sqrt()

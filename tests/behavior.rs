@@ -40,11 +40,20 @@ fn random_values(n: usize, seed: u64) -> Vec<f32> {
     (0..n).map(|_| rng.gaussian(0.0, 1.0) as f32).collect()
 }
 
+/// Largest |a - b|; a NaN on either side (not both) counts as infinite, so it fails.
 fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
     a.iter()
         .zip(b)
-        .map(|(x, y)| (x - y).abs())
+        .map(|(x, y)| {
+            if x == y || (x.is_nan() && y.is_nan()) {
+                0.0
+            } else if x.is_finite() && y.is_finite() {
+                (x - y).abs()
+            } else {
+                f32::INFINITY
+            }
+        })
         .fold(0.0, f32::max)
 }
 
