@@ -6,10 +6,20 @@ use xembody::data::mcap::cdr::CdrReader;
 use xembody::data::mcap::source::McapSource;
 use xembody::data::mcap::{read_dataset, read_joint_states};
 
-fn bag(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/testdata/rosbag2")
-        .join(name)
+/// The folder of real rosbag2 files, or None (after one line saying so) when it is absent,
+/// as in a user's clone; `.ci/run` sets XEMBODY_REQUIRE_TESTDATA so that CI fails instead.
+fn bags(test: &str) -> Option<PathBuf> {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/testdata/rosbag2");
+    if dir.is_dir() {
+        return Some(dir);
+    }
+    assert!(
+        std::env::var_os("XEMBODY_REQUIRE_TESTDATA").is_none(),
+        "{test}: {} is missing and XEMBODY_REQUIRE_TESTDATA is set",
+        dir.display()
+    );
+    println!("{test}: skipped, {} is absent", dir.display());
+    None
 }
 
 fn temp(name: &str) -> PathBuf {
@@ -18,6 +28,10 @@ fn temp(name: &str) -> PathBuf {
 
 #[test]
 fn cdr_test_bag_decodes_basic_types_with_ros_alignment() {
+    let Some(dir) = bags("cdr_test_bag_decodes_basic_types_with_ros_alignment") else {
+        return;
+    };
+    let bag = |name: &str| dir.join(name);
     let source = McapSource::open(&bag("cdr_test_0.mcap")).unwrap();
     let mut basic = Vec::new();
     let mut arrays = 0;
@@ -62,6 +76,10 @@ fn cdr_test_bag_decodes_basic_types_with_ros_alignment() {
 
 #[test]
 fn talker_bag_zstd_chunks_decode_to_the_published_strings() {
+    let Some(dir) = bags("talker_bag_zstd_chunks_decode_to_the_published_strings") else {
+        return;
+    };
+    let bag = |name: &str| dir.join(name);
     let source = McapSource::open(&bag("talker.mcap")).unwrap();
     let mut strings = Vec::new();
     let mut log_names = Vec::new();
@@ -98,6 +116,10 @@ fn talker_bag_zstd_chunks_decode_to_the_published_strings() {
 
 #[test]
 fn bags_without_joint_states_are_rejected_naming_file_and_topics() {
+    let Some(dir) = bags("bags_without_joint_states_are_rejected_naming_file_and_topics") else {
+        return;
+    };
+    let bag = |name: &str| dir.join(name);
     let path = bag("talker.mcap");
     let err = read_joint_states(&path, None).unwrap_err().to_string();
     assert!(
@@ -136,6 +158,10 @@ fn bags_without_joint_states_are_rejected_naming_file_and_topics() {
 
 #[test]
 fn unsupported_message_encoding_is_named() {
+    let Some(dir) = bags("unsupported_message_encoding_is_named") else {
+        return;
+    };
+    let bag = |name: &str| dir.join(name);
     let path = bag("wrong_rmw_test_0.mcap");
     let err = read_joint_states(&path, Some("/test_topic"))
         .unwrap_err()
@@ -157,6 +183,10 @@ fn unsupported_message_encoding_is_named() {
 
 #[test]
 fn non_mcap_and_truncated_files_are_rejected() {
+    let Some(dir) = bags("non_mcap_and_truncated_files_are_rejected") else {
+        return;
+    };
+    let bag = |name: &str| dir.join(name);
     let err = read_joint_states(
         &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml"),
         None,
