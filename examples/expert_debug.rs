@@ -13,6 +13,10 @@ fn main() -> xembody::Result<()> {
         let l = xembody::sim::expert::expert_line(panda, ball)?;
         println!("{} line: use {:.3}, curvature {:?}", ball.name(), l.design_use, l.curvature);
     }
+    for delta in [-0.05, 0.05] {
+        let (slope, tilt) = offset_sensitivity(panda, Ball::Tennis, delta)?;
+        println!("offset {delta}: path slope {slope:.4}, palm tilt {tilt:.4} rad");
+    }
     for j in 0..n {
         let mut rng = Rng::for_item(1, j);
         let ball = Ball::ALL[(j % 2) as usize];
@@ -30,7 +34,14 @@ fn main() -> xembody::Result<()> {
             p.release_time, p.release_point.as_slice(), p.release_velocity.as_slice(), p.catch_time, p.catch_point.as_slice()
         );
         println!("   planned catch offset {:.4} m", p.catch_offset);
-        let out = Episode::run(&p.trajectory, ball, &EpisodeOptions::default())?;
+        use xembody::sim::perturbation as pert;
+        let traj = match std::env::var("XEMBODY_PERTURB").as_deref() {
+            Ok("offset") => pert::joint_offset(&p.trajectory, 0.05)?,
+            Ok("ma") => pert::moving_average(&p.trajectory, 5)?,
+            Ok("delay") => pert::delay(&p.trajectory, 4)?,
+            _ => p.trajectory.clone(),
+        };
+        let out = Episode::run(&traj, ball, &EpisodeOptions::default())?;
         println!(
             "   success {} failure {:?} aborted {:?}\n   release {:?} apex {:?} flight {:.3} rise {:.3} catch {:?} err {:?} held {} touched table {} arm {}\n   {}",
             out.success, out.failure, out.aborted.as_ref().map(|v| v.to_string()), out.release_time, out.apex_above_release,
@@ -54,4 +65,17 @@ fn main() -> xembody::Result<()> {
         }
     }
     Ok(())
+}
+
+/// Slope and tilt of the toss line's cup path with every joint offset by `delta`.
+#[allow(dead_code)]
+pub fn offset_sensitivity(panda: &Panda, ball: Ball, delta: f64) -> xembody::Result<(f64, f64)> {
+    let line = xembody::sim::expert::expert_line(panda, ball)?;
+    let tool = xembody::sim::expert::cup_tool(panda, ball);
+    let q: [f64; 7] = std::array::from_fn(|j| line.anchor[j] + delta);
+    let jac = panda.jacobian(&q, &tool);
+    let d = nalgebra::SVector::<f64, 7>::from_column_slice(&line.direction);
+    let v = jac * d;
+    let n = (panda.forward_kinematics(&q) * tool).rotation * nalgebra::Vector3::z();
+    Ok((v[0].hypot(v[1]) / v[2], n.z.acos()))
 }

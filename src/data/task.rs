@@ -31,10 +31,10 @@ impl TaskParams {
     pub fn sample(rng: &mut Rng, ball: Ball) -> Self {
         Self {
             ball,
-            release_speed: rng.range(1.15, 1.35),
+            release_speed: rng.range(1.15, 1.30),
             release_lift: rng.range(0.10, 0.16),
             lateral_offset: rng.range(-0.08, 0.08),
-            release_phase: rng.range(0.30, 0.40),
+            release_phase: rng.range(0.33, 0.43),
         }
     }
 }

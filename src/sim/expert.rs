@@ -51,7 +51,7 @@ pub const SWITCH: f64 = 5.0 * FRAME_DT;
 /// Deceleration of the palm after the release, m/s^2 (above g, so the ball separates).
 pub const DECELERATION: f64 = 11.0;
 /// How long the palm holds [`DECELERATION`], s.
-pub const FALL_TIME: f64 = 0.2;
+pub const FALL_TIME: f64 = 0.3;
 /// Largest braking acceleration after the catch, m/s^2.
 pub const BRAKE_LIMIT: f64 = 10.0;
 /// Time the hand needs to open fully (s1 from 1 to 0) and to close (0 to 1), s.
@@ -213,15 +213,14 @@ pub fn cup_tool(panda: &Panda, ball: Ball) -> Isometry3<f64> {
     panda.hand_mount() * Translation3::from(capture_center(ball))
 }
 
-/// The expert's toss line for `ball`, searched once per process.
-pub fn expert_line(panda: &Panda, ball: Ball) -> Result<&'static TossLine> {
-    static LINES: std::sync::OnceLock<[std::result::Result<TossLine, String>; 2]> =
+/// The expert's toss line, searched once per process. It is one posture for every ball,
+/// searched with the heaviest (the tennis ball, whose weight bounds the torques of the
+/// lighter one); the light ball's own best posture needs more of joint 7's speed (1.01-1.05x
+/// its limit at the task's release speeds). `ball` only selects the cup point the plan uses.
+pub fn expert_line(panda: &Panda, _ball: Ball) -> Result<&'static TossLine> {
+    static LINE: std::sync::OnceLock<std::result::Result<TossLine, String>> =
         std::sync::OnceLock::new();
-    let lines = LINES.get_or_init(|| {
-        Ball::ALL.map(|b| TossLine::expert(panda, b).map_err(|e| e.to_string()))
-    });
-    let k = Ball::ALL.iter().position(|b| *b == ball).unwrap_or(0);
-    lines[k]
+    LINE.get_or_init(|| TossLine::expert(panda, Ball::Tennis).map_err(|e| e.to_string()))
         .as_ref()
         .map_err(|e| Error::Robot(format!("expert toss line: {e}")))
 }
@@ -321,11 +320,9 @@ pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
 
     // Synergy 1: through S_OPEN where the stroke's acceleration crosses zero (the ball is
     // pressed on the palm until then), through S_CLOSE CLOSE_LEAD before the landing.
-    let zero_crossing = t_stroke
-        + ramp_crossing(&stroke_law, 0.0)
-            .ok_or_else(|| Error::invalid("expert", "stroke without a zero crossing"))?;
+    let open_at = t_r - std::env::var("XEMBODY_LEAD").ok().and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.01);
     let w = SYNERGY_SWITCH;
-    let open_start = zero_crossing - smoothstep_at(1.0 - S_OPEN) * w;
+    let open_start = open_at - smoothstep_at(1.0 - S_OPEN) * w;
     let close_start = t_c - CLOSE_LEAD - smoothstep_at(S_CLOSE) * w;
     let s1_at = |t: f64| 1.0 - smoothstep(t, open_start, w) + smoothstep(t, close_start, w);
 

@@ -9,6 +9,7 @@ pub mod ik;
 pub mod interpolate;
 pub mod limits;
 pub mod panda;
+pub mod perturbation;
 pub mod rate_limit;
 pub mod render;
 pub mod spline;

@@ -30,7 +30,7 @@ pub const TOSS_ANCHOR: [f64; 3] = [0.65, 0.20, 0.45];
 /// Acceleration the line is designed for, m/s^2 of the cup (the time law's largest).
 pub const DESIGN_ACCELERATION: f64 = 11.0;
 /// Speed the line is designed for, m/s of the cup (the time law's largest).
-pub const DESIGN_SPEED: f64 = 1.5;
+pub const DESIGN_SPEED: f64 = 1.55;
 /// Fraction of the path's curvature the second-order term removes (see `search`).
 pub const STRAIGHTENING: f64 = 0.0;
 /// How far the stroke reaches from the anchor, m (the straightening term's effect on joint
@@ -38,7 +38,17 @@ pub const STRAIGHTENING: f64 = 0.0;
 pub const STROKE_REACH: f64 = 0.2;
 /// Largest tilt of the palm per metre of travel, rad/m (0.25 rad/m: about 3.5 degrees
 /// over a 0.25 m stroke, which a ball on a soft palm does not notice).
-pub const MAX_TILT_RATE: f64 = 0.05;
+pub const MAX_TILT_RATE: f64 = 0.25;
+/// Share of the velocity and acceleration limits the design may use (issue 13 asks for
+/// at least 5 % margin on both).
+pub const LIMIT_MARGIN: f64 = 0.95;
+/// Joint offset the line must tolerate, rad on every joint (issue 13's robustness check).
+pub const OFFSET_TOLERANCE: f64 = 0.05;
+/// Largest horizontal slope of the cup's path with every joint offset by
+/// +-[`OFFSET_TOLERANCE`]. A slope b moves the landing off the cup by about 0.5 b m (the
+/// ball's flight is worth about 0.4 m of path and the palm falls 0.1 m meanwhile): the
+/// best line without this bound had b = 0.06, a 3 cm miss.
+pub const MAX_OFFSET_SLOPE: f64 = 0.02;
 /// Least distance of the anchor posture from every joint's position limits, rad.
 const POSITION_MARGIN: f64 = 0.3;
 
@@ -250,29 +260,48 @@ fn best_direction(
     let direction = |alpha: &[f64; 4]| -> SVector<f64, DOF> {
         null.iter().zip(alpha).fold(d0, |d, (n, a)| d + n * *a)
     };
+    // The horizontal rows of the Jacobian with every joint offset by +-OFFSET_TOLERANCE
+    // (the constraint makes the unshifted slope zero).
+    let shifted = |delta: f64| {
+        let at: [f64; DOF] = std::array::from_fn(|j| q[j] + delta);
+        panda.jacobian(&at, tool).fixed_rows::<2>(0).into_owned()
+    };
+    let (slope_plus, slope_minus) = (shifted(OFFSET_TOLERANCE), shifted(-OFFSET_TOLERANCE));
     let cost = |alpha: &[f64; 4]| -> f64 {
         let d = direction(alpha);
         let inertial = mass * d * DESIGN_ACCELERATION;
         let w = jac.fixed_rows::<3>(3) * d;
         let tilt = w.x.hypot(w.y) / MAX_TILT_RATE;
+        let offset = (slope_plus * d).norm().max((slope_minus * d).norm()) / MAX_OFFSET_SLOPE;
         (0..DOF)
             .map(|j| {
-                let acc = d[j].abs() * DESIGN_ACCELERATION / DDQ_MAX[j];
-                let vel = d[j].abs() * DESIGN_SPEED / DQ_MAX[j];
+                let acc = d[j].abs() * DESIGN_ACCELERATION / (LIMIT_MARGIN * DDQ_MAX[j]);
+                let vel = d[j].abs() * DESIGN_SPEED / (LIMIT_MARGIN * DQ_MAX[j]);
                 let tau = (gravity[j].abs() + inertial[j].abs()) / TAU_MAX[j];
                 acc.max(vel).max(tau)
             })
-            .fold(tilt, f64::max)
+            .fold(tilt.max(offset), f64::max)
     };
-    // Pattern search on a convex function of four variables.
+    let (alpha, value) = minimise_convex(cost);
+    let d = direction(&alpha);
+    Some((std::array::from_fn(|j| d[j]), value))
+}
+
+/// Minimises a convex, possibly non-smooth function of four variables from the origin:
+/// a pattern search over the 80 directions with every component in {-1, 0, 1} (not only
+/// the 8 coordinate ones, on which a search stalls at the kinks of a max of norms).
+fn minimise_convex(cost: impl Fn(&[f64; 4]) -> f64) -> ([f64; 4], f64) {
+    let directions: Vec<[f64; 4]> = (0..81)
+        .map(|code: usize| std::array::from_fn(|i| (code / 3usize.pow(i as u32) % 3) as f64 - 1.0))
+        .filter(|d: &[f64; 4]| d.iter().any(|c| *c != 0.0))
+        .collect();
     let mut alpha = [0.0; 4];
     let mut value = cost(&alpha);
     let mut step = 1.0;
     while step > 1e-7 {
         let mut moved = false;
-        for k in 0..8 {
-            let mut trial = alpha;
-            trial[k / 2] += if k % 2 == 0 { step } else { -step };
+        for d in &directions {
+            let trial: [f64; 4] = std::array::from_fn(|i| alpha[i] + step * d[i]);
             let v = cost(&trial);
             if v < value {
                 (alpha, value, moved) = (trial, v, true);
@@ -282,8 +311,7 @@ fn best_direction(
             step *= 0.5;
         }
     }
-    let d = direction(&alpha);
-    Some((std::array::from_fn(|j| d[j]), value))
+    (alpha, value)
 }
 
 #[cfg(test)]

@@ -15,6 +15,10 @@ pub const KP: [f64; DOF] = [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0];
 /// Joint damping of the PD motors, Nms/rad (franka_ros joint impedance example gains).
 pub const KD: [f64; DOF] = [50.0, 50.0, 50.0, 20.0, 20.0, 20.0, 10.0];
 
+/// Largest gap between the ball and a surface that counts as touching it, m (the
+/// contact solver's slop is well below this).
+pub const TOUCH_DISTANCE: f64 = 1e-3;
+
 /// Height of the floor below the table top (the robot base stands on the table at z = 0), m.
 pub const FLOOR_DEPTH: f64 = 0.75;
 
@@ -350,6 +354,14 @@ impl SimWorld {
         Vector3::new(v.x as f64, v.y as f64, v.z as f64)
     }
 
+    /// TEMP trace: palm (linvel, angvel), ball angvel.
+    pub fn trace_state(&self) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+        let p = &self.world.bodies[self.palm_body];
+        let b = &self.world.bodies[self.ball_body];
+        let v = |x: Vector| Vector3::new(x.x as f64, x.y as f64, x.z as f64);
+        (v(p.linvel()), v(p.angvel()), v(b.angvel()))
+    }
+
     /// Whether the ball is attached to the palm.
     pub fn grasped(&self) -> bool {
         self.grasp.is_some()
@@ -380,6 +392,21 @@ impl SimWorld {
         }
     }
 
+    /// Exact distance between the ball and collider `other` now, m (None if it is gone or
+    /// the shape pair is unsupported).
+    fn gap_to(&self, other: ColliderHandle) -> Option<f64> {
+        let ball = self.world.colliders.get(self.ball_collider)?;
+        let other = self.world.colliders.get(other)?;
+        rapier3d::parry::query::distance(
+            ball.position(),
+            ball.shape(),
+            other.position(),
+            other.shape(),
+        )
+        .ok()
+        .map(|d| d.distance as f64)
+    }
+
     /// What the ball touches now.
     pub fn ball_contacts(&self) -> BallContacts {
         let mut out = BallContacts::default();
@@ -388,14 +415,18 @@ impl SimWorld {
             .narrow_phase
             .contact_pairs_with(self.ball_collider)
         {
-            if !pair.has_any_active_contact() {
-                continue;
-            }
             let other = if pair.collider1 == self.ball_collider {
                 pair.collider2
             } else {
                 pair.collider1
             };
+            // rapier's solver contacts include speculative ones several cm apart at toss
+            // speeds (and its manifolds may be recycled from an earlier step); a person at
+            // the bench counts only an actual touch, so measure the gap itself.
+            let touching = self.gap_to(other).is_some_and(|g| g <= TOUCH_DISTANCE);
+            if !touching {
+                continue;
+            }
             if other == self.palm_collider {
                 out.palm = true;
             } else if other == self.table_collider || other == self.floor_collider {
