@@ -18,8 +18,13 @@ fn main() -> xembody::Result<()> {
         println!("offset {delta}: path slope {slope:.4}, palm tilt {tilt:.4} rad");
     }
     for j in 0..n {
-        let mut rng = Rng::for_item(1, j);
-        let ball = Ball::ALL[(j % 2) as usize];
+        let seed = std::env::var("XEMBODY_SEED").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
+        let mut rng = Rng::for_item(seed, j);
+        let ball = match std::env::var("XEMBODY_BALL").as_deref() {
+            Ok("tennis") => Ball::Tennis,
+            Ok("light") => Ball::Light,
+            _ => Ball::ALL[(j % 2) as usize],
+        };
         let task = TaskParams::sample(&mut rng, ball);
         let p = match plan(panda, &task) {
             Ok(p) => p,
@@ -34,6 +39,8 @@ fn main() -> xembody::Result<()> {
             p.release_time, p.release_point.as_slice(), p.release_velocity.as_slice(), p.catch_time, p.catch_point.as_slice()
         );
         println!("   planned catch offset {:.4} m", p.catch_offset);
+        let (a, b) = (p.trajectory.frame(127), p.trajectory.frame(126));
+        println!("   end motion per frame {:.5}", (0..7).map(|k| (a[k] - b[k]).abs()).fold(0.0f32, f32::max));
         use xembody::sim::perturbation as pert;
         let traj = match std::env::var("XEMBODY_PERTURB").as_deref() {
             Ok("offset") => pert::joint_offset(&p.trajectory, 0.05)?,
@@ -48,6 +55,15 @@ fn main() -> xembody::Result<()> {
             out.longest_flight, out.rise_in_palm, out.catch_time, out.catch_position_error, out.held_at_end,
             out.touched_table_or_floor, out.touched_arm, out.limits
         );
+        if std::env::var("XEMBODY_JOINTS").is_ok() {
+            for f in (0..128).step_by(4) {
+                let e = out.executed.frame(f);
+                let c = traj.frame(f);
+                let d: Vec<String> = (0..7).map(|k| format!("{:+.3}", e[k] - c[k])).collect();
+                let cs: Vec<String> = (0..9).map(|k| format!("{:.3}", c[k])).collect();
+                println!("   f {f} cmd {} err {}", cs.join(" "), d.join(" "));
+            }
+        }
         if j == 1 {
             let tool = xembody::sim::expert::cup_tool(panda, ball);
             for f in 40..80 {

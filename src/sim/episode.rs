@@ -296,14 +296,6 @@ impl Episode {
                 ball_height.push((t, ball_pos.z));
             }
 
-            if std::env::var("XEMBODY_TRACE").is_ok() && flight.release.is_some() && k % 5 == 0 && flight.caught.is_none() {
-                let (pv, pw, bw) = sim.trace_state();
-                let bv = sim.ball_velocity();
-                let rel = palm.rotation.inverse() * (bv - pv);
-                let n = palm.rotation * Vector3::z();
-                eprintln!("t {t:.3} palm_v [{:.3} {:.3} {:.3}] palm_w [{:.2} {:.2} {:.2}] ball_w [{:.2} {:.2} {:.2}] in_palm [{:.4} {:.4} {:.4}] rel_v_palmframe [{:.3} {:.3} {:.3}] normal [{:.3} {:.3} {:.3}] contact {}",
-                    pv.x, pv.y, pv.z, pw.x, pw.y, pw.z, bw.x, bw.y, bw.z, in_palm_frame.x, in_palm_frame.y, in_palm_frame.z, rel.x, rel.y, rel.z, n.x, n.y, n.z, contacts.palm);
-            }
             let in_palm = contacts.palm && from_cup < CATCH_RADIUS;
             match latch.update(t, samples.s1[i], in_palm) {
                 GraspEvent::Release => {

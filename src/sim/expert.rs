@@ -1,26 +1,29 @@
 //! The scripted robot expert: toss-and-catch trajectories inside every limit of the Panda.
 //!
-//! All joints move along one straight joint-space line ([`TossLine`]: the cup point goes
-//! straight up, the palm does not tilt) with one jerk-limited time law ([`TimeLaw`]), so
-//! every joint's speed, acceleration and jerk are a fixed multiple of the law's and the
-//! limits are met by construction (checked again at 1 kHz for every trajectory, torque and
-//! torque rate included). The toss, from rest at the hold point:
+//! All joints move along one straight joint-space line ([`TossLine`]: at the anchor the
+//! cup point goes straight up and the palm barely tilts; the posture is chosen so that a
+//! +-0.05 rad offset on every joint barely bends the path) with one jerk-limited time law
+//! ([`TimeLaw`]), so every joint's speed, acceleration and jerk are a fixed multiple of the
+//! law's and the limits are met by construction (checked again at 1 kHz for every
+//! trajectory, torque and torque rate included). One posture serves both balls. The toss,
+//! from rest at the hold point:
 //! 1. a slow dip (or rise) along the line to the stroke's start, so that the release
 //!    happens [`TaskParams::release_lift`] above the hold point;
 //! 2. the stroke: acceleration ramps up to about 10 m/s^2 (its level sets the release
-//!    speed), holds, then ramps down through zero (where the hand opens) to
-//!    -[`DECELERATION`]; the ball separates by itself when the palm's acceleration passes
-//!    -g, with the palm's speed, and flies ballistically while the palm keeps falling away
-//!    from it faster than g for [`FALL_TIME`];
-//! 3. braking: the acceleration ramps up to at most [`BRAKE_LIMIT`] and back to zero,
+//!    speed), holds, then swings down through zero to -[`DECELERATION`]; the hand lets
+//!    go [`RELEASE_LEAD`] before the palm's acceleration passes -g, where the ball
+//!    separates by itself with the palm's speed and flies ballistically, while the palm
+//!    keeps falling away from it faster than g for [`FALL_TIME`];
+//! 3. braking: the acceleration swings up to at most [`BRAKE_LIMIT`] and back to zero,
 //!    ending at rest; the ball lands on the palm while it is still moving down (a soft
 //!    catch), and the hand starts closing [`CLOSE_LEAD`] before the planned landing.
 //!
 //! Ramps from and to zero last [`RAMP`] (three frames), swings across zero [`SWITCH`]
-//! (five frames), and every breakpoint falls on a frame time,
-//! so the 1 kHz interpolation reproduces the law exactly. The lateral offset of the task
-//! is not performed by the robot (the palm meets the ball only on a vertical line); the
-//! human model still performs it.
+//! (five frames), and every breakpoint falls on a frame time, so the 1 kHz interpolation
+//! reproduces the law exactly. Where on the line the release happens is chosen per task so
+//! that the planned landing is on the cup (see [`plan`]). The lateral offset of the task is
+//! not performed by the robot (the palm meets the ball only on a vertical line); the human
+//! model still performs it.
 //!
 //! Every planned trajectory is executed in the simulator; only successful ones are kept,
 //! with the ball channels replaced by the ball position the simulation observed.
@@ -51,9 +54,17 @@ pub const SWITCH: f64 = 5.0 * FRAME_DT;
 /// Deceleration of the palm after the release, m/s^2 (above g, so the ball separates).
 pub const DECELERATION: f64 = 11.0;
 /// How long the palm holds [`DECELERATION`], s.
-pub const FALL_TIME: f64 = 0.3;
+pub const FALL_TIME: f64 = 0.2;
 /// Largest braking acceleration after the catch, m/s^2.
 pub const BRAKE_LIMIT: f64 = 10.0;
+/// The hand lets go (s1 through S_OPEN) this long before the planned separation, s.
+/// Until then the fingers hold the ball; from then it lies loose on the palm, which
+/// still accelerates sideways by about 3.6 m/s^2 (the bend of the straight joint line),
+/// so the ball rolls with 5/7 of that. Opening at the acceleration's zero crossing, 50 ms
+/// earlier, rolled the ball 2.6-3.4 cm off the cup by the landing; 10 ms leaves 0.8-1.6
+/// cm. The palm then presses the ball with about 0.1 g, so the fingers opening is all
+/// that changes.
+pub const RELEASE_LEAD: f64 = 0.01;
 /// Time the hand needs to open fully (s1 from 1 to 0) and to close (0 to 1), s.
 pub const SYNERGY_SWITCH: f64 = 0.06;
 /// The hand starts closing (s1 through S_CLOSE) this long before the planned landing, s:
@@ -69,13 +80,8 @@ pub const PALM_YAW: f64 = std::f64::consts::FRAC_PI_2;
 /// The expert's anchor posture (the one [`TossLine::expert`] finds for the light ball; a
 /// test checks that they agree), a seed for poses in the toss region.
 pub const HOLD_SEED: [f64; DOF] = [-0.07, 0.07, -0.35, -2.09, 1.35, 1.21, 0.94];
-/// Where the release happens on the line, m above the anchor. A straight joint line bends
-/// the cup's path by c s^2 / 2 (c the horizontal curvature at the anchor); the ball leaves
-/// with the tangent's horizontal speed c s_r v_r and lands, after tau, off the cup by
-/// c (s_r^2 / 2 + s_r v_r tau - s_c^2 / 2), which is zero for s_r of about 0.012 m at
-/// v_r = 1.25 m/s, tau = 0.33 s and a landing 0.11 m below the release (WIP finding: the
-/// planned offset fell from 1.2-2.0 cm at 0.03 m to 1.6-4.9 mm).
-const RELEASE_ABOVE_ANCHOR: f64 = 0.012;
+/// Range of release positions on the line that [`plan`] chooses from, m above the anchor.
+pub const RELEASE_PLACEMENTS: (f64, f64) = (-0.06, 0.09);
 /// Duration of the dip before the stroke, s.
 const DIP_TIME: f64 = 0.4;
 
@@ -94,10 +100,11 @@ fn stroke_pieces(a_up: f64, hold_up: f64) -> Vec<Piece> {
         Piece::new(SWITCH, a_up, -down),
         Piece::new(FALL_TIME, -down, -down),
     ];
-    // The speed the braking must cancel (the down level's share of the swing counted
-    // here), then the shortest frame-aligned braking hold with the brake level at most
-    // BRAKE_LIMIT: v + a_b (SWITCH / 2 + hold + RAMP / 2) = 0.
-    let v = a_up * (0.5 * RAMP + hold_up + 0.5 * SWITCH) - down * (0.5 * SWITCH + FALL_TIME);
+    // The speed the braking must cancel (the down level's share of both swings counted
+    // here: each linear swing contributes half its duration at either level), then the
+    // shortest frame-aligned braking hold with the brake level at most BRAKE_LIMIT:
+    // v + a_b (SWITCH / 2 + hold + RAMP / 2) = 0.
+    let v = a_up * (0.5 * RAMP + hold_up + 0.5 * SWITCH) - down * (SWITCH + FALL_TIME);
     let mut hold = 0.0;
     let brake = loop {
         let a_b = -v / (0.5 * SWITCH + hold + 0.5 * RAMP);
@@ -226,7 +233,57 @@ pub fn expert_line(panda: &Panda, _ball: Ball) -> Result<&'static TossLine> {
 }
 
 /// Plans the toss-and-catch for `task` (no simulation; see the module notes).
+///
+/// A straight joint line bends the cup's path by about c s^2 / 2, so where on the line
+/// the release happens decides how far off the cup the ball lands (it leaves with the
+/// tangent's horizontal speed and the palm drifts meanwhile). The release is placed, per
+/// task, where the planned landing is closest to the cup: a scan of
+/// [`RELEASE_PLACEMENTS`] then a golden-section refinement around the best.
 pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
+    let offset_at = |r: f64| plan_with_release_at(panda, task, r).map(|p| p.catch_offset);
+    let (lo, hi) = RELEASE_PLACEMENTS;
+    let steps = 12;
+    let grid: Vec<f64> = (0..=steps)
+        .map(|k| lo + (hi - lo) * k as f64 / steps as f64)
+        .collect();
+    let mut best: Option<(f64, f64)> = None;
+    let mut first_error = None;
+    for &r in &grid {
+        match offset_at(r) {
+            Ok(o) if best.is_none_or(|(_, b)| o < b) => best = Some((r, o)),
+            Ok(_) => {}
+            Err(e) => {
+                first_error.get_or_insert(e);
+            }
+        }
+    }
+    let Some((r0, _)) = best else {
+        return Err(first_error.unwrap_or_else(|| Error::invalid("expert task", "no plan")));
+    };
+    // Golden-section search on the bracket around the best grid point.
+    let h = (hi - lo) / steps as f64;
+    let (mut a, mut b) = ((r0 - h).max(lo), (r0 + h).min(hi));
+    let ratio = 0.5 * (5f64.sqrt() - 1.0);
+    let score = |r: f64| offset_at(r).unwrap_or(f64::INFINITY);
+    for _ in 0..30 {
+        let (c, d) = (b - ratio * (b - a), a + ratio * (b - a));
+        if score(c) < score(d) {
+            b = d;
+        } else {
+            a = c;
+        }
+    }
+    let refined = 0.5 * (a + b);
+    let r = if score(refined) <= score(r0) { refined } else { r0 };
+    plan_with_release_at(panda, task, r)
+}
+
+/// The plan of `task` with the release `release_above_anchor` m above the line's anchor.
+fn plan_with_release_at(
+    panda: &Panda,
+    task: &TaskParams,
+    release_above_anchor: f64,
+) -> Result<ExpertPlan> {
     let duration = (STEPS - 1) as f64 * FRAME_DT;
     let params = [
         task.release_speed,
@@ -248,8 +305,8 @@ pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
     let stroke_law = TimeLaw::new(0.0, 0.0, &stroke);
     let rise_to_release = stroke_law.eval(sep_in_stroke)[0];
     // Positions on the line (m of cup travel from the anchor).
-    let stroke_start = RELEASE_ABOVE_ANCHOR - rise_to_release;
-    let hold = RELEASE_ABOVE_ANCHOR - task.release_lift;
+    let stroke_start = release_above_anchor - rise_to_release;
+    let hold = release_above_anchor - task.release_lift;
     // Times: the stroke starts on a frame so that the release is near the task's phase.
     let t_stroke = on_frames(task.release_phase * duration - sep_in_stroke);
     let t_dip = t_stroke - FRAME_DT - DIP_TIME;
@@ -279,6 +336,15 @@ pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
         return Err(Error::invalid(
             "expert task",
             format!("the toss ends at {:.3} s, too late", law.end_time()),
+        ));
+    }
+    // The law must end at rest: a trajectory that stops moving only because its frames
+    // run out is one libfranka would abort (an unbounded deceleration at the end).
+    let (_, end_speed) = law.end_state();
+    if end_speed.abs() > 1e-9 {
+        return Err(Error::invalid(
+            "expert",
+            format!("the toss law ends moving at {end_speed:.3e} m/s"),
         ));
     }
 
@@ -320,7 +386,7 @@ pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
 
     // Synergy 1: through S_OPEN where the stroke's acceleration crosses zero (the ball is
     // pressed on the palm until then), through S_CLOSE CLOSE_LEAD before the landing.
-    let open_at = t_r - std::env::var("XEMBODY_LEAD").ok().and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.01);
+    let open_at = t_r - RELEASE_LEAD;
     let w = SYNERGY_SWITCH;
     let open_start = open_at - smoothstep_at(1.0 - S_OPEN) * w;
     let close_start = t_c - CLOSE_LEAD - smoothstep_at(S_CLOSE) * w;

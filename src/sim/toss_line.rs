@@ -273,6 +273,7 @@ fn best_direction(
         let w = jac.fixed_rows::<3>(3) * d;
         let tilt = w.x.hypot(w.y) / MAX_TILT_RATE;
         let offset = (slope_plus * d).norm().max((slope_minus * d).norm()) / MAX_OFFSET_SLOPE;
+
         (0..DOF)
             .map(|j| {
                 let acc = d[j].abs() * DESIGN_ACCELERATION / (LIMIT_MARGIN * DDQ_MAX[j]);

@@ -199,6 +199,15 @@ impl SimWorld {
                 .friction(ball.friction() as f32),
         );
 
+        // A commanded arm must never sleep: rapier puts a body to sleep after 0.5 s below a
+        // small speed, and a sleeping multibody ignores its motor targets, so a toss that
+        // starts after a long rest (or with a slow dip) was left standing still.
+        for body in handles.links.iter().map(|l| l.body).chain([ball_body]) {
+            if let Some(b) = world.bodies.get_mut(body) {
+                *b.activation_mut() = RigidBodyActivation::cannot_sleep();
+            }
+        }
+
         let mut sim = SimWorld {
             world,
             joints,
@@ -352,14 +361,6 @@ impl SimWorld {
     pub fn ball_velocity(&self) -> Vector3<f64> {
         let v = self.world.bodies[self.ball_body].linvel();
         Vector3::new(v.x as f64, v.y as f64, v.z as f64)
-    }
-
-    /// TEMP trace: palm (linvel, angvel), ball angvel.
-    pub fn trace_state(&self) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
-        let p = &self.world.bodies[self.palm_body];
-        let b = &self.world.bodies[self.ball_body];
-        let v = |x: Vector| Vector3::new(x.x as f64, x.y as f64, x.z as f64);
-        (v(p.linvel()), v(p.angvel()), v(b.angvel()))
     }
 
     /// Whether the ball is attached to the palm.
