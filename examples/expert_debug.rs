@@ -7,18 +7,29 @@ use xembody::sim::expert::plan;
 use xembody::sim::{Ball, Episode, EpisodeOptions, Panda};
 
 fn main() -> xembody::Result<()> {
-    let n: u64 = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(4);
+    let n: u64 = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(4);
     let panda = Panda::shipped()?;
     for ball in Ball::ALL {
         let l = xembody::sim::expert::expert_line(panda, ball)?;
-        println!("{} line: use {:.3}, curvature {:?}", ball.name(), l.design_use, l.curvature);
+        println!(
+            "{} line: use {:.3}, curvature {:?}",
+            ball.name(),
+            l.design_use,
+            l.curvature
+        );
     }
     for delta in [-0.05, 0.05] {
         let (slope, tilt) = offset_sensitivity(panda, Ball::Tennis, delta)?;
         println!("offset {delta}: path slope {slope:.4}, palm tilt {tilt:.4} rad");
     }
     for j in 0..n {
-        let seed = std::env::var("XEMBODY_SEED").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
+        let seed = std::env::var("XEMBODY_SEED")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(1);
         let mut rng = Rng::for_item(seed, j);
         let ball = match std::env::var("XEMBODY_BALL").as_deref() {
             Ok("tennis") => Ball::Tennis,
@@ -40,7 +51,10 @@ fn main() -> xembody::Result<()> {
         );
         println!("   planned catch offset {:.4} m", p.catch_offset);
         let (a, b) = (p.trajectory.frame(127), p.trajectory.frame(126));
-        println!("   end motion per frame {:.5}", (0..7).map(|k| (a[k] - b[k]).abs()).fold(0.0f32, f32::max));
+        println!(
+            "   end motion per frame {:.5}",
+            (0..7).map(|k| (a[k] - b[k]).abs()).fold(0.0f32, f32::max)
+        );
         use xembody::sim::perturbation as pert;
         let traj = match std::env::var("XEMBODY_PERTURB").as_deref() {
             Ok("offset") => pert::joint_offset(&p.trajectory, 0.05)?,

@@ -14,7 +14,12 @@ use xembody::sim::{Ball, Episode, EpisodeOptions, Panda};
 use xembody::Result;
 
 fn main() -> Result<()> {
-    let arg = |i: usize, d: u64| std::env::args().nth(i).and_then(|s| s.parse().ok()).unwrap_or(d);
+    let arg = |i: usize, d: u64| {
+        std::env::args()
+            .nth(i)
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(d)
+    };
     let (n, seed) = (arg(1, 50), arg(2, 7));
     let panda = Panda::shipped()?;
     type Perturb = fn(&Trajectory) -> Result<Trajectory>;
@@ -27,16 +32,29 @@ fn main() -> Result<()> {
     for ball in Ball::ALL {
         let plans: Vec<_> = (0..n)
             .into_par_iter()
-            .map(|j| plan(panda, &TaskParams::sample(&mut Rng::for_item(seed, j), ball)))
+            .map(|j| {
+                plan(
+                    panda,
+                    &TaskParams::sample(&mut Rng::for_item(seed, j), ball),
+                )
+            })
             .collect();
         let failed_plans = plans.iter().filter(|p| p.is_err()).count();
-        println!("{} ball: {n} tasks, {failed_plans} without a plan (count as failures)", ball.name());
+        println!(
+            "{} ball: {n} tasks, {failed_plans} without a plan (count as failures)",
+            ball.name()
+        );
         for (name, perturb) in conditions {
             let outcomes: Vec<Option<&'static str>> = plans
                 .par_iter()
                 .map(|p| -> Result<Option<&'static str>> {
                     let Ok(p) = p else { return Ok(Some("no plan")) };
-                    let out = Episode::run_with(panda, &perturb(&p.trajectory)?, ball, &EpisodeOptions::default())?;
+                    let out = Episode::run_with(
+                        panda,
+                        &perturb(&p.trajectory)?,
+                        ball,
+                        &EpisodeOptions::default(),
+                    )?;
                     Ok(out.failure.map(|f| f.name()))
                 })
                 .collect::<Result<_>>()?;
@@ -46,7 +64,12 @@ fn main() -> Result<()> {
             for r in outcomes.iter().flatten() {
                 *reasons.entry(r).or_default() += 1;
             }
-            println!("  {name:<26} {ok}/{n} = {:.1} % (95 % CI {:.1}-{:.1}) failures {reasons:?}", 100.0 * ok as f64 / n as f64, 100.0 * lo, 100.0 * hi);
+            println!(
+                "  {name:<26} {ok}/{n} = {:.1} % (95 % CI {:.1}-{:.1}) failures {reasons:?}",
+                100.0 * ok as f64 / n as f64,
+                100.0 * lo,
+                100.0 * hi
+            );
         }
     }
     Ok(())

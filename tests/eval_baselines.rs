@@ -148,8 +148,9 @@ fn calibrated_retargeting_gives_valid_trajectories() {
         "{}",
         r.flexion_closed
     );
-    // The Panda's palm sweeps a larger workspace than a human wrist: scale above 1.
-    assert!(r.map.scale > 1.0 && r.map.scale < 3.0, "{}", r.map.scale);
+    // The Panda's palm only moves along the vertical toss line (the human's wrist also
+    // moves sideways), so its spread is about half the wrist's.
+    assert!(r.map.scale > 0.3 && r.map.scale < 1.5, "{}", r.map.scale);
     for demo in human.trajectories().iter().take(3) {
         let t = r.retarget(demo).unwrap();
         assert_valid_robot(&t);
@@ -296,8 +297,8 @@ fn return_of_an_expert_episode_matches_its_outcome_by_hand() {
     assert!(out.success, "{:?}", out.failure);
     let apex = out.apex_above_release.unwrap();
     let err = out.catch_position_error.unwrap();
-    // R = 1 + 0.5 min(apex / 0.06 m, 1) + 0.5 (1 - err / 0.05 m).
-    let by_hand = 1.0 + 0.5 * (apex / 0.06).min(1.0) + 0.5 * (1.0 - err / 0.05);
+    // R = 1 + 0.5 min(apex / 0.06 m, 1) + 0.5 (1 - err / 0.03 m).
+    let by_hand = 1.0 + 0.5 * (apex / 0.06).min(1.0) + 0.5 * (1.0 - err / 0.03);
     let r = episode_return(&out, &options);
     assert!((r - by_hand).abs() < 1e-12, "{r} vs {by_hand}");
     assert!(r > 1.0 && r <= MAX_RETURN);

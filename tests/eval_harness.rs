@@ -43,14 +43,15 @@ fn harness_counts_known_successes_failures_and_paired_errors() {
     assert!((raw.t_gen_seconds - 0.25).abs() < 1e-12);
     assert!(ev.filtered.t_gen_seconds >= 0.25);
     assert_eq!(raw.device, "cpu, test");
-    // The still trajectory is the only one inside every limit (the expert's release
-    // stroke exceeds the jerk limit; the refused one the position limit).
-    assert_eq!(raw.limit_pass_fraction, 0.25);
+    // The expert and the still trajectory are inside every limit (the refused one breaks
+    // the position limit; the failed generation has no trajectory).
+    assert_eq!(raw.limit_pass_fraction, 0.5);
     // Paired errors: 0 for the expert against itself, the still one's against the expert.
     assert_eq!(raw.paired_trials, 2);
     let expected_rmse = 0.5 * joint_rmse(&still, &good).unwrap();
     assert!((raw.joint_rmse.unwrap() - expected_rmse).abs() < 1e-12);
-    assert!(raw.hand_error.unwrap() > 0.05);
+    // The stroke lifts the cup about 0.15 m for a fraction of the 2.5 s.
+    assert!(raw.hand_error.unwrap() > 0.01, "{:?}", raw.hand_error);
     // Outcomes per trial.
     let t = &ev.raw_trials;
     assert!(t[0].success && t[0].failure.is_none());
@@ -72,9 +73,14 @@ fn harness_counts_known_successes_failures_and_paired_errors() {
     assert!((raw.smoothness_median - 0.5 * (s[0] + s[1])).abs() < 1e-12);
     // Holding still executes almost no joint motion; the toss moves the joints.
     assert!(s[1] < 0.05 && s[0] > 1.0, "{s:?}");
-    // The filter slowed the expert down and left the still trajectory alone.
-    assert!(ev.filtered_trials[0].time_scale > 1.0);
-    assert_eq!(ev.filtered_trials[1].time_scale, 1.0);
+    // The expert is inside every limit, so the rate limiter leaves it succeeding, and
+    // nothing inside the limits is aborted.
+    assert!(
+        ev.filtered_trials[0].success,
+        "{:?}",
+        ev.filtered_trials[0].failure
+    );
+    assert!(t[0].aborted.is_none() && t[1].aborted.is_none());
     let (ok, failed) = ev.example_trials(false);
     assert_eq!(ok.unwrap().index, 0);
     assert_eq!(failed.unwrap().index, 1);
@@ -101,7 +107,6 @@ fn row(
     r.t_gen_seconds = t_gen;
     r.device = "cpu, 2 threads".into();
     r.limit_pass_fraction = 0.5;
-    r.time_scale_mean = 1.0;
     r
 }
 
@@ -144,7 +149,7 @@ fn tables_and_csv_have_the_papers_layout_and_values() {
     assert_eq!(
         lines[1],
         format!(
-            "Ours,light,false,true,10,9,90,{lo},{hi},1.25,1.25,0.5,\"cpu, 2 threads\",0.5,1,0,,,"
+            "Ours,light,false,true,10,9,90,{lo},{hi},0,1.25,1.25,0.5,\"cpu, 2 threads\",0.5,0,,,"
         )
     );
     assert!(lines[4].starts_with("DAMON,tennis,false,false,0,0,,"));

@@ -4,7 +4,50 @@ use xembody::data::channels::ROBOT_BALL;
 use xembody::data::TaskParams;
 use xembody::rng::Rng;
 use xembody::sim::expert::{generate, plan};
+use xembody::sim::limits::check;
+use xembody::sim::perturbation::{delay, joint_offset};
 use xembody::sim::{Ball, Episode, EpisodeOptions, Panda};
+
+#[test]
+fn every_expert_trajectory_passes_the_full_limit_check_with_margin() {
+    let (items, _) = generate(12, &Ball::ALL, 5).unwrap();
+    for item in &items {
+        let report = check(&item.trajectory, item.task.ball).unwrap();
+        assert!(report.ok(), "item {}: {report}", item.index);
+        // Issue 13: at least 5 % margin on velocity and acceleration.
+        let [_, vel, acc, ..] = report.peak_ratio;
+        assert!(
+            vel <= 0.95 && acc <= 0.95,
+            "item {}: {vel} {acc}",
+            item.index
+        );
+    }
+}
+
+#[test]
+fn the_expert_survives_a_joint_offset_and_a_delay() {
+    let panda = Panda::shipped().unwrap();
+    let options = EpisodeOptions::default();
+    for ball in Ball::ALL {
+        let (mut offset_ok, mut delay_ok) = (0, 0);
+        for i in 0..10 {
+            let task = TaskParams::sample(&mut Rng::for_item(77, i), ball);
+            let p = plan(panda, &task).unwrap();
+            let run = |t| {
+                Episode::run_with(panda, &t, ball, &options)
+                    .unwrap()
+                    .success
+            };
+            offset_ok += usize::from(run(joint_offset(&p.trajectory, 0.05).unwrap()));
+            delay_ok += usize::from(run(delay(&p.trajectory, 4).unwrap()));
+        }
+        assert!(
+            offset_ok >= 9 && delay_ok >= 9,
+            "{}: {offset_ok} {delay_ok}",
+            ball.name()
+        );
+    }
+}
 
 #[test]
 fn expert_succeeds_on_most_sampled_tasks_for_both_balls() {
@@ -36,7 +79,7 @@ fn expert_succeeds_on_most_sampled_tasks_for_both_balls() {
             }
         }
         assert!(
-            ok >= 8,
+            ok >= 9,
             "{} ball: only {ok}/10 tosses succeeded",
             ball.name()
         );

@@ -122,3 +122,84 @@ fn a_robot_that_never_opens_its_hand_fails_as_not_released() {
     assert!(out.held_at_end && !out.touched_table_or_floor);
     assert_eq!(out.executed.steps(), 128);
 }
+
+#[test]
+fn a_velocity_breach_at_one_tick_aborts_the_episode_there_with_reason_limit() {
+    // Joint 1 speeds up smoothly to 2.3 rad/s (limit 2.175) from t = 1 s over 0.25 s (peak
+    // acceleration 13.8 of 15 rad/s^2), cruises and slows down again: only the velocity
+    // limit breaks, from where 2.3 s(u) = 2.175 on the smooth step s.
+    let dt = 0.02;
+    let (v_top, ramp) = (2.3, 0.25);
+    let speed = |t: f64| {
+        let s = |u: f64| {
+            let u = u.clamp(0.0, 1.0);
+            u * u * (3.0 - 2.0 * u)
+        };
+        v_top * (s((t - 1.0) / ramp) - s((t - 1.4) / ramp))
+    };
+    let mut t = swing(0.0, 0.5, dt);
+    let mut q = 0.0;
+    for f in 0..128 {
+        t.values[f * 12] = q as f32;
+        // Position by the trapezoid rule on a fine grid.
+        for k in 0..100 {
+            let tk = f as f64 * dt + (k as f64 + 0.5) * dt / 100.0;
+            q += speed(tk) * dt / 100.0;
+        }
+    }
+    let report = check(&t, Ball::Tennis).unwrap();
+    let first = report
+        .first()
+        .cloned()
+        .expect("the fast segment breaks a limit");
+    assert_eq!(
+        (first.joint, first.kind),
+        (0, LimitKind::Velocity),
+        "{report}"
+    );
+    // u with 3u^2 - 2u^3 = 2.175 / 2.3, by bisection.
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..50 {
+        let mid: f64 = 0.5 * (lo + hi);
+        if mid * mid * (3.0 - 2.0 * mid) < DQ_MAX[0] / v_top {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let expected = 1.0 + ramp * lo;
+    assert!(
+        (first.start - expected).abs() < 3e-3,
+        "{} vs {expected}",
+        first.start
+    );
+    let out = Episode::run(&t, Ball::Tennis, &EpisodeOptions::default()).unwrap();
+    assert!(!out.success);
+    assert_eq!(out.failure.map(|f| f.name()), Some("limit"));
+    assert_eq!(out.aborted.as_ref(), Some(&first));
+    // The simulation stopped at the breach's tick (1 kHz), not at the end.
+    assert!(
+        (out.sim_time - first.start).abs() < 1.5e-3,
+        "{} vs {}",
+        out.sim_time,
+        first.start
+    );
+}
+
+#[test]
+fn an_arm_resting_for_a_second_still_follows_its_command() {
+    // rapier puts a body to sleep after 0.5 s at rest; a sleeping arm ignored its motors.
+    let mut t = swing(0.0, 0.5, 0.02);
+    for f in 60..128 {
+        let s = ((f - 60) as f32 / 67.0).min(1.0);
+        t.values[f * 12 + 3] += 0.2 * s * s * (3.0 - 2.0 * s);
+    }
+    let out = Episode::run(&t, Ball::Tennis, &EpisodeOptions::default()).unwrap();
+    assert!(out.aborted.is_none(), "{:?}", out.aborted);
+    let last = out.executed.frame(127)[3];
+    assert!(
+        (last - t.frame(127)[3]).abs() < 0.01,
+        "{last} vs {}",
+        t.frame(127)[3]
+    );
+}

@@ -24,8 +24,7 @@
 //!   trajectory).
 
 use super::metrics::{
-    arm_joints, joint_rmse, mean_position_error, median, smoothness, success_ratio,
-    wilson_interval,
+    arm_joints, joint_rmse, mean_position_error, median, smoothness, success_ratio, wilson_interval,
 };
 use crate::data::{Embodiment, Trajectory};
 use crate::error::{Error, Result};
@@ -283,10 +282,7 @@ fn summarise(
         successes: successes_n,
         success_ratio: success_ratio(&successes)?,
         success_interval: (100.0 * low, 100.0 * high),
-        limit_aborts: records
-            .iter()
-            .filter(|r| r.aborted.is_some())
-            .count(),
+        limit_aborts: records.iter().filter(|r| r.aborted.is_some()).count(),
         smoothness_mean: mean(&s),
         smoothness_median: median(&s).unwrap_or(f64::NAN),
         t_gen_seconds: t_gen,

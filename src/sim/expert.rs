@@ -274,7 +274,11 @@ pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
         }
     }
     let refined = 0.5 * (a + b);
-    let r = if score(refined) <= score(r0) { refined } else { r0 };
+    let r = if score(refined) <= score(r0) {
+        refined
+    } else {
+        r0
+    };
     plan_with_release_at(panda, task, r)
 }
 
@@ -313,7 +317,10 @@ fn plan_with_release_at(
     if t_dip < 0.1 {
         return Err(Error::invalid(
             "expert task",
-            format!("release at {:.3} s leaves no time to wind up", task.release_phase * duration),
+            format!(
+                "release at {:.3} s leaves no time to wind up",
+                task.release_phase * duration
+            ),
         ));
     }
     // The dip: ramp to -a, ramp to +a, ramp to 0 (quarter, half, quarter), moving by
@@ -368,7 +375,10 @@ fn plan_with_release_at(
     while gap(t_c) > 0.0 {
         t_c += 1e-3;
         if t_c > law.end_time() {
-            return Err(Error::invalid("expert task", "the ball lands after the stroke"));
+            return Err(Error::invalid(
+                "expert task",
+                "the ball lands after the stroke",
+            ));
         }
     }
     let (mut lo, mut hi) = (t_c - 1e-3, t_c);

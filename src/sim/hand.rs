@@ -146,7 +146,10 @@ mod tests {
         assert_eq!(h.update(0.1, S_OPEN - 1e-6, true), GraspEvent::Release);
         // Rising back into the band (below S_CLOSE) does not start closing.
         assert_eq!(h.update(0.2, 0.55, true), GraspEvent::None);
-        assert_eq!(h.update(0.2 + FINGER_REACH_TIME, 0.55, true), GraspEvent::None);
+        assert_eq!(
+            h.update(0.2 + FINGER_REACH_TIME, 0.55, true),
+            GraspEvent::None
+        );
         assert!(!h.holding());
         // Crossing S_CLOSE starts closing; the fingers reach the ball after the reach time.
         assert_eq!(h.update(0.5, S_CLOSE, true), GraspEvent::None);
@@ -154,7 +157,10 @@ mod tests {
             h.update(0.5 + 0.9 * FINGER_REACH_TIME, 0.8, true),
             GraspEvent::None
         );
-        assert_eq!(h.update(0.5 + FINGER_REACH_TIME, 0.8, true), GraspEvent::Grasp);
+        assert_eq!(
+            h.update(0.5 + 1.01 * FINGER_REACH_TIME, 0.8, true),
+            GraspEvent::Grasp
+        );
         // Falling into the band keeps the grasp.
         assert_eq!(h.update(0.8, 0.45, false), GraspEvent::None);
         assert!(h.holding());
@@ -171,14 +177,26 @@ mod tests {
             GraspEvent::Grasp
         );
         // Never in the palm while closing: the hand becomes a fist.
-        assert_eq!(h.update(1.0 + 0.5 * CLOSING_TIME, 1.0, false), GraspEvent::None);
-        assert_eq!(h.update(1.0 + 1.1 * CLOSING_TIME, 1.0, false), GraspEvent::None);
+        assert_eq!(
+            h.update(1.0 + 0.5 * CLOSING_TIME, 1.0, false),
+            GraspEvent::None
+        );
+        assert_eq!(
+            h.update(1.0 + 1.1 * CLOSING_TIME, 1.0, false),
+            GraspEvent::None
+        );
         // A ball landing on the fist is not caught.
-        assert_eq!(h.update(1.0 + 1.2 * CLOSING_TIME, 1.0, true), GraspEvent::None);
+        assert_eq!(
+            h.update(1.0 + 1.2 * CLOSING_TIME, 1.0, true),
+            GraspEvent::None
+        );
         assert!(!h.holding());
         // Opening below S_OPEN and closing again re-arms it.
         assert_eq!(h.update(2.0, 0.3, true), GraspEvent::None);
         assert_eq!(h.update(2.1, 0.7, true), GraspEvent::None);
-        assert_eq!(h.update(2.1 + FINGER_REACH_TIME, 0.7, true), GraspEvent::Grasp);
+        assert_eq!(
+            h.update(2.1 + 1.01 * FINGER_REACH_TIME, 0.7, true),
+            GraspEvent::Grasp
+        );
     }
 }

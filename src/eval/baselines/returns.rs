@@ -108,14 +108,14 @@ mod tests {
 
     #[test]
     fn returns_match_hand_computed_values() {
-        // min_apex 0.06 m; capture radius 0.05 m.
+        // min_apex 0.06 m; capture radius 0.03 m.
         let o = EpisodeOptions::default();
-        // Success, apex 0.09 m (term clamps to 1), caught 0.01 m off: 1 + 0.5 + 0.5 * 0.8.
+        // Success, apex 0.09 m (term clamps to 1), caught 0.01 m off: 1 + 0.5 + 0.5 * 2/3.
         let r = terms(None, Some(0.09), Some(0.01)).value(&o);
-        assert!((r - 1.9).abs() < 1e-12, "{r}");
-        // Too low (0.03 m of 0.06: 0.5), caught 0.02 m off (0.6): 0.25 + 0.3.
+        assert!((r - (1.5 + 1.0 / 3.0)).abs() < 1e-12, "{r}");
+        // Too low (0.03 m of 0.06: 0.5), caught 0.02 m off (1/3): 0.25 + 1/6.
         let r = terms(Some(Failure::TooLow), Some(0.03), Some(0.02)).value(&o);
-        assert!((r - 0.55).abs() < 1e-12, "{r}");
+        assert!((r - (0.25 + 1.0 / 6.0)).abs() < 1e-12, "{r}");
         // High enough toss, never caught: 0.5 * 1.
         let r = terms(Some(Failure::NotCaught), Some(0.07), None).value(&o);
         assert!((r - 0.5).abs() < 1e-12, "{r}");
