@@ -74,11 +74,11 @@ pub const CLOSE_LEAD: f64 = 0.1;
 /// The centre of the toss region (the cup point at the line's anchor), m in the base frame:
 /// where other planners (the RRT* baseline) put their hold point.
 pub const HOLD_POINT: [f64; 3] = super::toss_line::TOSS_ANCHOR;
-/// The palm yaw of the expert's posture, rad (the one [`TossLine::expert`] finds; a test
-/// checks that they agree).
+/// A palm yaw for other planners' hold pose in the toss region, rad (the RRT* baseline's;
+/// not the expert's own, which [`TossLine::expert`] searches: 1.83 rad today).
 pub const PALM_YAW: f64 = std::f64::consts::FRAC_PI_2;
-/// The expert's anchor posture (the one [`TossLine::expert`] finds for the light ball; a
-/// test checks that they agree), a seed for poses in the toss region.
+/// A seed posture for inverse kinematics in the toss region (used by the RRT* baseline;
+/// not the expert's anchor, which [`TossLine::expert`] searches).
 pub const HOLD_SEED: [f64; DOF] = [-0.07, 0.07, -0.35, -2.09, 1.35, 1.21, 0.94];
 /// Range of release positions on the line that [`plan`] chooses from, m above the anchor.
 pub const RELEASE_PLACEMENTS: (f64, f64) = (-0.06, 0.09);
