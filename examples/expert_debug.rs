@@ -12,15 +12,8 @@ fn main() -> xembody::Result<()> {
         .and_then(|s| s.parse().ok())
         .unwrap_or(4);
     let panda = Panda::shipped()?;
-    for ball in Ball::ALL {
-        let l = xembody::sim::expert::expert_line(panda, ball)?;
-        println!(
-            "{} line: use {:.3}, curvature {:?}",
-            ball.name(),
-            l.design_use,
-            l.curvature
-        );
-    }
+    let l = xembody::sim::expert::expert_line(panda)?;
+    println!("toss line: use {:.3}, yaw {:.3} rad", l.design_use, l.yaw);
     for delta in [-0.05, 0.05] {
         let (slope, tilt) = offset_sensitivity(panda, Ball::Tennis, delta)?;
         println!("offset {delta}: path slope {slope:.4}, palm tilt {tilt:.4} rad");
@@ -100,7 +93,7 @@ fn main() -> xembody::Result<()> {
 /// Slope and tilt of the toss line's cup path with every joint offset by `delta`.
 #[allow(dead_code)]
 pub fn offset_sensitivity(panda: &Panda, ball: Ball, delta: f64) -> xembody::Result<(f64, f64)> {
-    let line = xembody::sim::expert::expert_line(panda, ball)?;
+    let line = xembody::sim::expert::expert_line(panda)?;
     let tool = xembody::sim::expert::cup_tool(panda, ball);
     let q: [f64; 7] = std::array::from_fn(|j| line.anchor[j] + delta);
     let jac = panda.jacobian(&q, &tool);

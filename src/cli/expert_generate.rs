@@ -24,19 +24,16 @@ pub struct ExpertGenerateArgs {
 impl Run for ExpertGenerateArgs {
     fn run(self) -> Result<()> {
         let panda = Panda::shipped()?;
-        for ball in Ball::ALL {
-            let line = expert_line(panda, ball)?;
-            println!(
-                "{} ball toss line: yaw {:.3} rad, anchor {:?}, direction {:?} rad/m, design use {:.3}, capability {:.1} m/s^2 / {:.2} m/s at 95 %",
-                ball.name(),
-                line.yaw,
-                line.anchor,
-                line.direction,
-                line.design_use,
-                line.acceleration_capability(0.95),
-                line.speed_capability(0.95)
-            );
-        }
+        let line = expert_line(panda)?;
+        println!(
+            "toss line (both balls): yaw {:.3} rad, anchor {:?}, direction {:?} rad/m, design use {:.3}, capability {:.1} m/s^2 / {:.2} m/s at 95 %",
+            line.yaw,
+            line.anchor,
+            line.direction,
+            line.design_use,
+            line.acceleration_capability(0.95),
+            line.speed_capability(0.95)
+        );
         let (items, stats) = generate(self.count, &Ball::ALL, self.seed)?;
         println!("{} trajectories of 128 frames", items.len());
         println!("{}", stats.summary());

@@ -220,11 +220,12 @@ pub fn cup_tool(panda: &Panda, ball: Ball) -> Isometry3<f64> {
     panda.hand_mount() * Translation3::from(capture_center(ball))
 }
 
-/// The expert's toss line, searched once per process. It is one posture for every ball,
+/// The expert's toss line, searched once per process (for the first `panda` it is asked
+/// with: the shipped model everywhere in this crate). It is one posture for every ball,
 /// searched with the heaviest (the tennis ball, whose weight bounds the torques of the
 /// lighter one); the light ball's own best posture needs more of joint 7's speed (1.01-1.05x
-/// its limit at the task's release speeds). `ball` only selects the cup point the plan uses.
-pub fn expert_line(panda: &Panda, _ball: Ball) -> Result<&'static TossLine> {
+/// its limit at the task's release speeds).
+pub fn expert_line(panda: &Panda) -> Result<&'static TossLine> {
     static LINE: std::sync::OnceLock<std::result::Result<TossLine, String>> =
         std::sync::OnceLock::new();
     LINE.get_or_init(|| TossLine::expert(panda, Ball::Tennis).map_err(|e| e.to_string()))
@@ -304,7 +305,7 @@ fn plan_with_release_at(
             format!("unusable parameters {task:?}"),
         ));
     }
-    let line = expert_line(panda, task.ball)?;
+    let line = expert_line(panda)?;
     let (stroke, sep_in_stroke) = stroke_for_speed(task.release_speed)?;
     let stroke_law = TimeLaw::new(0.0, 0.0, &stroke);
     let rise_to_release = stroke_law.eval(sep_in_stroke)[0];

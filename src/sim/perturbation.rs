@@ -34,9 +34,8 @@ pub fn moving_average(traj: &Trajectory, frames: usize) -> Result<Trajectory> {
     let steps = traj.steps();
     let mut out = traj.values.clone();
     for k in 0..steps {
-        let (lo, hi) = (k.saturating_sub(half), (k + half).min(steps - 1));
         // A symmetric window keeps the average unbiased in time at the ends.
-        let reach = (k - lo).min(hi - k);
+        let reach = half.min(k).min(steps - 1 - k);
         let (lo, hi) = (k - reach, k + reach);
         for c in 0..COMMAND_CHANNELS {
             let sum: f64 = (lo..=hi)

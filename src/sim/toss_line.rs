@@ -31,11 +31,6 @@ pub const TOSS_ANCHOR: [f64; 3] = [0.65, 0.20, 0.45];
 pub const DESIGN_ACCELERATION: f64 = 11.0;
 /// Speed the line is designed for, m/s of the cup (the time law's largest).
 pub const DESIGN_SPEED: f64 = 1.55;
-/// Fraction of the path's curvature the second-order term removes (see `search`).
-pub const STRAIGHTENING: f64 = 0.0;
-/// How far the stroke reaches from the anchor, m (the straightening term's effect on joint
-/// speed grows with it).
-pub const STROKE_REACH: f64 = 0.2;
 /// Largest tilt of the palm per metre of travel, rad/m (0.25 rad/m: about 3.5 degrees
 /// over a 0.25 m stroke, which a ball on a soft palm does not notice).
 pub const MAX_TILT_RATE: f64 = 0.25;
@@ -59,11 +54,6 @@ pub struct TossLine {
     pub anchor: [f64; DOF],
     /// Joint direction per metre of vertical cup travel, rad/m.
     pub direction: [f64; DOF],
-    /// Second-order term of the path, rad/m^2: q(s) = anchor + s d + s^2 / 2 e, chosen so
-    /// that the cup's path has no curvature at the anchor (a straight joint line bends the
-    /// cup's path, and its centripetal acceleration pushes a nearly weightless ball
-    /// sideways across the palm at the release).
-    pub curvature: [f64; DOF],
     /// Palm yaw about the vertical at the anchor, rad.
     pub yaw: f64,
     /// Largest use of any velocity, acceleration or anchor-torque limit at the design
@@ -74,19 +64,16 @@ pub struct TossLine {
 impl TossLine {
     /// Joint angles at line parameter `s` (m of cup travel from the anchor).
     pub fn at(&self, s: f64) -> [f64; DOF] {
-        std::array::from_fn(|j| {
-            self.anchor[j] + s * self.direction[j] + 0.5 * s * s * self.curvature[j]
-        })
+        std::array::from_fn(|j| self.anchor[j] + s * self.direction[j])
     }
 
     /// Joint angles, speeds and accelerations at line parameter `s` moving at `v` m/s and
     /// accelerating at `a` m/s^2.
     pub fn state(&self, s: f64, v: f64, a: f64) -> [[f64; DOF]; 3] {
-        let slope: [f64; DOF] = std::array::from_fn(|j| self.direction[j] + s * self.curvature[j]);
         [
             self.at(s),
-            std::array::from_fn(|j| slope[j] * v),
-            std::array::from_fn(|j| slope[j] * a + self.curvature[j] * v * v),
+            std::array::from_fn(|j| self.direction[j] * v),
+            std::array::from_fn(|j| self.direction[j] * a),
         ]
     }
 
@@ -151,79 +138,18 @@ impl TossLine {
                     best = Some(TossLine {
                         anchor: q,
                         direction,
-                        curvature: [0.0; DOF],
                         yaw,
                         design_use,
                     });
                 }
             }
         }
-        let mut line = best.ok_or_else(|| {
+        best.ok_or_else(|| {
             Error::Robot(format!(
                 "no toss posture with the cup at {point:?} is reachable inside the joint limits"
             ))
-        })?;
-        let full = straightening(panda, &line, &tool);
-        // WIP finding (2026-12-17): full straightening (k = 1) puts the planned catch
-        // within 1 mm but adds 19-30 % to joint 2's acceleration at the stroke's start;
-        // k = 0.3 leaves 0.9-1.6 cm and 4-8 % over; no k fits both at this posture.
-        let k = STRAIGHTENING;
-        line.curvature = std::array::from_fn(|j| k * full[j]);
-        Ok(line)
+        })
     }
-}
-
-/// The second-order term e that cancels the curvature of the cup's path at the anchor:
-/// J_v e = -c, where c = d^2 p / ds^2 of the straight line (central difference). Among
-/// those (a 4-dimensional family), the one whose largest effect on a joint's limits is
-/// smallest: over a stroke of +-[`STROKE_REACH`] m at [`DESIGN_SPEED`], e adds up to
-/// |e_j| STROKE_REACH v to the joint speed and |e_j| v^2 to its acceleration.
-fn straightening(panda: &Panda, line: &TossLine, tool: &Isometry3<f64>) -> [f64; DOF] {
-    let h = 1e-3;
-    let cup = |s: f64| {
-        let q: [f64; DOF] = std::array::from_fn(|j| line.anchor[j] + s * line.direction[j]);
-        (panda.forward_kinematics(&q) * tool).translation.vector
-    };
-    let c = (cup(h) + cup(-h) - 2.0 * cup(0.0)) / (h * h);
-    let jac = panda.jacobian(&line.anchor, tool);
-    let jv = jac.fixed_rows::<3>(0).into_owned();
-    let Some(pinv) = jv.pseudo_inverse(1e-10).ok() else {
-        return [0.0; DOF];
-    };
-    let e0 = pinv * (-c);
-    let eig = SymmetricEigen::new(jv.transpose() * jv);
-    let mut order: Vec<usize> = (0..DOF).collect();
-    order.sort_by(|&i, &k| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[k]));
-    let null: Vec<SVector<f64, DOF>> = (0..4)
-        .map(|k| eig.eigenvectors.column(order[k]).into_owned())
-        .collect();
-    let v = DESIGN_SPEED;
-    let weight: [f64; DOF] =
-        std::array::from_fn(|j| (STROKE_REACH * v / DQ_MAX[j]).max(v * v / DDQ_MAX[j]));
-    let at = |beta: &[f64; 4]| null.iter().zip(beta).fold(e0, |e, (n, b)| e + n * *b);
-    let cost = |beta: &[f64; 4]| {
-        let e = at(beta);
-        (0..DOF).map(|j| e[j].abs() * weight[j]).fold(0.0, f64::max)
-    };
-    let mut beta = [0.0; 4];
-    let mut value = cost(&beta);
-    let mut step = 1.0;
-    while step > 1e-7 {
-        let mut moved = false;
-        for k in 0..8 {
-            let mut trial = beta;
-            trial[k / 2] += if k % 2 == 0 { step } else { -step };
-            let t = cost(&trial);
-            if t < value {
-                (beta, value, moved) = (trial, t, true);
-            }
-        }
-        if !moved {
-            step *= 0.5;
-        }
-    }
-    let e = at(&beta);
-    std::array::from_fn(|j| e[j])
 }
 
 /// The direction through posture `q` that moves the cup up without tilting the palm and
