@@ -80,6 +80,31 @@ fn tiny_pipeline_writes_every_promised_file() {
         }
     }
     assert!(!report.contains("Decision Transformer | not reproduced"));
+    // Every generated method, the baselines included, has its projected rows.
+    for base in [
+        "Ours (CycleVAE)",
+        "Ours (behavior transformer, no human)",
+        "Kinematic retargeting (DLS IK)",
+        "Dynamic RRT*",
+        "Imitation learning (transformer BC)",
+        "Decision Transformer (return-conditioned)",
+        "Supervised paired mapping (upper bound)",
+    ] {
+        let label = format!("{base} + limit projection");
+        // A label with a comma is quoted in the CSV.
+        let (plain, quoted) = (format!("{label},"), format!("\"{label}\","));
+        let rows = csv
+            .lines()
+            .filter(|l| l.starts_with(&plain) || l.starts_with(&quoted))
+            .count();
+        assert_eq!(rows, 4, "{label}");
+    }
+    assert_eq!(
+        csv.lines()
+            .filter(|l| l.starts_with("Scripted expert (reference) + limit projection"))
+            .count(),
+        0
+    );
     // The projected rows: every projected trajectory passes the limit check unchanged
     // (limit_pass_fraction, the first column after the quoted device).
     let projected: Vec<&str> = csv

@@ -38,7 +38,8 @@ pub enum MethodId {
 }
 
 /// The methods whose trajectories are also evaluated after the projection onto the limits
-/// ([`crate::sim::limit_projection`]): the CycleVAE's paths and the supervised mapping.
+/// ([`crate::sim::limit_projection`]): every generated method, so that each one is
+/// compared with the same chance of being executed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Projectable {
     /// A CycleVAE variant, human -> robot.
@@ -47,6 +48,14 @@ pub enum Projectable {
     BehaviorDemos,
     /// The no-human path.
     NoHuman,
+    /// Kinematic retargeting.
+    Retargeting,
+    /// The dynamic RRT* planner.
+    Rrt,
+    /// The behaviour-cloning policy.
+    ImitationLearning,
+    /// The Decision Transformer.
+    DecisionTransformer,
     /// The paired supervised mapping.
     PairedMapping,
 }
@@ -58,6 +67,10 @@ impl Projectable {
             MethodId::CycleVae(v) => Some(Projectable::CycleVae(v)),
             MethodId::BehaviorDemos => Some(Projectable::BehaviorDemos),
             MethodId::NoHuman => Some(Projectable::NoHuman),
+            MethodId::Retargeting => Some(Projectable::Retargeting),
+            MethodId::Rrt => Some(Projectable::Rrt),
+            MethodId::ImitationLearning => Some(Projectable::ImitationLearning),
+            MethodId::DecisionTransformer => Some(Projectable::DecisionTransformer),
             MethodId::PairedMapping => Some(Projectable::PairedMapping),
             _ => None,
         }
@@ -69,6 +82,10 @@ impl Projectable {
             Projectable::CycleVae(v) => MethodId::CycleVae(v),
             Projectable::BehaviorDemos => MethodId::BehaviorDemos,
             Projectable::NoHuman => MethodId::NoHuman,
+            Projectable::Retargeting => MethodId::Retargeting,
+            Projectable::Rrt => MethodId::Rrt,
+            Projectable::ImitationLearning => MethodId::ImitationLearning,
+            Projectable::DecisionTransformer => MethodId::DecisionTransformer,
             Projectable::PairedMapping => MethodId::PairedMapping,
         }
     }
@@ -89,6 +106,14 @@ impl Projectable {
                 "Ours (behavior transformer demos -> CycleVAE) + limit projection"
             }
             Projectable::NoHuman => "Ours (behavior transformer, no human) + limit projection",
+            Projectable::Retargeting => "Kinematic retargeting (DLS IK) + limit projection",
+            Projectable::Rrt => "Dynamic RRT* + limit projection",
+            Projectable::ImitationLearning => {
+                "Imitation learning (transformer BC) + limit projection"
+            }
+            Projectable::DecisionTransformer => {
+                "Decision Transformer (return-conditioned) + limit projection"
+            }
             Projectable::PairedMapping => {
                 "Supervised paired mapping (upper bound) + limit projection"
             }
@@ -261,6 +286,10 @@ mod tests {
             .chain([
                 Projectable::BehaviorDemos,
                 Projectable::NoHuman,
+                Projectable::Retargeting,
+                Projectable::Rrt,
+                Projectable::ImitationLearning,
+                Projectable::DecisionTransformer,
                 Projectable::PairedMapping,
             ]);
         for p in all {
@@ -270,7 +299,8 @@ mod tests {
                 format!("{} + limit projection", p.base().label())
             );
         }
-        assert_eq!(Projectable::of(MethodId::Rrt), None);
+        assert_eq!(Projectable::of(MethodId::ScriptedExpert), None);
+        assert_eq!(Projectable::of(MethodId::Damon), None);
     }
 
     #[test]

@@ -41,8 +41,8 @@ pub const ONE_CPU_THREAD: &str = "cpu, 1 thread";
 
 /// Every method of Table I that produces trajectories, in table order: the expert, the
 /// CycleVAE variants (not the unaligned reference), the behavior-transformer paths, then
-/// the baselines. Each [`Projectable`](super::method::Projectable) method is followed by
-/// its trajectories projected onto the limits. The retargeter is calibrated here, once,
+/// the baselines. Every method but the expert is followed by its trajectories projected
+/// onto the limits. The retargeter is calibrated here, once,
 /// on the training sets.
 pub fn pipeline_methods<'a>(
     data: &'a Datasets,
@@ -78,10 +78,18 @@ pub fn pipeline_methods<'a>(
         ))
     })?;
     let retargeter = Retargeter::calibrate(&data.human, &data.robot, RetargetOptions::default())?;
-    methods.push(Box::new(RetargetMethod::new(retargeter)));
-    methods.push(Box::new(RrtMethod::new(RrtPlanner::default(), seed)));
-    methods.push(Box::new(ImitationMethod::new(&models.policy, dev.clone())));
-    methods.push(Box::new(DecisionMethod::new(&models.decision, dev.clone())));
+    with_projection(&mut methods, || {
+        Box::new(RetargetMethod::new(retargeter.clone()))
+    })?;
+    with_projection(&mut methods, || {
+        Box::new(RrtMethod::new(RrtPlanner::default(), seed))
+    })?;
+    with_projection(&mut methods, || {
+        Box::new(ImitationMethod::new(&models.policy, dev.clone()))
+    })?;
+    with_projection(&mut methods, || {
+        Box::new(DecisionMethod::new(&models.decision, dev.clone()))
+    })?;
     with_projection(&mut methods, || {
         Box::new(PairedMethod::new(&models.paired, dev.clone()))
     })?;
