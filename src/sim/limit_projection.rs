@@ -30,10 +30,10 @@ use super::ball::Ball;
 use super::interpolate::{validate_robot, ControlSamples, CONTROL_RATE_HZ};
 use super::limits::{self, LimitKind, LimitReport, DDDQ_MAX, DDQ_MAX, DQ_MAX, Q_MAX, Q_MIN};
 use super::panda::DOF;
-use super::spline::CubicSpline;
+use super::spline_operator::SplineOperator;
 use crate::data::Trajectory;
 use crate::error::Result;
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
 
 /// One tick of the 1 kHz control loop, s.
 const CONTROL_DT: f64 = 1.0 / CONTROL_RATE_HZ;
@@ -74,6 +74,8 @@ pub struct Projection {
     pub report: LimitReport,
     /// Projections made (0: the input already passed).
     pub rounds: usize,
+    /// ADMM iterations used, summed over joints and rounds.
+    pub iterations: usize,
     /// RMS change of the joint angles, rad.
     pub change_rms: f64,
 }
@@ -88,16 +90,18 @@ pub fn project(traj: &Trajectory, ball: Ball, options: &ProjectionOptions) -> Re
             trajectory: traj.clone(),
             report,
             rounds: 0,
+            iterations: 0,
             change_rms: 0.0,
         });
     }
     let frames = traj.steps();
-    let operator = SplineOperator::new(frames, traj.dt);
+    let operator = ProjectionOperator::new(frames, traj.dt);
     let mut acceleration_bound: [f64; DOF] = std::array::from_fn(|j| options.margin * DDQ_MAX[j]);
     let mut jerk_bound: [f64; DOF] = std::array::from_fn(|j| options.margin * DDDQ_MAX[j]);
     let mut out = traj.clone();
     let mut report = report;
     let mut rounds = 0;
+    let mut iterations = 0;
     let mut dirty = [true; DOF];
     while rounds < options.rounds && dirty.iter().any(|d| *d) {
         rounds += 1;
@@ -110,7 +114,8 @@ pub fn project(traj: &Trajectory, ball: Ball, options: &ProjectionOptions) -> Re
                 acceleration: acceleration_bound[joint],
                 jerk: jerk_bound[joint],
             };
-            let q = operator.project(&target, &bounds, options)?;
+            let (q, used) = operator.project(&target, &bounds, options)?;
+            iterations += used;
             for (frame, v) in out.values.chunks_mut(traj.dim()).zip(&q) {
                 frame[joint] = *v as f32;
             }
@@ -149,6 +154,7 @@ pub fn project(traj: &Trajectory, ball: Ball, options: &ProjectionOptions) -> Re
         trajectory: out,
         report,
         rounds,
+        iterations,
         change_rms,
     })
 }
@@ -195,92 +201,101 @@ struct JointBounds {
     jerk: f64,
 }
 
-/// The natural cubic spline's velocity, acceleration and jerk as linear maps of the
-/// frames (the spline is linear in its samples, so each map's columns are the spline of a
-/// unit sample).
-struct SplineOperator {
-    /// Velocity at every frame, then at every half-frame: `[2 n - 1, n]`.
-    velocity: DMatrix<f64>,
-    /// Acceleration at every frame: `[n, n]`.
-    acceleration: DMatrix<f64>,
-    /// Jerk on every interval: `[n - 1, n]`.
-    jerk: DMatrix<f64>,
+/// The constraint rows of one joint's programme that do not depend on its bounds: the
+/// spline operator, and the Gram matrices `D^T D` of its blocks (from which each joint's
+/// normal matrix is a weighted sum).
+struct ProjectionOperator {
+    spline: SplineOperator,
+    /// Gram matrices of the velocity rows (knots and half-knots), the acceleration rows
+    /// and the jerk rows.
+    gram_velocity: DMatrix<f64>,
+    gram_acceleration: DMatrix<f64>,
+    gram_jerk: DMatrix<f64>,
+    /// The velocity rows at the first and the last knot (the rest constraints).
+    rest_rows: [DVector<f64>; 2],
 }
 
-impl SplineOperator {
-    fn new(frames: usize, dt: f64) -> SplineOperator {
-        let mut velocity = DMatrix::zeros(2 * frames - 1, frames);
-        let mut acceleration = DMatrix::zeros(frames, frames);
-        let mut jerk = DMatrix::zeros(frames - 1, frames);
-        let mut unit = vec![0.0; frames];
-        for i in 0..frames {
-            unit[i] = 1.0;
-            let spline = CubicSpline::natural(&unit, dt);
-            unit[i] = 0.0;
-            for k in 0..frames {
-                let [_, v, a, _] = spline.eval(k as f64 * dt);
-                velocity[(k, i)] = v;
-                acceleration[(k, i)] = a;
-                if k + 1 < frames {
-                    // The jerk is constant on each interval; taken at the midpoint, because
-                    // at a knot k dt rounding may pick the interval before (59 * 0.02 / 0.02
-                    // is 58.999...), which left one interval unconstrained.
-                    let [_, v_mid, _, j] = spline.eval((k as f64 + 0.5) * dt);
-                    jerk[(k, i)] = j;
-                    velocity[(frames + k, i)] = v_mid;
-                }
-            }
-        }
-        SplineOperator {
-            velocity,
-            acceleration,
-            jerk,
+impl ProjectionOperator {
+    fn new(frames: usize, dt: f64) -> ProjectionOperator {
+        let spline = SplineOperator::new(frames, dt);
+        let dense = DMatrix::from_row_slice(spline.rows(), frames, &spline.dense());
+        let [kv, _, ka, kj] = spline.offsets();
+        let gram = |from: usize, to: usize| {
+            let block = dense.rows(from, to - from);
+            block.tr_mul(&block)
+        };
+        let rest_rows = [kv, kv + frames - 1].map(|r| dense.row(r).transpose());
+        ProjectionOperator {
+            gram_velocity: gram(kv, ka),
+            gram_acceleration: gram(ka, kj),
+            gram_jerk: gram(kj, spline.rows()),
+            rest_rows,
+            spline,
         }
     }
 
     /// The frames closest to `target` within `bounds`, by ADMM on
     /// `min 1/2 |q - target|^2  s.t.  l <= A q <= u` with every row of `A` scaled to its
-    /// bound (so one tolerance fits all).
+    /// bound (so one tolerance fits all); returns them with the iterations used.
     fn project(
         &self,
         target: &[f64],
         bounds: &JointBounds,
         options: &ProjectionOptions,
-    ) -> Result<Vec<f64>> {
+    ) -> Result<(Vec<f64>, usize)> {
         let n = target.len();
-        let (a, lower, upper) = self.constraints(n, bounds);
+        let rows = JointRows::new(&self.spline, bounds);
         let q_hat = DVector::from_column_slice(target);
-        let at = a.transpose();
-        let ata = &at * &a;
+        let ata = self.normal_matrix(&rows);
         // rho balances the objective (curvature 1) against constraints whose rows are
         // ~1e3 per radian; residual balancing below adapts it.
         let rho_start = 1.0 / ata.diagonal().max().max(f64::EPSILON);
         let mut rho = rho_start;
+        // rho only ever doubles or halves, and residual balancing often flips it back, so
+        // each Cholesky factor of I + rho A^T A is kept by its power of two (2^k rho_start
+        // is exact, so the iterates are those of factoring anew).
+        let mut power: i32 = 0;
+        let mut factors: Vec<(i32, Cholesky<f64, Dyn>)> = Vec::new();
         let factor = |rho: f64| {
             (DMatrix::identity(n, n) + &ata * rho)
                 .cholesky()
-                .map(|c| c.inverse())
+                .ok_or_else(not_positive)
         };
-        let mut solve = factor(rho).ok_or_else(not_positive)?;
+        factors.push((power, factor(rho)?));
+        let mut current = 0;
         let mut q = q_hat.clone();
-        let mut z = (&a * &q).zip_zip_map(&lower, &upper, |v, l, u| v.clamp(l, u));
+        let mut aq = DVector::zeros(rows.len());
+        rows.apply(&self.spline, &q, &mut aq);
+        let mut z = aq.zip_zip_map(&rows.lower, &rows.upper, |v, l, u| v.clamp(l, u));
         let mut w = DVector::zeros(z.len());
+        let mut at_y = DVector::zeros(n);
+        let mut z_old = z.clone();
+        let mut iterations = 0;
+        // The dual residual rho |A^T (z - z_old)|, which costs one transposed product.
+        let dual = |z: &DVector<f64>, z_old: &DVector<f64>, rho: f64, at_y: &mut DVector<f64>| {
+            rows.apply_transpose(&self.spline, &(z - z_old), at_y);
+            at_y.amax() * rho
+        };
         for iteration in 0..options.iterations {
-            q = &solve * (&q_hat + &at * (&z - &w) * rho);
-            let aq = &a * &q;
-            let z_old = z.clone();
-            z = (&aq + &w).zip_zip_map(&lower, &upper, |v, l, u| v.clamp(l, u));
+            iterations = iteration + 1;
+            rows.apply_transpose(&self.spline, &(&z - &w), &mut at_y);
+            q.copy_from(&q_hat);
+            q.axpy(rho, &at_y, 1.0);
+            factors[current].1.solve_mut(&mut q);
+            rows.apply(&self.spline, &q, &mut aq);
+            z_old.copy_from(&z);
+            z = (&aq + &w).zip_zip_map(&rows.lower, &rows.upper, |v, l, u| v.clamp(l, u));
             w += &aq - &z;
             let primal = (&aq - &z).amax();
-            if primal <= options.tolerance && iteration > 0 {
-                let dual = (&at * (&z - &z_old)).amax() * rho;
-                if dual <= options.tolerance {
-                    break;
-                }
+            if primal <= options.tolerance
+                && iteration > 0
+                && dual(&z, &z_old, rho, &mut at_y) <= options.tolerance
+            {
+                break;
             }
             // Residual balancing (Boyd et al., sec. 3.4.1), every 50 iterations.
             if iteration % 50 == 49 {
-                let dual = (&at * (&z - &z_old)).amax() * rho;
+                let dual = dual(&z, &z_old, rho, &mut at_y);
                 let scale = if primal > 10.0 * dual {
                     2.0
                 } else if dual > 10.0 * primal {
@@ -297,54 +312,127 @@ impl SplineOperator {
                 if scale != 1.0 {
                     rho *= scale;
                     w /= scale;
-                    solve = factor(rho).ok_or_else(not_positive)?;
+                    power += if scale > 1.0 { 1 } else { -1 };
+                    current = match factors.iter().position(|(p, _)| *p == power) {
+                        Some(i) => i,
+                        None => {
+                            factors.push((power, factor(rho)?));
+                            factors.len() - 1
+                        }
+                    };
                 }
             }
         }
         // The last z-step's violation is within the tolerance; a final clamp keeps the
         // hard joint range, 1 urad inside so that rounding to the f32 frames stays in.
         let inside = 1e-6;
-        Ok(q.iter()
+        let q = q
+            .iter()
             .map(|v| v.clamp(bounds.lower + inside, bounds.upper - inside))
-            .collect())
+            .collect();
+        Ok((q, iterations))
     }
 
-    /// Rows `[angle; velocity; acceleration; jerk]`, each scaled to its bound, with their
-    /// lower and upper bounds (velocity 0 at the first and last frame).
-    fn constraints(&self, n: usize, b: &JointBounds) -> (DMatrix<f64>, DVector<f64>, DVector<f64>) {
-        let blocks: [(&DMatrix<f64>, f64); 3] = [
-            (&self.velocity, b.velocity),
-            (&self.acceleration, b.acceleration),
-            (&self.jerk, b.jerk),
-        ];
-        let rows = n + blocks.iter().map(|(m, _)| m.nrows()).sum::<usize>();
-        let mut a = DMatrix::zeros(rows, n);
-        let mut lower = DVector::from_element(rows, -1.0);
-        let mut upper = DVector::from_element(rows, 1.0);
+    /// `A^T A` of one joint's scaled rows, from the block Gram matrices.
+    fn normal_matrix(&self, rows: &JointRows) -> DMatrix<f64> {
+        let n = self.spline.samples();
+        let [angle, velocity, acceleration, jerk] = rows.block_scales;
+        let mut ata = DMatrix::identity(n, n) * angle.powi(2)
+            + &self.gram_velocity * velocity.powi(2)
+            + &self.gram_acceleration * acceleration.powi(2)
+            + &self.gram_jerk * jerk.powi(2);
+        // The two rest rows carry their own scale instead of the velocity block's.
+        let extra = rows.rest_scale.powi(2) - velocity.powi(2);
+        for row in &self.rest_rows {
+            ata += row * row.transpose() * extra;
+        }
+        ata
+    }
+}
+
+/// One joint's constraint rows `[angle (n); spline rows]`, each scaled to its bound, and
+/// their lower and upper bounds (velocity 0 at the first and last frame).
+struct JointRows {
+    /// Scale of the angle, velocity, acceleration and jerk rows.
+    block_scales: [f64; 4],
+    /// Scale of the two rest rows (velocity at the first and last frame).
+    rest_scale: f64,
+    /// Scale of every spline row, in the operator's order.
+    spline_scales: Vec<f64>,
+    lower: DVector<f64>,
+    upper: DVector<f64>,
+}
+
+impl JointRows {
+    fn new(spline: &SplineOperator, b: &JointBounds) -> JointRows {
+        let n = spline.samples();
+        let rows = n + spline.rows();
         // Angles, scaled to the half range: (q - mid) / half in [-1, 1].
         let (mid, half) = (0.5 * (b.lower + b.upper), 0.5 * (b.upper - b.lower));
+        let block_scales = [
+            1.0 / half,
+            1.0 / b.velocity,
+            1.0 / b.acceleration,
+            1.0 / b.jerk,
+        ];
+        let [kv, _, ka, kj] = spline.offsets();
+        let mut spline_scales = vec![0.0; spline.rows()];
+        spline_scales[kv..ka].fill(block_scales[1]);
+        spline_scales[ka..kj].fill(block_scales[2]);
+        spline_scales[kj..].fill(block_scales[3]);
+        // Rest at both ends, scaled to what the limit check allows there (the arm rests
+        // before and after, so the first and last 1 kHz tick see v / 1 ms as an
+        // acceleration) rather than to the velocity bound.
+        let rest_scale = block_scales[1] * b.velocity / (b.acceleration * CONTROL_DT);
+        let mut lower = DVector::from_element(rows, -1.0);
+        let mut upper = DVector::from_element(rows, 1.0);
         for i in 0..n {
-            a[(i, i)] = 1.0 / half;
             lower[i] = mid / half - 1.0;
             upper[i] = mid / half + 1.0;
         }
-        let mut r = n;
-        for (m, bound) in blocks {
-            a.view_mut((r, 0), (m.nrows(), n)).copy_from(&(m / bound));
-            r += m.nrows();
+        for k in [kv, kv + n - 1] {
+            spline_scales[k] = rest_scale;
+            lower[n + k] = 0.0;
+            upper[n + k] = 0.0;
         }
-        // Rest at both ends: velocity rows 0 and n - 1, scaled to what the limit check
-        // allows there (the arm rests before and after, so the first and last 1 kHz tick
-        // see v / 1 ms as an acceleration) rather than to the velocity bound.
-        let rest_scale = b.velocity / (b.acceleration * CONTROL_DT);
-        for k in [n, 2 * n - 1] {
-            for i in 0..n {
-                a[(k, i)] *= rest_scale;
-            }
-            lower[k] = 0.0;
-            upper[k] = 0.0;
+        JointRows {
+            block_scales,
+            rest_scale,
+            spline_scales,
+            lower,
+            upper,
         }
-        (a, lower, upper)
+    }
+
+    fn len(&self) -> usize {
+        self.lower.len()
+    }
+
+    /// `out = A q`.
+    fn apply(&self, spline: &SplineOperator, q: &DVector<f64>, out: &mut DVector<f64>) {
+        let n = q.len();
+        let (angle, rest) = out.as_mut_slice().split_at_mut(n);
+        for (o, v) in angle.iter_mut().zip(q.iter()) {
+            *o = v * self.block_scales[0];
+        }
+        spline.apply(q.as_slice(), rest);
+        for (o, s) in rest.iter_mut().zip(&self.spline_scales) {
+            *o *= s;
+        }
+    }
+
+    /// `out = A^T y`.
+    fn apply_transpose(&self, spline: &SplineOperator, y: &DVector<f64>, out: &mut DVector<f64>) {
+        let n = out.len();
+        let scaled: Vec<f64> = y.as_slice()[n..]
+            .iter()
+            .zip(&self.spline_scales)
+            .map(|(v, s)| v * s)
+            .collect();
+        spline.apply_transpose(&scaled, out.as_mut_slice());
+        for (o, v) in out.iter_mut().zip(&y.as_slice()[..n]) {
+            *o += v * self.block_scales[0];
+        }
     }
 }
 
@@ -399,18 +487,56 @@ mod tests {
         // (59 * 0.02 / 0.02 rounds down) and left interval 59 unconstrained.
         let (frames, dt) = (128, 0.02);
         let op = SplineOperator::new(frames, dt);
-        let q = DVector::from_fn(frames, |i, _| {
-            (0.37 * i as f64).sin() + 1e-3 * (i * i) as f64
-        });
-        let (jerk, acc) = (&op.jerk * &q, &op.acceleration * &q);
+        let q: Vec<f64> = (0..frames)
+            .map(|i| (0.37 * i as f64).sin() + 1e-3 * (i * i) as f64)
+            .collect();
+        let mut out = vec![0.0; op.rows()];
+        op.apply(&q, &mut out);
+        let [_, _, ka, kj] = op.offsets();
+        let spline = crate::sim::spline::CubicSpline::natural(&q, dt);
         for k in 0..frames - 1 {
-            let want = (acc[k + 1] - acc[k]) / dt;
+            let want = (out[ka + k + 1] - out[ka + k]) / dt;
+            let jerk = out[kj + k];
             assert!(
-                (jerk[k] - want).abs() <= 1e-6 * want.abs().max(1.0),
-                "interval {k}: {} vs {want}",
-                jerk[k]
+                (jerk - want).abs() <= 1e-6 * want.abs().max(1.0),
+                "interval {k}: {jerk} vs {want}"
             );
+            let executed = spline.eval((k as f64 + 0.5) * dt)[3];
+            assert!((jerk - executed).abs() <= 1e-6 * executed.abs().max(1.0));
         }
+    }
+
+    #[test]
+    fn the_normal_matrix_is_a_t_a_of_the_scaled_rows() {
+        // The weighted sum of block Gram matrices equals A^T A built column by column
+        // from the scaled rows (the rest rows included), on a size no block divides.
+        let (frames, dt) = (23, 0.02);
+        let operator = ProjectionOperator::new(frames, dt);
+        let bounds = JointBounds {
+            lower: -2.0,
+            upper: 1.5,
+            velocity: 2.0,
+            acceleration: 14.0,
+            jerk: 6000.0,
+        };
+        let rows = JointRows::new(&operator.spline, &bounds);
+        let mut a = DMatrix::zeros(rows.len(), frames);
+        let mut column = DVector::zeros(rows.len());
+        for i in 0..frames {
+            let unit = DVector::from_fn(frames, |r, _| f64::from(u8::from(r == i)));
+            rows.apply(&operator.spline, &unit, &mut column);
+            a.set_column(i, &column);
+        }
+        let want = a.transpose() * &a;
+        let got = operator.normal_matrix(&rows);
+        let scale = want.amax();
+        assert!((got - &want).amax() <= 1e-12 * scale);
+        // And the transposed product agrees with the dense transpose.
+        let y = DVector::from_fn(rows.len(), |r, _| (0.7 * r as f64).sin());
+        let mut aty = DVector::zeros(frames);
+        rows.apply_transpose(&operator.spline, &y, &mut aty);
+        let dense = a.transpose() * y;
+        assert!((aty - &dense).amax() <= 1e-9 * dense.amax().max(1.0));
     }
 
     #[test]

@@ -15,6 +15,7 @@ pub mod perturbation;
 pub mod rate_limit;
 pub mod render;
 pub mod spline;
+pub mod spline_operator;
 pub mod time_law;
 pub mod toss_line;
 pub mod world;
