@@ -16,6 +16,7 @@ pub mod fsutil;
 pub mod model;
 pub mod nn;
 pub mod pipeline;
+pub mod platform;
 pub mod plot;
 pub mod rng;
 pub mod sim;
