@@ -2,7 +2,11 @@
 
 use xembody::data::channels::Embodiment;
 use xembody::data::Trajectory;
-use xembody::sim::limits::{check, DDQ_MAX, DQ_MAX};
+use xembody::sim::interpolate::ControlSamples;
+use xembody::sim::limits::{
+    check, check_samples, check_samples_from, first_breach_from, DDQ_MAX, DQ_MAX,
+};
+use xembody::sim::Panda;
 use xembody::sim::{Ball, Episode, EpisodeOptions, LimitKind};
 
 const HOME: [f32; 7] = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.0];
@@ -100,6 +104,32 @@ fn a_trajectory_that_starts_or_ends_moving_breaks_the_acceleration_limit_there()
     assert_eq!(report.first().map(|v| v.time), Some(0.0));
     // Between the ends the motion is a straight line: nothing else is broken.
     assert_eq!(report.violations.len(), 2, "{report}");
+}
+
+#[test]
+fn a_check_from_a_later_tick_sees_only_that_part_of_the_motion() {
+    // The same constant-speed motion checked from tick 500, as an online re-plan checks
+    // its window: the step from rest at tick 0 is not part of it, the stop at the end is,
+    // and the torque rate at tick 500 comes from tick 499 (no false step from zero).
+    let dt = 0.02;
+    let mut t = swing(0.0, 1.0, dt).0;
+    for f in 0..128 {
+        t.values[f * 12] = (0.5 * f as f64 * dt) as f32;
+    }
+    let panda = Panda::shipped().unwrap();
+    let samples = ControlSamples::from_trajectory(&t, 1000.0).unwrap();
+    let window = check_samples_from(panda, &samples, Ball::Light, 500);
+    assert_eq!(window.violations.len(), 1, "{window}");
+    let stop = &window.violations[0];
+    assert_eq!(stop.kind, LimitKind::Acceleration);
+    assert!((stop.time - 127.0 * dt).abs() < 1e-9, "{stop}");
+    // From tick 0 it is the whole check.
+    assert_eq!(
+        check_samples_from(panda, &samples, Ball::Light, 0),
+        check_samples(panda, &samples, Ball::Light)
+    );
+    // A window past the end is empty.
+    assert!(check_samples_from(panda, &samples, Ball::Light, samples.len() + 5).ok());
 }
 
 #[test]
@@ -232,4 +262,44 @@ fn an_arm_resting_for_a_second_still_follows_its_command() {
         "{last} vs {}",
         t.frame(127)[3]
     );
+}
+
+#[test]
+fn the_first_breach_is_the_first_violation_of_the_check() {
+    // On a fast swing (velocity, acceleration, torque breaches), a slow one (none) and a
+    // motion that starts moving (a step from rest), from several starting ticks.
+    let panda = Panda::shipped().unwrap();
+    let (fast, _) = swing(0.5, 5.0, 0.02);
+    let (slow, _) = swing(0.2, 1.0, 0.02);
+    let mut moving = swing(0.0, 1.0, 0.02).0;
+    for f in 0..128 {
+        moving.values[f * 12] = (0.5 * f as f64 * 0.02) as f32;
+    }
+    for traj in [&fast, &slow, &moving] {
+        let samples = ControlSamples::from_trajectory(traj, 1000.0).unwrap();
+        for first in [0, 1, 300, 1700, samples.len() - 1] {
+            let report = check_samples_from(panda, &samples, Ball::Tennis, first);
+            let want = report.first().map(|v| {
+                let at = report
+                    .violations
+                    .iter()
+                    .filter(|w| (w.start - v.start).abs() < 1e-12)
+                    .map(|w| (w.joint, w.kind))
+                    .collect::<Vec<_>>();
+                ((v.start * 1000.0).round() as usize, at)
+            });
+            let got = first_breach_from(panda, &samples, Ball::Tennis, first);
+            match (want, got) {
+                (None, None) => {}
+                (Some((tick, at)), Some((t, joint, kind))) => {
+                    assert_eq!(t, tick, "from {first}");
+                    assert!(
+                        at.contains(&(joint, kind)),
+                        "from {first}: {joint} {kind:?} not in {at:?}"
+                    );
+                }
+                (w, g) => panic!("from {first}: check {w:?}, first breach {g:?}"),
+            }
+        }
+    }
 }

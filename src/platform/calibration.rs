@@ -93,7 +93,23 @@ impl HandEye {
     /// Reads a calibration file; errors name the file and the field that is wrong.
     pub fn read(path: &Path) -> Result<HandEye> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let file: HandEyeFile = serde_json::from_str(&text)
+        HandEye::parse(&text, path)
+    }
+
+    /// The calibration shipped with the crate (`assets/platform/hand_eye.json`): the
+    /// camera of the simulated bench, 1.1 m from the toss, in front of and above it,
+    /// looking down at about 60 degrees (the ball in flight is above the hand, so the hand
+    /// rarely hides it, and the stereo depth error lies mostly along the vertical).
+    pub fn bench() -> Result<HandEye> {
+        HandEye::parse(
+            include_str!("../../assets/platform/hand_eye.json"),
+            Path::new("assets/platform/hand_eye.json"),
+        )
+    }
+
+    /// Parses the text of a calibration file (`path` names it in errors).
+    pub fn parse(text: &str, path: &Path) -> Result<HandEye> {
+        let file: HandEyeFile = serde_json::from_str(text)
             .map_err(|e| Error::format(path, format!("not a hand-eye calibration: {e}")))?;
         if file.parent != BASE_FRAME {
             return Err(Error::format(
@@ -177,6 +193,16 @@ mod tests {
         assert_eq!(back.camera_frame, cal.camera_frame);
         assert!((back.to_camera(&p) - cal.to_camera(&p)).norm() < 1e-12);
         std::fs::remove_file(&path).unwrap();
+    }
+
+    #[test]
+    fn the_shipped_calibration_is_the_bench_camera() {
+        let shipped = HandEye::bench().unwrap();
+        let want =
+            HandEye::looking_at(Point3::new(1.2, 0.2, 1.45), Point3::new(0.7, 0.0, 0.5)).unwrap();
+        for p in [Point3::new(0.7, 0.0, 0.5), Point3::new(0.5, -0.3, 0.9)] {
+            assert!((shipped.to_camera(&p) - want.to_camera(&p)).norm() < 1e-8);
+        }
     }
 
     #[test]

@@ -38,6 +38,7 @@ use super::world::{SimWorld, KD, KP};
 use crate::data::channels::{Embodiment, ROBOT_DIM};
 use crate::data::Trajectory;
 use crate::error::{Error, Result};
+use crate::platform::{AdaptiveCatch, ClosedLoop, PlatformRecord};
 use nalgebra::{Point3, SVector, Vector3};
 
 /// Settings of an episode.
@@ -62,6 +63,8 @@ pub struct EpisodeOptions {
     pub min_rise_in_palm: f64,
     /// Seconds between samples of the ball-height record.
     pub ball_record_dt: f64,
+    /// The platform's closed loop (camera, tracker, catch planner); None: open loop.
+    pub adaptive_catch: Option<AdaptiveCatch>,
 }
 
 impl Default for EpisodeOptions {
@@ -74,6 +77,7 @@ impl Default for EpisodeOptions {
             min_flight_without_contact: 0.08,
             min_rise_in_palm: 0.02,
             ball_record_dt: 0.005,
+            adaptive_catch: None,
         }
     }
 }
@@ -166,6 +170,8 @@ pub struct EpisodeOutcome {
     pub ball_height: Vec<(f64, f64)>,
     /// Simulated time, s.
     pub sim_time: f64,
+    /// What the adaptive catch did (None: open loop).
+    pub platform: Option<PlatformRecord>,
 }
 
 impl EpisodeOutcome {
@@ -231,9 +237,15 @@ impl Episode {
         if options.rate_limiter {
             samples = limit_rate(&samples);
         }
+        if options.adaptive_catch.is_some() && options.rate_limiter {
+            return Err(Error::invalid(
+                "EpisodeOptions",
+                "the adaptive catch re-plans the command itself; run it without the rate limiter",
+            ));
+        }
         let limits = check_samples(panda, &samples, ball);
-        let aborted = limits.first().cloned();
-        let abort_tick = aborted
+        let mut aborted = limits.first().cloned();
+        let mut abort_tick = aborted
             .as_ref()
             .map(|v| (v.start / samples.dt).round() as usize);
         let dt = samples.dt;
@@ -252,7 +264,11 @@ impl Episode {
         let traj_ticks = samples.len();
         let total_ticks =
             traj_ticks + (options.hold_after * options.control_rate_hz).round() as usize;
-        let run_ticks = abort_tick.map_or(total_ticks, |k| k.min(total_ticks));
+        let mut run_ticks = abort_tick.map_or(total_ticks, |k| k.min(total_ticks));
+        let mut platform = options
+            .adaptive_catch
+            .as_ref()
+            .map(|a| ClosedLoop::new(panda, ball, &samples, a));
         let frame_every = traj.dt * options.control_rate_hz;
         let ball_every =
             ((options.ball_record_dt * options.control_rate_hz).round() as usize).max(1);
@@ -268,9 +284,26 @@ impl Episode {
         };
         let zero = [0.0; DOF];
 
-        for k in 0..run_ticks {
+        let mut k = 0;
+        while k < run_ticks {
             let t = k as f64 * dt;
             let i = k.min(traj_ticks - 1);
+            // The platform re-plans the command from this tick on while the ball flies.
+            if let Some(platform) = platform.as_mut() {
+                if k < traj_ticks && flight.release.is_some() && flight.caught.is_none() {
+                    let ball_now = Point3::from(sim.ball_position());
+                    let palm_now = sim.palm_pose();
+                    if platform.tick(k, t, &ball_now, &palm_now, &mut samples)? {
+                        // The committed command passed the limit check from this tick
+                        // to the end, so a breach the open-loop command had later is gone.
+                        if abort_tick.is_some_and(|a| a >= k) {
+                            aborted = None;
+                            abort_tick = None;
+                            run_ticks = total_ticks;
+                        }
+                    }
+                }
+            }
             let (q_ref, qd_ref, qdd_ref) = if k < traj_ticks {
                 (samples.q[i], samples.qd[i], samples.qdd[i])
             } else {
@@ -353,7 +386,24 @@ impl Episode {
                     "ball state became non-finite at t = {t:.3} s"
                 )));
             }
+            k += 1;
         }
+        // With the platform, the command executed is the re-planned one: its check is the
+        // report, and it must agree with what was aborted (the planner commits only
+        // commands that pass, so a breach can only be one before its first plan).
+        let limits = if platform.is_some() {
+            let executed = check_samples(panda, &samples, ball);
+            let first = executed.first().map(|v| (v.start / dt).round() as usize);
+            if first != abort_tick && first.is_some_and(|f| f < run_ticks) {
+                return Err(Error::Sim(format!(
+                    "the adaptive catch executed a command that breaks a limit at tick {first:?} (invariant: plans pass the check)"
+                )));
+            }
+            executed
+        } else {
+            limits
+        };
+        let platform = platform.map(ClosedLoop::finish);
         // An abort at the first tick ran no tick at all: the ball's height at the abort is
         // still one point of its record.
         if ball_height.is_empty() {
@@ -412,6 +462,7 @@ impl Episode {
             executed: Trajectory::new(Embodiment::Robot, traj.dt, executed)?,
             ball_height,
             sim_time: run_ticks as f64 * dt,
+            platform,
         })
     }
 }

@@ -217,24 +217,42 @@ pub fn joint_torques(panda: &Panda, s: &ControlSamples, ball: Ball) -> Vec<[f64;
 
 /// The limit check on already interpolated control samples.
 pub fn check_samples(panda: &Panda, s: &ControlSamples, ball: Ball) -> LimitReport {
-    let torque = joint_torques(panda, s, ball);
-    let torque_rate: Vec<[f64; DOF]> = (0..torque.len())
-        .map(|i| {
-            let mut r = [0.0; DOF];
-            if i > 0 {
-                for j in 0..DOF {
-                    r[j] = (torque[i][j] - torque[i - 1][j]) / s.dt;
-                }
-            }
-            r
-        })
+    check_samples_from(panda, s, ball, 0)
+}
+
+/// The limit check of the ticks from `first` on, as part of a motion already under way
+/// (an online re-plan): the arm is at rest only before tick 0, so only a check from 0
+/// sees the step from rest; the torque rate at `first` is taken from tick `first - 1`.
+/// Violation times are on the whole motion's clock.
+pub fn check_samples_from(
+    panda: &Panda,
+    s: &ControlSamples,
+    ball: Ball,
+    first: usize,
+) -> LimitReport {
+    let payload = Some((ball.mass(), capture_center(ball)));
+    // Torques from one tick before `first`, for the torque rate at `first`.
+    let from = first.saturating_sub(1).min(s.len());
+    let torque: Vec<[f64; DOF]> = (from..s.len())
+        .map(|i| panda.inverse_dynamics(&s.q[i], &s.qd[i], &s.qdd[i], payload))
         .collect();
+    let torque_at = |i: usize| torque[i - from];
+    let torque_rate = |i: usize| -> [f64; DOF] {
+        let mut r = [0.0; DOF];
+        if i > 0 {
+            let (now, before) = (torque_at(i), torque_at(i - 1));
+            for j in 0..DOF {
+                r[j] = (now[j] - before[j]) / s.dt;
+            }
+        }
+        r
+    };
     // The arm is at rest before the first command and holds the last one afterwards: at
     // those two ticks a commanded velocity (acceleration) is a step from zero, which is an
     // acceleration (jerk) of value / dt, as libfranka's finite differences see it.
     let last = s.len().saturating_sub(1);
     let with_boundary_step = |derivative: f64, lower: f64, i: usize| -> f64 {
-        let step = if i == 0 || i == last {
+        let step = if (i == 0 && first == 0) || i == last {
             lower / s.dt
         } else {
             0.0
@@ -267,12 +285,12 @@ pub fn check_samples(panda: &Panda, s: &ControlSamples, ball: Ball) -> LimitRepo
                     LimitKind::Jerk => {
                         signed(with_boundary_step(s.qddd[i][joint], s.qdd[i][joint], i))
                     }
-                    LimitKind::Torque => signed(torque[i][joint]),
-                    LimitKind::TorqueRate => signed(torque_rate[i][joint]),
+                    LimitKind::Torque => signed(torque_at(i)[joint]),
+                    LimitKind::TorqueRate => signed(torque_rate(i)[joint]),
                 }
             };
             let mut run: Option<(usize, usize, f64)> = None; // (start, worst tick, worst ratio)
-            for i in 0..=s.len() {
+            for i in first.min(s.len())..=s.len() {
                 let inside = i < s.len();
                 let (_, _, ratio) = if inside { eval(i) } else { (0.0, 0.0, 0.0) };
                 if inside {
@@ -308,4 +326,64 @@ pub fn check_samples(panda: &Panda, s: &ControlSamples, ball: Ball) -> LimitRepo
         }
     }
     report
+}
+
+/// The first tick from `first` on at which the command breaks a limit, with the joint
+/// and the kind (the earliest in [`LimitKind::ALL`] order at that tick), or None: the
+/// same test as [`check_samples_from`], stopping at the first breach. An online planner
+/// tries candidates with it, most of which break a limit early.
+pub fn first_breach_from(
+    panda: &Panda,
+    s: &ControlSamples,
+    ball: Ball,
+    first: usize,
+) -> Option<(usize, usize, LimitKind)> {
+    let payload = Some((ball.mass(), capture_center(ball)));
+    let last = s.len().checked_sub(1)?;
+    let torque = |i: usize| panda.inverse_dynamics(&s.q[i], &s.qd[i], &s.qdd[i], payload);
+    let mut previous = (first > 0 && first <= last).then(|| torque(first - 1));
+    let over = |value: f64, bound: f64| value.abs() / bound > 1.0 + 1e-9;
+    for i in first..=last {
+        let tau = torque(i);
+        // The steps from rest before tick 0 and to rest after the last tick.
+        let boundary = (i == 0 && first == 0) || i == last;
+        for joint in 0..DOF {
+            let step = |derivative: f64, lower: f64| {
+                let step = if boundary { lower / s.dt } else { 0.0 };
+                if step.abs() > derivative.abs() {
+                    step
+                } else {
+                    derivative
+                }
+            };
+            let q = s.q[i][joint];
+            let rate = previous.map_or(0.0, |p: [f64; DOF]| (tau[joint] - p[joint]) / s.dt);
+            let breaches = [
+                (
+                    LimitKind::Position,
+                    q < Q_MIN[joint] - 1e-9 * (Q_MAX[joint] - Q_MIN[joint]) * 0.5
+                        || q > Q_MAX[joint] + 1e-9 * (Q_MAX[joint] - Q_MIN[joint]) * 0.5,
+                ),
+                (LimitKind::Velocity, over(s.qd[i][joint], DQ_MAX[joint])),
+                (
+                    LimitKind::Acceleration,
+                    over(step(s.qdd[i][joint], s.qd[i][joint]), DDQ_MAX[joint]),
+                ),
+                (
+                    LimitKind::Jerk,
+                    over(step(s.qddd[i][joint], s.qdd[i][joint]), DDDQ_MAX[joint]),
+                ),
+                (LimitKind::Torque, over(tau[joint], TAU_MAX[joint])),
+                (
+                    LimitKind::TorqueRate,
+                    i > 0 && over(rate, TAU_RATE_MAX[joint]),
+                ),
+            ];
+            if let Some((kind, _)) = breaches.iter().find(|(_, b)| *b) {
+                return Some((i, joint, *kind));
+            }
+        }
+        previous = Some(tau);
+    }
+    None
 }
