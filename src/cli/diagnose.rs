@@ -7,7 +7,7 @@
 //!
 //! With `--behavior`, two more rows come from a behavior transformer checkpoint, made by
 //! the pipeline's own methods ([`BehaviorDemosMethod`], [`NoHumanMethod`]): Table II's
-//! continued demonstrations and the no-human path.
+//! continued demonstrations and the no-human path, each also projected into the limits.
 //!
 //! The robot VAE's reconstruction separates the two ways the mapping can fail: a decoder
 //! that cannot reproduce a toss sharply enough to succeed, and a mapping that lands in the
@@ -115,18 +115,28 @@ impl Run for DiagnoseArgs {
             let dev = device.describe();
             let continued = BehaviorDemosMethod::new(&model, &bt, self.seed, dev.clone());
             let no_human = NoHumanMethod::new(&model, &bt, &data.robot, self.seed, dev);
-            rows.push(behavior_row(
-                &continued,
-                &tasks,
-                &format!(
-                    "behavior transformer ({BEHAVIOR_PREFIX}-frame prefix, mean) -> human -> robot"
-                ),
-            )?);
-            rows.push(behavior_row(
-                &no_human,
-                &tasks,
-                "no human: robot start -> transformer -> robot",
-            )?);
+            let behavior_rows = [
+                behavior_row(
+                    &continued,
+                    &tasks,
+                    &format!(
+                        "behavior transformer ({BEHAVIOR_PREFIX}-frame prefix, mean) -> human -> robot"
+                    ),
+                )?,
+                behavior_row(
+                    &no_human,
+                    &tasks,
+                    "no human: robot start -> transformer -> robot",
+                )?,
+            ];
+            for (label, trajectories) in behavior_rows {
+                let (inside, note) = projected(&trajectories, &tasks.balls)?;
+                rows.push((label, trajectories));
+                rows.push((
+                    format!("the same, projected into the limits ({note})"),
+                    inside,
+                ));
+            }
         }
 
         println!("\n| robot trajectories | success | failures | joint RMSE vs expert, rad |");

@@ -26,7 +26,7 @@ pub struct GenerateDataArgs {
     /// Number of robot trajectories [default: the scale's, 200 or 1000].
     #[arg(long)]
     pub robot: Option<usize>,
-    /// Paired evaluation tasks per ball [default: the scale's, 20 or 50].
+    /// Paired evaluation tasks per ball [default: 50 at both scales].
     #[arg(long)]
     pub paired: Option<usize>,
     /// Seed of the whole run.
