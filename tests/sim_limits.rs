@@ -27,6 +27,16 @@ fn swing(amp: f64, cycles: f64, dt: f64) -> (Trajectory, f64) {
     (Trajectory::new(Embodiment::Robot, dt, v).unwrap(), hz)
 }
 
+/// Joint 1 at a constant 0.5 rad/s from the first of 128 frames every `dt` s to the last
+/// (the others at HOME): inside every limit but for the steps from and to rest.
+fn constant_speed(dt: f64) -> Trajectory {
+    let mut t = swing(0.0, 1.0, dt).0;
+    for f in 0..128 {
+        t.values[f * 12] = (0.5 * f as f64 * dt) as f32;
+    }
+    t
+}
+
 #[test]
 fn slow_motion_passes_and_fast_motion_is_reported() {
     // 0.2 rad at 0.39 Hz: peak speed 0.49 rad/s, acceleration 1.2 rad/s^2.
@@ -83,10 +93,7 @@ fn a_trajectory_that_starts_or_ends_moving_breaks_the_acceleration_limit_there()
     // the velocity limit, but the arm rests before the first command and holds the last,
     // so the speed is a step from and to zero at the two ends: 0.5 rad/s in 1 ms.
     let dt = 0.02;
-    let mut t = swing(0.0, 1.0, dt).0;
-    for f in 0..128 {
-        t.values[f * 12] = (0.5 * f as f64 * dt) as f32;
-    }
+    let t = constant_speed(dt);
     let report = check(&t, Ball::Light).unwrap();
     let steps: Vec<_> = report
         .violations
@@ -112,10 +119,7 @@ fn a_check_from_a_later_tick_sees_only_that_part_of_the_motion() {
     // its window: the step from rest at tick 0 is not part of it, the stop at the end is,
     // and the torque rate at tick 500 comes from tick 499 (no false step from zero).
     let dt = 0.02;
-    let mut t = swing(0.0, 1.0, dt).0;
-    for f in 0..128 {
-        t.values[f * 12] = (0.5 * f as f64 * dt) as f32;
-    }
+    let t = constant_speed(dt);
     let panda = Panda::shipped().unwrap();
     let samples = ControlSamples::from_trajectory(&t, 1000.0).unwrap();
     let window = check_samples_from(panda, &samples, Ball::Light, 500);
@@ -271,10 +275,7 @@ fn the_first_breach_is_the_first_violation_of_the_check() {
     let panda = Panda::shipped().unwrap();
     let (fast, _) = swing(0.5, 5.0, 0.02);
     let (slow, _) = swing(0.2, 1.0, 0.02);
-    let mut moving = swing(0.0, 1.0, 0.02).0;
-    for f in 0..128 {
-        moving.values[f * 12] = (0.5 * f as f64 * 0.02) as f32;
-    }
+    let moving = constant_speed(0.02);
     for traj in [&fast, &slow, &moving] {
         let samples = ControlSamples::from_trajectory(traj, 1000.0).unwrap();
         for first in [0, 1, 300, 1700, samples.len() - 1] {

@@ -591,11 +591,8 @@ mod tests {
         for d in detections(&cam, ball, &t, &mut rng) {
             outcomes.push(tracker.update(&d).unwrap());
         }
-        assert!(
-            outcomes.contains(&UpdateOutcome::Restarted)
-                || outcomes.iter().all(|o| *o == UpdateOutcome::Accepted),
-            "{outcomes:?}"
-        );
+        // The flight disagrees with a resting ball: rejected, then restarted from it.
+        assert!(outcomes.contains(&UpdateOutcome::Restarted), "{outcomes:?}");
         assert!(tracker.confirmed());
         let i = tracker.intercept_height(t.catch_z).unwrap();
         assert!(

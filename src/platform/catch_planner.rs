@@ -114,6 +114,11 @@ impl Offset {
         }
     }
 
+    /// Every joint's offset once the blend is over.
+    fn end(&self) -> [f64; DOF] {
+        self.joints.map(|q| q.eval(f64::INFINITY)[0])
+    }
+
     /// Position, velocity, acceleration and jerk of every joint's offset at `tick`.
     fn at(&self, tick: usize, dt: f64) -> [[f64; 4]; DOF] {
         let tau = tick.saturating_sub(self.start_tick) as f64 * dt;
@@ -201,20 +206,19 @@ impl<'a> CatchPlanner<'a> {
         let now = tick as f64 * dt;
         let last = command.len() - 1;
         let tick_at = |t: f64| ((t / dt).round().max(0.0) as usize).min(last);
-        // The crossing of the cup's height along the current command.
-        let mut guess = self.last_intercept.map_or(now + 0.15, |i| i.time);
-        let mut intercept = None;
-        for _ in 0..4 {
-            let cup_z = self.cup(&command.q[tick_at(guess)]).z;
-            let Some(i) = tracker.intercept_height(cup_z) else {
-                return Ok(PlanOutcome::NoIntercept);
-            };
-            guess = i.time;
-            intercept = Some(i);
-        }
-        let Some(intercept) = intercept else {
+        // The crossing of the cup's height along the current command: the ball falls
+        // several times faster than the cup, so a few fixed-point steps settle it.
+        let cup_z_at = |t: f64| self.cup(&command.q[tick_at(t)]).z;
+        let guess = self.last_intercept.map_or(now + 0.15, |i| i.time);
+        let Some(mut intercept) = tracker.intercept_height(cup_z_at(guess)) else {
             return Ok(PlanOutcome::NoIntercept);
         };
+        for _ in 0..3 {
+            let Some(i) = tracker.intercept_height(cup_z_at(intercept.time)) else {
+                return Ok(PlanOutcome::NoIntercept);
+            };
+            intercept = i;
+        }
         self.last_intercept = Some(intercept);
         if intercept.time - now < self.config.min_lead {
             // The catch is imminent: the command stays as it is for this episode.
@@ -237,12 +241,13 @@ impl<'a> CatchPlanner<'a> {
             .saturating_sub(tick)
             .max((0.02 / dt).round() as usize);
         let current = self.offset.at(tick, dt);
+        let previous_end = self.offset.end();
         let close_at = intercept.time - FINGER_REACH_TIME - self.config.close_early;
         for fraction in FRACTIONS {
             let joints: [Quintic; DOF] = std::array::from_fn(|j| {
                 let [x, v, a, _] = current[j];
                 // The offset the last plan ends at, plus this plan's share of the step.
-                let end = self.offset.at(usize::MAX, dt)[j][0] + fraction * step[j];
+                let end = previous_end[j] + fraction * step[j];
                 Quintic::to_rest(x, v, a, end, ticks as f64 * dt)
             });
             let offset = Offset {
