@@ -2,8 +2,8 @@
 
 use xembody::data::{Embodiment, Trajectory};
 use xembody::eval::metrics::{arm_joints, joint_rmse, smoothness};
-use xembody::eval::tables::{csv_text, table_one, table_two, CSV_COLUMNS};
-use xembody::eval::{evaluate_method, MethodResult, TrialInput};
+use xembody::eval::tables::{csv_text, success_side_by_side, table_one, table_two, CSV_COLUMNS};
+use xembody::eval::{evaluate_method, Execution, MethodResult, TrialInput};
 use xembody::sim::{expert, Ball, EpisodeOptions};
 
 /// The expert's first frame held for the whole trajectory (the hand never opens).
@@ -35,13 +35,19 @@ fn harness_counts_known_successes_failures_and_paired_errors() {
         &inputs,
         "cpu, test",
         &EpisodeOptions::default(),
+        &Execution::ALL,
     )
     .unwrap();
-    let raw = &ev.raw;
+    let order: Vec<Execution> = ev.results().map(|r| r.execution).collect();
+    assert_eq!(order, Execution::ALL);
+    let raw = ev.result(Execution::OpenLoop).unwrap();
     assert_eq!((raw.trials, raw.successes), (4, 1));
     assert_eq!(raw.success_ratio, 25.0);
     assert!((raw.t_gen_seconds - 0.25).abs() < 1e-12);
-    assert!(ev.filtered.t_gen_seconds >= 0.25);
+    let limited = ev.condition(Execution::RateLimiter).unwrap();
+    let adaptive = ev.condition(Execution::AdaptiveCatch).unwrap();
+    assert_eq!(limited.result.t_gen_seconds, raw.t_gen_seconds);
+    assert_eq!(adaptive.result.t_gen_seconds, raw.t_gen_seconds);
     assert_eq!(raw.device, "cpu, test");
     // The expert and the still trajectory are inside every limit (the refused one breaks
     // the position limit; the failed generation has no trajectory).
@@ -53,7 +59,7 @@ fn harness_counts_known_successes_failures_and_paired_errors() {
     // The stroke lifts the cup about 0.15 m for a fraction of the 2.5 s.
     assert!(raw.hand_error.unwrap() > 0.01, "{:?}", raw.hand_error);
     // Outcomes per trial.
-    let t = &ev.raw_trials;
+    let t = &ev.condition(Execution::OpenLoop).unwrap().trials;
     assert!(t[0].success && t[0].failure.is_none());
     assert_eq!(t[1].failure.as_deref(), Some("not released"));
     assert_eq!(t[2].failure.as_deref(), Some("generation failed: no path"));
@@ -75,13 +81,19 @@ fn harness_counts_known_successes_failures_and_paired_errors() {
     assert!(s[1] < 0.05 && s[0] > 1.0, "{s:?}");
     // The expert is inside every limit, so the rate limiter leaves it succeeding, and
     // nothing inside the limits is aborted.
-    assert!(
-        ev.filtered_trials[0].success,
-        "{:?}",
-        ev.filtered_trials[0].failure
-    );
+    assert!(limited.trials[0].success, "{:?}", limited.trials[0].failure);
     assert!(t[0].aborted.is_none() && t[1].aborted.is_none());
-    let (ok, failed) = ev.example_trials(false);
+    // With the adaptive catch the expert is caught, the platform's record and the
+    // re-planned command are kept, and the trials without a run have neither.
+    let a = &adaptive.trials;
+    assert!(a[0].success, "{:?}", a[0].failure);
+    let record = a[0].platform.as_ref().unwrap();
+    assert!(record.fused > 5 && !record.prediction_errors.is_empty());
+    assert!(a[0].commanded.is_some());
+    assert!(t[0].platform.is_none() && t[0].commanded.is_none());
+    assert!(a[2].platform.is_none() && a[3].platform.is_none());
+    assert_eq!(a[1].failure.as_deref(), Some("not released"));
+    let (ok, failed) = ev.example_trials(Execution::OpenLoop);
     assert_eq!(ok.unwrap().index, 0);
     assert_eq!(failed.unwrap().index, 1);
     assert!(!ok.unwrap().ball_height.is_empty());
@@ -95,7 +107,7 @@ fn row(
     sr: f64,
     t_gen: f64,
 ) -> MethodResult {
-    let mut r = MethodResult::not_reproduced(method, ball, false, "");
+    let mut r = MethodResult::not_reproduced(method, ball, Execution::OpenLoop, "");
     r.reproduced = true;
     r.trials = trials;
     r.successes = successes;
@@ -115,10 +127,10 @@ fn tables_and_csv_have_the_papers_layout_and_values() {
     let results = vec![
         row("Ours", Ball::Light, 10, 9, 1.25, 0.5),
         row("Ours", Ball::Tennis, 30, 15, 2.5, 1.5),
-        MethodResult::not_reproduced("DAMON", Ball::Light, false, "no public code"),
-        MethodResult::not_reproduced("DAMON", Ball::Tennis, false, "no public code"),
+        MethodResult::not_reproduced("DAMON", Ball::Light, Execution::OpenLoop, "no public code"),
+        MethodResult::not_reproduced("DAMON", Ball::Tennis, Execution::OpenLoop, "no public code"),
     ];
-    let t1 = table_one(&results, false).unwrap();
+    let t1 = table_one(&results, Execution::OpenLoop).unwrap();
     let lines: Vec<&str> = t1.lines().collect();
     assert_eq!(lines.len(), 4);
     assert!(lines[0].starts_with(
@@ -130,9 +142,15 @@ fn tables_and_csv_have_the_papers_layout_and_values() {
         "| Ours | 90.0 (59.6-98.2) | 50.0 (33.2-66.8) | 1.25 | 2.50 | 1250.00 | cpu, 2 threads |"
     );
     assert!(lines[3].starts_with("| DAMON | not reproduced |"));
-    // No rows for the other condition.
-    assert_eq!(table_one(&results, true).unwrap().lines().count(), 2);
-    let t2 = table_two(&results, false).unwrap();
+    // No rows for another execution.
+    assert_eq!(
+        table_one(&results, Execution::AdaptiveCatch)
+            .unwrap()
+            .lines()
+            .count(),
+        2
+    );
+    let t2 = table_two(&results, Execution::OpenLoop).unwrap();
     // Pooled: 24 / 40 = 60 % (Wilson 44.6-73.7), S_r (10 * 1.25 + 30 * 2.5) / 40 = 2.1875.
     assert!(
         t2.contains("| Ours | 60.0 (44.6-73.7) | 2.19 | 1250.00 |"),
@@ -149,10 +167,28 @@ fn tables_and_csv_have_the_papers_layout_and_values() {
     assert_eq!(
         lines[1],
         format!(
-            "Ours,light,false,true,10,9,90,{lo},{hi},0,1.25,1.25,0.5,\"cpu, 2 threads\",0.5,0,,,"
+            "Ours,light,open_loop,true,10,9,90,{lo},{hi},0,1.25,1.25,0.5,\"cpu, 2 threads\",0.5,0,,,"
         )
     );
-    assert!(lines[4].starts_with("DAMON,tennis,false,false,0,0,,"));
+    assert!(lines[4].starts_with("DAMON,tennis,open_loop,false,0,0,,"));
+    // Side by side: a column per (ball, execution); a missing execution is a dash, a
+    // method with no reproduced row is left out.
+    let mut adaptive = row("Ours", Ball::Light, 10, 10, 1.25, 0.5);
+    adaptive.execution = Execution::AdaptiveCatch;
+    let mut with_adaptive = results.clone();
+    with_adaptive.push(adaptive);
+    let side = success_side_by_side(
+        &with_adaptive,
+        &[Execution::OpenLoop, Execution::AdaptiveCatch],
+    )
+    .unwrap();
+    let lines: Vec<&str> = side.lines().collect();
+    assert_eq!(lines.len(), 3, "{side}");
+    assert_eq!(lines[0], "| Method | R_success A, open loop (%) | R_success A, adaptive catch (%) | R_success B, open loop (%) | R_success B, adaptive catch (%) |");
+    assert_eq!(
+        lines[2],
+        "| Ours | 90.0 (59.6-98.2) | 100.0 (72.2-100.0) | 50.0 (33.2-66.8) | — |"
+    );
     let dir = std::env::temp_dir().join(format!("xembody-eval-csv-{}", std::process::id()));
     let path = dir.join("results.csv");
     xembody::eval::tables::write_csv(&path, &results).unwrap();

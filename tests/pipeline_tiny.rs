@@ -59,10 +59,26 @@ fn tiny_pipeline_writes_every_promised_file() {
         "not reproduced",
         "MMD^2",
         "cpu, ",
+        "With the adaptive catch",
+        "side by side",
+        "## Platform (adaptive catch)",
+        "caused by the planner",
+        "prediction_error_scripted_expert_reference.png",
     ] {
         assert!(report.contains(needle), "report lacks {needle:?}");
     }
-    // The new baselines have numbers in results.csv (both conditions, both balls).
+    // The planner never causes a limit abort.
+    assert!(
+        report.contains("Limit aborts with the adaptive catch: 0 after a committed plan"),
+        "{report}"
+    );
+    // The expert is caught with the adaptive catch: its prediction errors and a caught
+    // trial's palm path are drawn.
+    assert!(out
+        .join("prediction_error_scripted_expert_reference.png")
+        .exists());
+    assert!(out.join("palm_path_caught.png").exists());
+    // The new baselines have numbers in results.csv (three executions, both balls).
     let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
     for method in [
         "Decision Transformer (return-conditioned)",
@@ -72,7 +88,7 @@ fn tiny_pipeline_writes_every_promised_file() {
             .lines()
             .filter(|l| l.split(',').next() == Some(method))
             .collect();
-        assert_eq!(rows.len(), 4, "{method}: {rows:?}");
+        assert_eq!(rows.len(), 6, "{method}: {rows:?}");
         for row in rows {
             let cells: Vec<&str> = row.split(',').collect();
             assert_eq!(cells[3], "true", "{method} not reproduced: {row}");
@@ -97,7 +113,7 @@ fn tiny_pipeline_writes_every_promised_file() {
             .lines()
             .filter(|l| l.starts_with(&plain) || l.starts_with(&quoted))
             .count();
-        assert_eq!(rows, 4, "{label}");
+        assert_eq!(rows, 6, "{label}");
     }
     assert_eq!(
         csv.lines()
@@ -111,7 +127,7 @@ fn tiny_pipeline_writes_every_promised_file() {
         .lines()
         .filter(|l| l.starts_with("Ours (CycleVAE) + limit projection,"))
         .collect();
-    assert_eq!(projected.len(), 4, "{projected:?}");
+    assert_eq!(projected.len(), 6, "{projected:?}");
     for row in projected {
         let after_device = row.rsplit('"').next().unwrap_or("");
         assert_eq!(after_device.split(',').nth(1), Some("1"), "{row}");

@@ -1,12 +1,12 @@
 //! Evaluation of one method on one ball: every generated trajectory executed in the
-//! simulator, with and without the limit filter, summarised as the paper's metrics.
+//! simulator under each [`Execution`] asked for, summarised as the paper's metrics.
 //!
 //! Rules shared by every method (so the numbers compare):
 //! - each trajectory runs with the same [`EpisodeOptions`] (the caller passes one set for
-//!   all methods);
-//! - "without filter" executes the trajectory as generated; "with filter" passes its 1 kHz
-//!   commands through libfranka's rate limiter first ([`EpisodeOptions::rate_limiter`]);
-//!   in both, a command that still breaks a joint limit aborts the trial at that tick
+//!   all methods), set per execution by [`Execution::episode_options`]: open loop as
+//!   generated; through libfranka's rate limiter; or with the platform's adaptive catch,
+//!   whose camera noise depends only on the ball and the trial's index;
+//! - in every execution a command that breaks a joint limit aborts the trial at that tick
 //!   (failure "limit"), as libfranka does;
 //! - S_r ([`metrics::smoothness`]) is computed on the EXECUTED joint trajectory (the
 //!   measured arm angles at the input's 128 frame times, see `EpisodeOutcome::executed`),
@@ -23,11 +23,13 @@
 //!   generated (unfiltered) trajectory against the expert's (over the trials that have a
 //!   trajectory).
 
+use super::execution::Execution;
 use super::metrics::{
     arm_joints, joint_rmse, mean_position_error, median, smoothness, success_ratio, wilson_interval,
 };
 use crate::data::{Embodiment, Trajectory};
 use crate::error::{Error, Result};
+use crate::platform::PlatformRecord;
 use crate::sim::limits;
 use crate::sim::{Ball, Episode, EpisodeOptions, Failure, LimitViolation, Panda};
 use rayon::prelude::*;
@@ -64,7 +66,7 @@ impl TrialInput {
     }
 }
 
-/// What happened to one trial under one condition (with or without the limit filter).
+/// What happened to one trial under one execution.
 #[derive(Clone, Debug)]
 pub struct TrialRecord {
     /// Position of the trial in the input list.
@@ -81,17 +83,38 @@ pub struct TrialRecord {
     pub ball_height: Vec<(f64, f64)>,
     /// What the simulator executed (measured joints, commanded synergies, observed ball).
     pub executed: Option<Trajectory>,
+    /// With the adaptive catch: the command as re-planned, at the input's frame times.
+    pub commanded: Option<Trajectory>,
+    /// With the adaptive catch: what the camera, tracker and planner did.
+    pub platform: Option<PlatformRecord>,
 }
 
-/// The paper's metrics for one method on one ball under one condition.
+impl TrialRecord {
+    /// A trial the simulator did not run (`failure` says why).
+    fn not_run(index: usize, failure: String) -> TrialRecord {
+        TrialRecord {
+            index,
+            success: false,
+            failure: Some(failure),
+            aborted: None,
+            smoothness: None,
+            ball_height: Vec::new(),
+            executed: None,
+            commanded: None,
+            platform: None,
+        }
+    }
+}
+
+/// The paper's metrics for one method on one ball under one execution.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MethodResult {
     /// Method name as shown in the tables.
     pub method: String,
     /// The ball tossed.
     pub ball: Ball,
-    /// Whether the commands went through libfranka's rate limiter before execution.
-    pub limit_filter: bool,
+    /// How the trajectories were executed.
+    pub execution: Execution,
     /// False for a method that could not be rebuilt: its row carries no numbers.
     pub reproduced: bool,
     /// Trials run (N).
@@ -126,11 +149,11 @@ pub struct MethodResult {
 
 impl MethodResult {
     /// A labelled row for a method that is not reproduced (no numbers).
-    pub fn not_reproduced(method: &str, ball: Ball, limit_filter: bool, note: &str) -> Self {
+    pub fn not_reproduced(method: &str, ball: Ball, execution: Execution, note: &str) -> Self {
         Self {
             method: method.to_string(),
             ball,
-            limit_filter,
+            execution,
             reproduced: false,
             trials: 0,
             successes: 0,
@@ -150,30 +173,54 @@ impl MethodResult {
     }
 }
 
-/// Both conditions of one method on one ball, with the per-trial records for plots.
+/// One execution of one method on one ball: its summary and its trials.
+#[derive(Clone, Debug)]
+pub struct ConditionEvaluation {
+    /// The metrics.
+    pub result: MethodResult,
+    /// Per-trial records, in input order (empty for a method that is not reproduced).
+    pub trials: Vec<TrialRecord>,
+}
+
+/// Every execution of one method on one ball, in the order they were asked for.
 #[derive(Clone, Debug)]
 pub struct MethodEvaluation {
-    /// Executed as generated.
-    pub raw: MethodResult,
-    /// Executed after the limit filter.
-    pub filtered: MethodResult,
-    /// Per-trial records without the filter, in input order.
-    pub raw_trials: Vec<TrialRecord>,
-    /// Per-trial records with the filter, in input order.
-    pub filtered_trials: Vec<TrialRecord>,
+    /// One entry per execution.
+    pub conditions: Vec<ConditionEvaluation>,
 }
 
 impl MethodEvaluation {
-    /// The first successful and the first failed trial of a condition (for the ball-height plot).
+    /// The evaluation under `execution`, if it was run.
+    pub fn condition(&self, execution: Execution) -> Option<&ConditionEvaluation> {
+        self.conditions
+            .iter()
+            .find(|c| c.result.execution == execution)
+    }
+
+    /// The metrics under `execution`, if it was run.
+    pub fn result(&self, execution: Execution) -> Option<&MethodResult> {
+        self.condition(execution).map(|c| &c.result)
+    }
+
+    /// Every execution's metrics, in order.
+    pub fn results(&self) -> impl Iterator<Item = &MethodResult> {
+        self.conditions.iter().map(|c| &c.result)
+    }
+
+    /// Whether the method was run (not a labelled, number-less row).
+    pub fn reproduced(&self) -> bool {
+        self.conditions.iter().any(|c| c.result.reproduced)
+    }
+
+    /// The first successful and the first failed (but simulated) trial under `execution`
+    /// (for the pictures).
     pub fn example_trials(
         &self,
-        limit_filter: bool,
+        execution: Execution,
     ) -> (Option<&TrialRecord>, Option<&TrialRecord>) {
-        let trials = if limit_filter {
-            &self.filtered_trials
-        } else {
-            &self.raw_trials
-        };
+        let trials = self
+            .condition(execution)
+            .map_or(&[][..], |c| c.trials.as_slice());
         (
             trials.iter().find(|t| t.success),
             trials.iter().find(|t| !t.success && t.executed.is_some()),
@@ -181,33 +228,24 @@ impl MethodEvaluation {
     }
 }
 
-/// Runs one trajectory through the simulator (optionally filtered) and records the outcome.
+/// Runs one trajectory through the simulator under `execution` and records the outcome.
 fn run_trial(
     index: usize,
     trajectory: &std::result::Result<Trajectory, String>,
     ball: Ball,
-    filter: bool,
+    execution: Execution,
     options: &EpisodeOptions,
 ) -> Result<TrialRecord> {
     let trajectory = match trajectory {
         Ok(t) => t,
         Err(reason) => {
-            let record = TrialRecord {
+            return Ok(TrialRecord::not_run(
                 index,
-                success: false,
-                failure: Some(format!("generation failed: {reason}")),
-                aborted: None,
-                smoothness: None,
-                ball_height: Vec::new(),
-                executed: None,
-            };
-            return Ok(record);
+                format!("generation failed: {reason}"),
+            ))
         }
     };
-    let options = EpisodeOptions {
-        rate_limiter: filter,
-        ..options.clone()
-    };
+    let options = execution.episode_options(options, ball, index)?;
     let record = match Episode::run(trajectory, ball, &options) {
         Ok(out) => TrialRecord {
             index,
@@ -216,27 +254,23 @@ fn run_trial(
             aborted: out.aborted.clone(),
             smoothness: Some(smoothness(&arm_joints(&out.executed)?)),
             ball_height: out.ball_height.clone(),
+            commanded: out.platform.is_some().then(|| out.commanded.clone()),
+            platform: out.platform,
             executed: Some(out.executed),
         },
         // The simulator refuses inputs it cannot start (first frame outside the joint
         // limits): a failed trial of the method.
-        Err(Error::InvalidArgument { reason, .. }) => TrialRecord {
-            index,
-            success: false,
-            failure: Some(format!("refused by the simulator: {reason}")),
-            aborted: None,
-            smoothness: None,
-            ball_height: Vec::new(),
-            executed: None,
-        },
+        Err(Error::InvalidArgument { reason, .. }) => {
+            TrialRecord::not_run(index, format!("refused by the simulator: {reason}"))
+        }
         Err(e) => return Err(e),
     };
     Ok(record)
 }
 
-/// What one condition's summary is made of.
+/// What one execution's summary is made of.
 struct Condition<'a> {
-    filter: bool,
+    execution: Execution,
     records: &'a [TrialRecord],
 }
 
@@ -254,7 +288,7 @@ fn summarise(
     generated: &Generated,
     condition: &Condition,
 ) -> Result<MethodResult> {
-    let Condition { filter, records } = *condition;
+    let Condition { execution, records } = *condition;
     let Generated {
         inputs,
         limit_pass,
@@ -276,7 +310,7 @@ fn summarise(
     Ok(MethodResult {
         method: method.to_string(),
         ball,
-        limit_filter: filter,
+        execution,
         reproduced: true,
         trials: records.len(),
         successes: successes_n,
@@ -309,14 +343,21 @@ pub fn palm_path(panda: &Panda, trajectory: &Trajectory) -> Result<Vec<[f64; 3]>
 }
 
 /// Evaluates `method`'s trajectories for `ball` (see the module notes for the rules):
-/// every trial in the simulator with and without the limit filter, in parallel.
+/// every trial in the simulator under each of `executions`, in parallel.
 pub fn evaluate_method(
     method: &str,
     ball: Ball,
     inputs: &[TrialInput],
     device: &str,
     options: &EpisodeOptions,
+    executions: &[Execution],
 ) -> Result<MethodEvaluation> {
+    if executions.is_empty() {
+        return Err(Error::invalid(
+            "evaluate_method",
+            format!("{method}: no execution to evaluate"),
+        ));
+    }
     if inputs.is_empty() {
         return Err(Error::invalid(
             "evaluate_method",
@@ -366,48 +407,43 @@ pub fn evaluate_method(
     let limit_pass = checks.iter().filter(|c| c.0).count();
     let paired: Vec<(f64, f64)> = checks.iter().filter_map(|c| c.1).collect();
 
-    let jobs: Vec<(usize, bool)> = (0..inputs.len())
-        .flat_map(|i| [(i, false), (i, true)])
+    let jobs: Vec<(usize, Execution)> = (0..inputs.len())
+        .flat_map(|i| executions.iter().map(move |e| (i, *e)))
         .collect();
-    let runs: Vec<TrialRecord> = jobs
+    let mut runs: Vec<Option<TrialRecord>> = jobs
         .par_iter()
-        .map(|&(i, filter)| run_trial(i, &inputs[i].trajectory, ball, filter, options))
+        .map(|&(i, execution)| {
+            run_trial(i, &inputs[i].trajectory, ball, execution, options).map(Some)
+        })
         .collect::<Result<_>>()?;
-    let (mut raw, mut filtered) = (Vec::new(), Vec::new());
-    for ((_, filter), record) in jobs.iter().zip(runs) {
-        if *filter {
-            filtered.push(record);
-        } else {
-            raw.push(record);
-        }
-    }
     let generated = Generated {
         inputs,
         limit_pass,
         paired: &paired,
     };
-    Ok(MethodEvaluation {
-        raw: summarise(
+    let mut conditions = Vec::with_capacity(executions.len());
+    for (c, &execution) in executions.iter().enumerate() {
+        // Job i * executions.len() + c is trial i under execution c.
+        let records: Vec<TrialRecord> = runs
+            .iter_mut()
+            .skip(c)
+            .step_by(executions.len())
+            .filter_map(Option::take)
+            .collect();
+        let result = summarise(
             method,
             ball,
             device,
             &generated,
             &Condition {
-                filter: false,
-                records: &raw,
+                execution,
+                records: &records,
             },
-        )?,
-        filtered: summarise(
-            method,
-            ball,
-            device,
-            &generated,
-            &Condition {
-                filter: true,
-                records: &filtered,
-            },
-        )?,
-        raw_trials: raw,
-        filtered_trials: filtered,
-    })
+        )?;
+        conditions.push(ConditionEvaluation {
+            result,
+            trials: records,
+        });
+    }
+    Ok(MethodEvaluation { conditions })
 }

@@ -2,10 +2,14 @@
 //! simulator, the baselines, result tables, MMD between latent sets, t-SNE pictures.
 
 pub mod baselines;
+pub mod execution;
 pub mod harness;
 pub mod metrics;
 pub mod mmd;
 pub mod tables;
 pub mod tsne;
 
-pub use harness::{evaluate_method, MethodEvaluation, MethodResult, TrialInput, TrialRecord};
+pub use execution::Execution;
+pub use harness::{
+    evaluate_method, ConditionEvaluation, MethodEvaluation, MethodResult, TrialInput, TrialRecord,
+};

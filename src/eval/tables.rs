@@ -1,5 +1,6 @@
 //! Method results as a CSV file and as the paper's Table I and Table II in Markdown.
 
+use super::execution::Execution;
 use super::harness::MethodResult;
 use super::metrics::wilson_interval;
 use crate::error::{Error, Result};
@@ -12,7 +13,7 @@ use std::path::Path;
 pub const CSV_COLUMNS: [&str; 19] = [
     "method",
     "ball",
-    "limit_filter",
+    "execution",
     "reproduced",
     "trials",
     "successes",
@@ -52,7 +53,8 @@ fn opt(v: Option<f64>) -> String {
     v.map(num).unwrap_or_default()
 }
 
-/// The results as CSV text, one row per (method, ball, filter); empty cells for missing numbers.
+/// The results as CSV text, one row per (method, ball, execution); empty cells for
+/// missing numbers.
 pub fn csv_text(results: &[MethodResult]) -> String {
     let mut out = CSV_COLUMNS.join(",");
     out.push('\n');
@@ -60,7 +62,7 @@ pub fn csv_text(results: &[MethodResult]) -> String {
         let row = [
             csv_field(&r.method),
             r.ball.name().to_string(),
-            r.limit_filter.to_string(),
+            r.execution.csv_name().to_string(),
             r.reproduced.to_string(),
             r.trials.to_string(),
             r.successes.to_string(),
@@ -104,11 +106,11 @@ fn find<'a>(
     results: &'a [MethodResult],
     method: &str,
     ball: Ball,
-    filter: bool,
+    execution: Execution,
 ) -> Option<&'a MethodResult> {
     results
         .iter()
-        .find(|r| r.method == method && r.ball == ball && r.limit_filter == filter)
+        .find(|r| r.method == method && r.ball == ball && r.execution == execution)
 }
 
 fn cell(v: f64, digits: usize) -> String {
@@ -133,10 +135,10 @@ fn with_interval(r: &MethodResult) -> String {
 }
 
 /// Table I in the paper's layout: method | R_success (%) A, B | S_r (rad) A, B | T_gen avg (ms),
-/// with A the light and B the tennis ball, for the rows with `limit_filter` as given.
+/// with A the light and B the tennis ball, for the rows of `execution`.
 /// T_gen is averaged over the balls weighted by trials; the device is listed per method.
 /// Rows of methods that are not reproduced say so instead of numbers.
-pub fn table_one(results: &[MethodResult], limit_filter: bool) -> Result<String> {
+pub fn table_one(results: &[MethodResult], execution: Execution) -> Result<String> {
     if results.is_empty() {
         return Err(Error::invalid("table_one", "no results"));
     }
@@ -147,8 +149,8 @@ pub fn table_one(results: &[MethodResult], limit_filter: bool) -> Result<String>
     );
     let _ = writeln!(out, "|---|---|---|---|---|---|---|");
     for method in methods(results) {
-        let a = find(results, method, Ball::Light, limit_filter);
-        let b = find(results, method, Ball::Tennis, limit_filter);
+        let a = find(results, method, Ball::Light, execution);
+        let b = find(results, method, Ball::Tennis, execution);
         let rows: Vec<&MethodResult> = [a, b].into_iter().flatten().collect();
         if rows.is_empty() {
             continue;
@@ -186,8 +188,8 @@ pub fn table_one(results: &[MethodResult], limit_filter: bool) -> Result<String>
 
 /// Table II in the paper's layout: method | R_success (%) | S_r (rad) | T_gen (ms), each method
 /// pooled over the balls it was run on (successes and trials summed, S_r and T_gen
-/// averaged weighted by trials), for the rows with `limit_filter` as given.
-pub fn table_two(results: &[MethodResult], limit_filter: bool) -> Result<String> {
+/// averaged weighted by trials), for the rows of `execution`.
+pub fn table_two(results: &[MethodResult], execution: Execution) -> Result<String> {
     if results.is_empty() {
         return Err(Error::invalid("table_two", "no results"));
     }
@@ -200,7 +202,7 @@ pub fn table_two(results: &[MethodResult], limit_filter: bool) -> Result<String>
     for method in methods(results) {
         let rows: Vec<&MethodResult> = results
             .iter()
-            .filter(|r| r.method == method && r.limit_filter == limit_filter && r.reproduced)
+            .filter(|r| r.method == method && r.execution == execution && r.reproduced)
             .collect();
         let n: usize = rows.iter().map(|r| r.trials).sum();
         if n == 0 {
@@ -221,6 +223,42 @@ pub fn table_two(results: &[MethodResult], limit_filter: bool) -> Result<String>
             cell(weighted(&|r| r.smoothness_mean), 2),
             cell(1e3 * weighted(&|r| r.t_gen_seconds), 2)
         );
+    }
+    Ok(out)
+}
+
+/// Success ratios of every method under each of `executions`, side by side per ball:
+/// method | A under each execution | B under each execution (95 % Wilson intervals).
+pub fn success_side_by_side(results: &[MethodResult], executions: &[Execution]) -> Result<String> {
+    if results.is_empty() || executions.is_empty() {
+        return Err(Error::invalid(
+            "success_side_by_side",
+            "no results or no executions",
+        ));
+    }
+    let mut out = String::from("| Method |");
+    for ball in ["A", "B"] {
+        for e in executions {
+            let _ = write!(out, " R_success {ball}, {} (%) |", e.name());
+        }
+    }
+    out.push_str("\n|---|");
+    out.push_str(&"---|".repeat(2 * executions.len()));
+    out.push('\n');
+    for method in methods(results) {
+        let cells: Vec<Option<&MethodResult>> = [Ball::Light, Ball::Tennis]
+            .into_iter()
+            .flat_map(|ball| executions.iter().map(move |e| (ball, *e)))
+            .map(|(ball, e)| find(results, method, ball, e))
+            .collect();
+        if cells.iter().flatten().all(|r| !r.reproduced) {
+            continue;
+        }
+        let _ = write!(out, "| {method} |");
+        for c in cells {
+            let _ = write!(out, " {} |", c.map_or("—".into(), with_interval));
+        }
+        out.push('\n');
     }
     Ok(out)
 }

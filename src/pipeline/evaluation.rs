@@ -4,25 +4,27 @@
 use super::method::{Method, MethodId, PairedTasks, NOT_REPRODUCED};
 use crate::data::dataset::Dataset;
 use crate::error::Result;
-use crate::eval::harness::{evaluate_method, MethodEvaluation, MethodResult};
+use crate::eval::harness::{evaluate_method, ConditionEvaluation, MethodEvaluation, MethodResult};
+use crate::eval::Execution;
 use crate::sim::{Ball, EpisodeOptions};
 
-/// One method's evaluation on one ball.
+/// One method's evaluation on one ball, under every execution.
 #[derive(Clone, Debug)]
 pub struct Evaluated {
     /// Which method.
     pub id: MethodId,
-    /// Both conditions' results and trial records.
+    /// Every execution's results and trial records.
     pub evaluation: MethodEvaluation,
 }
 
-/// For each ball with paired tasks: every method in `methods`' order, then the rows of
-/// the methods that are not reproduced.
+/// For each ball with paired tasks: every method in `methods`' order under each of
+/// `executions`, then the rows of the methods that are not reproduced.
 pub fn evaluate_methods(
     methods: &[Box<dyn Method + '_>],
     paired_human: &Dataset,
     paired_robot: &Dataset,
     options: &EpisodeOptions,
+    executions: &[Execution],
 ) -> Result<Vec<Evaluated>> {
     let mut evaluations = Vec::new();
     for ball in Ball::ALL {
@@ -33,43 +35,49 @@ pub fn evaluate_methods(
         for method in methods {
             let id = method.id();
             let trials = method.generate(&tasks)?;
-            let evaluation = evaluate_method(id.label(), ball, &trials, &method.device(), options)?;
+            let evaluation = evaluate_method(
+                id.label(),
+                ball,
+                &trials,
+                &method.device(),
+                options,
+                executions,
+            )?;
             evaluations.push(Evaluated { id, evaluation });
         }
         for id in NOT_REPRODUCED {
             evaluations.push(Evaluated {
                 id,
-                evaluation: not_reproduced(id, ball),
+                evaluation: not_reproduced(id, ball, executions),
             });
         }
     }
     Ok(evaluations)
 }
 
-/// The number-less rows (both conditions) of a method that is not reproduced.
-pub fn not_reproduced(id: MethodId, ball: Ball) -> MethodEvaluation {
-    let row = MethodResult::not_reproduced(
-        id.label(),
-        ball,
-        false,
-        id.not_reproduced_note().unwrap_or(""),
-    );
+/// The number-less rows (one per execution) of a method that is not reproduced.
+pub fn not_reproduced(id: MethodId, ball: Ball, executions: &[Execution]) -> MethodEvaluation {
     MethodEvaluation {
-        filtered: MethodResult {
-            limit_filter: true,
-            ..row.clone()
-        },
-        raw: row,
-        raw_trials: vec![],
-        filtered_trials: vec![],
+        conditions: executions
+            .iter()
+            .map(|&execution| ConditionEvaluation {
+                result: MethodResult::not_reproduced(
+                    id.label(),
+                    ball,
+                    execution,
+                    id.not_reproduced_note().unwrap_or(""),
+                ),
+                trials: vec![],
+            })
+            .collect(),
     }
 }
 
-/// The results of every evaluation, each method's unfiltered row then its filtered one.
+/// The results of every evaluation, each method's rows in execution order.
 pub fn result_rows(evaluations: &[Evaluated]) -> Vec<MethodResult> {
     evaluations
         .iter()
-        .flat_map(|e| [e.evaluation.raw.clone(), e.evaluation.filtered.clone()])
+        .flat_map(|e| e.evaluation.results().cloned())
         .collect()
 }
 
@@ -78,18 +86,20 @@ mod tests {
     use super::*;
 
     #[test]
-    fn not_reproduced_rows_carry_the_label_and_note_in_both_conditions() {
-        let e = not_reproduced(MethodId::Damon, Ball::Light);
-        assert_eq!(e.raw.method, "DAMON");
-        assert!(!e.raw.limit_filter && e.filtered.limit_filter);
-        assert!(!e.raw.reproduced && !e.filtered.reproduced);
-        assert_eq!(e.filtered.note, e.raw.note);
-        assert!(e.raw.note.contains("code not public"));
+    fn not_reproduced_rows_carry_the_label_and_note_in_every_execution() {
+        let e = not_reproduced(MethodId::Damon, Ball::Light, &Execution::ALL);
+        assert!(!e.reproduced());
+        for execution in Execution::ALL {
+            let r = e.result(execution).unwrap();
+            assert_eq!(r.method, "DAMON");
+            assert!(!r.reproduced);
+            assert!(r.note.contains("code not public"));
+        }
         let rows = result_rows(&[Evaluated {
             id: MethodId::Damon,
             evaluation: e,
         }]);
-        assert_eq!(rows.len(), 2);
-        assert!(!rows[0].limit_filter && rows[1].limit_filter);
+        let executions: Vec<Execution> = rows.iter().map(|r| r.execution).collect();
+        assert_eq!(executions, Execution::ALL);
     }
 }

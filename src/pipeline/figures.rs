@@ -4,6 +4,7 @@ use crate::data::Trajectory;
 use crate::error::Result;
 use crate::eval::harness::MethodEvaluation;
 use crate::eval::tsne::{tsne, TsneOptions};
+use crate::eval::Execution;
 use crate::model::CycleVaeTerms;
 use crate::plot::{line_chart, scatter_chart, ChartSpec, Series};
 use crate::train::CurveLog;
@@ -130,12 +131,19 @@ pub fn ball_heights(
     success_from: Option<&MethodEvaluation>,
     failure_from: Option<&MethodEvaluation>,
 ) -> Result<()> {
-    let success = success_from.and_then(|e| Some((e, e.example_trials(false).0?)));
-    let failure = failure_from.and_then(|e| Some((e, e.example_trials(false).1?)));
+    let success = success_from.and_then(|e| Some((e, e.example_trials(Execution::OpenLoop).0?)));
+    let failure = failure_from.and_then(|e| Some((e, e.example_trials(Execution::OpenLoop).1?)));
     for (name, picked) in [("success", success), ("failure", failure)] {
         if let Some((evaluation, t)) = picked {
             let s = Series {
-                name: format!("{} trial {} ({name})", evaluation.raw.method, t.index),
+                name: format!(
+                    "{} trial {} ({name})",
+                    evaluation
+                        .results()
+                        .next()
+                        .map_or("", |r| r.method.as_str()),
+                    t.index
+                ),
                 points: t.ball_height.clone(),
             };
             line_chart(

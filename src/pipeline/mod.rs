@@ -12,6 +12,7 @@ pub mod figures;
 pub mod method;
 pub mod methods;
 pub mod models;
+pub mod platform_figures;
 pub mod report;
 pub mod run;
 pub mod stage;

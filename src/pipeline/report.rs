@@ -9,16 +9,20 @@ use super::evaluation::{result_rows, Evaluated};
 use super::figures;
 use super::method::MethodId;
 use super::models::{RunFolders, TrainedModels};
+use super::platform_figures::{palm_path_chart, prediction_error_chart};
 use super::stage::StageTimes;
 use crate::error::Result;
-use crate::eval::harness::MethodEvaluation;
-use crate::eval::tables::{table_one, table_two, write_csv};
+use crate::eval::harness::{MethodEvaluation, TrialRecord};
+use crate::eval::tables::{success_side_by_side, table_one, table_two, write_csv};
+use crate::eval::Execution;
 use crate::fsutil::write_atomic;
+use crate::sim::interpolate::CONTROL_RATE_HZ;
+use crate::sim::Ball;
 use std::fmt::Write as _;
 use std::time::{SystemTime, UNIX_EPOCH};
 
-/// Writes `results.csv` and the pictures (loss curves, ball heights, joints) into the run
-/// folder.
+/// Writes `results.csv` and the pictures (loss curves, ball heights, joints, the adaptive
+/// catch's prediction errors and palm paths) into the run folder.
 pub fn write_results_and_figures(
     cfg: &PipelineConfig,
     folders: &RunFolders,
@@ -33,6 +37,7 @@ pub fn write_results_and_figures(
         example_evaluation(evaluations, true),
         example_evaluation(evaluations, false),
     )?;
+    write_platform_figures(cfg, evaluations)?;
     if let (Some(demo), Some(expert)) = (
         data.paired_human.trajectories().first(),
         data.paired_robot.trajectories().first(),
@@ -55,7 +60,7 @@ pub fn write_results_and_figures(
 /// last resort).
 fn example_evaluation(evaluations: &[Evaluated], success: bool) -> Option<&MethodEvaluation> {
     let has = |e: &&Evaluated| {
-        let (ok, failed) = e.evaluation.example_trials(false);
+        let (ok, failed) = e.evaluation.example_trials(Execution::OpenLoop);
         if success {
             ok.is_some()
         } else {
@@ -69,6 +74,114 @@ fn example_evaluation(evaluations: &[Evaluated], success: bool) -> Option<&Metho
         .or_else(|| evaluations.iter().filter(|e| e.id.is_generated()).find(has))
         .or_else(|| evaluations.iter().find(has))
         .map(|e| &e.evaluation)
+}
+
+/// File-name form of a method label: lower-case letters and digits, `_` between words.
+pub fn slug(label: &str) -> String {
+    let mut out = String::new();
+    for c in label.chars() {
+        if c.is_ascii_alphanumeric() {
+            out.push(c.to_ascii_lowercase());
+        } else if !out.ends_with('_') && !out.is_empty() {
+            out.push('_');
+        }
+    }
+    out.trim_end_matches('_').to_string()
+}
+
+/// File of the prediction-error picture of `method`.
+fn prediction_picture(method: &str) -> String {
+    format!("prediction_error_{}.png", slug(method))
+}
+
+/// The adaptive-catch trials of every ball of `id`, with the ball.
+fn adaptive_trials(evaluations: &[Evaluated], id: MethodId) -> Vec<(Ball, &TrialRecord)> {
+    evaluations
+        .iter()
+        .filter(|e| e.id == id)
+        .filter_map(|e| {
+            let c = e.evaluation.condition(Execution::AdaptiveCatch)?;
+            Some(c.trials.iter().map(move |t| (c.result.ball, t)))
+        })
+        .flatten()
+        .collect()
+}
+
+/// One prediction-error picture per evaluated method, and the palm paths of a caught
+/// and a missed adaptive-catch trial (Ours + limit projection when it has both).
+fn write_platform_figures(cfg: &PipelineConfig, evaluations: &[Evaluated]) -> Result<()> {
+    let mut done: Vec<MethodId> = Vec::new();
+    for e in evaluations.iter().filter(|e| e.evaluation.reproduced()) {
+        if done.contains(&e.id) {
+            continue;
+        }
+        done.push(e.id);
+        let trials: Vec<&TrialRecord> = adaptive_trials(evaluations, e.id)
+            .into_iter()
+            .map(|(_, t)| t)
+            .collect();
+        prediction_error_chart(
+            &cfg.out.join(prediction_picture(e.id.label())),
+            e.id.label(),
+            &trials,
+        )?;
+    }
+    let ours = MethodId::Projected(super::method::Projectable::CycleVae(VariantId::Full));
+    for (name, caught) in [("caught", true), ("missed", false)] {
+        // A trial the planner acted on: caught, or missed after the ball really flew.
+        let pick = |id: MethodId| {
+            adaptive_trials(evaluations, id)
+                .into_iter()
+                .find(|(_, t)| {
+                    t.success == caught
+                        && t.executed.is_some()
+                        && t.platform.as_ref().is_some_and(|p| p.planner.planned > 0)
+                })
+                .map(|(ball, t)| (id, ball, t))
+        };
+        // Ours when it has such a trial, else the first generated method that has one,
+        // the expert as a last resort.
+        let found = pick(ours)
+            .or_else(|| {
+                evaluations
+                    .iter()
+                    .filter(|e| e.id.is_generated())
+                    .find_map(|e| pick(e.id))
+            })
+            .or_else(|| evaluations.iter().find_map(|e| pick(e.id)));
+        let Some((id, ball, trial)) = found else {
+            continue;
+        };
+        let open_loop = evaluations
+            .iter()
+            .find(|e| {
+                e.id == id
+                    && e.evaluation
+                        .result(Execution::OpenLoop)
+                        .is_some_and(|r| r.ball == ball)
+            })
+            .and_then(|e| e.evaluation.condition(Execution::OpenLoop))
+            .and_then(|c| c.trials.iter().find(|t| t.index == trial.index));
+        let from = trial
+            .platform
+            .as_ref()
+            .and_then(|p| p.predictions.first())
+            .map_or(0.0, |p| p.0 - 0.1);
+        palm_path_chart(
+            &cfg.out.join(format!("palm_path_{name}.png")),
+            &format!(
+                "{}, {} ball, trial {} ({name}): cup path, top view",
+                id.label(),
+                ball.name(),
+                trial.index
+            ),
+            ball,
+            trial,
+            open_loop,
+            from,
+        )?;
+    }
+    Ok(())
 }
 
 /// Writes `report.md` into the run folder.
@@ -139,13 +252,23 @@ pub fn report_text(
     );
     let _ = writeln!(
         s,
-        "Executed as generated, as libfranka would (a command beyond a joint limit aborts the trial: failure \"limit\"):\n\n{}",
-        table_one(&results, false)?
+        "Open loop: executed as generated, as libfranka would (a command beyond a joint limit aborts the trial: failure \"limit\"):\n\n{}",
+        table_one(&results, Execution::OpenLoop)?
+    );
+    let _ = writeln!(
+        s,
+        "With the adaptive catch: the same trajectories on the paper's platform (simulated D435i camera, EKF ball tracker, catch planner re-planning the rest of the command toward the predicted intercept inside every limit; the same settings for every method):\n\n{}",
+        table_one(&results, Execution::AdaptiveCatch)?
+    );
+    let _ = writeln!(
+        s,
+        "Open loop and with the adaptive catch, side by side:\n\n{}",
+        success_side_by_side(&results, &[Execution::OpenLoop, Execution::AdaptiveCatch])?
     );
     let _ = writeln!(
         s,
         "Through libfranka's rate limiter (limitRate: commanded velocity, acceleration and jerk clamped tick by tick; position and torque breaches still abort):\n\n{}",
-        table_one(&results, true)?
+        table_one(&results, Execution::RateLimiter)?
     );
     let table2: Vec<Evaluated> = evaluations
         .iter()
@@ -157,7 +280,8 @@ pub fn report_text(
         })
         .cloned()
         .collect();
-    let _ = writeln!(s, "## Table II: expert (held-out human) demonstrations vs behavior-transformer demonstrations, both mapped by the CycleVAE\n\n{}", table_two(&result_rows(&table2), false)?);
+    let _ = writeln!(s, "## Table II: expert (held-out human) demonstrations vs behavior-transformer demonstrations, both mapped by the CycleVAE\n\nOpen loop:\n\n{}\nWith the adaptive catch:\n\n{}", table_two(&result_rows(&table2), Execution::OpenLoop)?, table_two(&result_rows(&table2), Execution::AdaptiveCatch)?);
+    write_platform(&mut s, evaluations);
     write_alignment(&mut s, alignment);
     write_paired_errors(&mut s, evaluations);
     let _ = writeln!(
@@ -179,9 +303,116 @@ pub fn report_text(
         "- `loss_curves.png`: training curves of the CycleVAE variants"
     );
     let _ = writeln!(s, "- `joints_expert_vs_generated.png`: arm joints of the expert and of the CycleVAE for one paired task");
-    let _ = writeln!(s, "- `ball_height_success.png`, `ball_height_failure.png`: ball height over time for a successful and a failed trial");
+    let _ = writeln!(s, "- `ball_height_success.png`, `ball_height_failure.png`: ball height over time for a successful and a failed trial (open loop)");
+    let _ = writeln!(s, "- `palm_path_caught.png`, `palm_path_missed.png`: top view of the cup's path open loop, as the adaptive catch planned it and as executed, with the ball, for a caught and a missed trial");
+    let mut listed: Vec<MethodId> = Vec::new();
+    for e in evaluations.iter().filter(|e| e.evaluation.reproduced()) {
+        let predicted = adaptive_trials(evaluations, e.id).iter().any(|(_, t)| {
+            t.platform
+                .as_ref()
+                .is_some_and(|p| !p.prediction_errors.is_empty())
+        });
+        if !listed.contains(&e.id) && predicted {
+            listed.push(e.id);
+            let _ = writeln!(s, "- `{}`: {}, horizontal error of the predicted intercept against time before the catch (median and 90th percentile over its adaptive-catch trials)", prediction_picture(e.id.label()), e.id.label());
+        }
+    }
     let _ = writeln!(s, "\nRaw numbers: `results.csv`.");
     Ok(s)
+}
+
+/// Lead times at which the tracker's intercept error is reported, s.
+const TRACKER_LEADS: [f64; 3] = [0.3, 0.15, 0.05];
+
+/// The platform's figures over every adaptive-catch trial: the tracker's intercept error
+/// per ball at fixed times before the catch (caught trials, the last prediction at least
+/// that long before it), the planner's cost per update, and the limit aborts the planner
+/// caused.
+fn write_platform(s: &mut String, evaluations: &[Evaluated]) {
+    let trials: Vec<(Ball, &TrialRecord)> = evaluations
+        .iter()
+        .filter_map(|e| {
+            let c = e.evaluation.condition(Execution::AdaptiveCatch)?;
+            Some(c.trials.iter().map(move |t| (c.result.ball, t)))
+        })
+        .flatten()
+        .collect();
+    if trials.is_empty() {
+        return;
+    }
+    let _ = writeln!(s, "## Platform (adaptive catch)\n");
+    let _ = writeln!(s, "Tracker: horizontal error of the predicted intercept (the ball's crossing of the cup's height) against the ball's true crossing, RMS over the caught trials of every method, using each trial's latest prediction made at least that long before the catch:\n");
+    let _ = writeln!(s, "| ball | trials | 300 ms before | 150 ms before | 50 ms before | time error RMS, 50 ms before |\n|---|---|---|---|---|---|");
+    for ball in Ball::ALL {
+        let caught: Vec<&TrialRecord> = trials
+            .iter()
+            .filter(|(b, t)| *b == ball && t.success)
+            .map(|(_, t)| *t)
+            .collect();
+        if caught.is_empty() {
+            continue;
+        }
+        let mut cells = Vec::new();
+        let mut time_rms = String::from("—");
+        for lead in TRACKER_LEADS {
+            let latest: Vec<(f64, f64)> = caught
+                .iter()
+                .filter_map(|t| {
+                    t.platform
+                        .as_ref()?
+                        .prediction_errors
+                        .iter()
+                        .rfind(|p| p.before_catch >= lead)
+                        .map(|p| (p.horizontal, p.time))
+                })
+                .collect();
+            if latest.is_empty() {
+                cells.push(format!("no track yet (0 of {})", caught.len()));
+                continue;
+            }
+            let rms = |f: fn(&(f64, f64)) -> f64| {
+                (latest.iter().map(|p| f(p).powi(2)).sum::<f64>() / latest.len() as f64).sqrt()
+            };
+            cells.push(format!(
+                "{:.1} mm ({} tracked)",
+                1e3 * rms(|p| p.0),
+                latest.len()
+            ));
+            if lead == TRACKER_LEADS[2] {
+                time_rms = format!("{:.1} ms", 1e3 * rms(|p| p.1));
+            }
+        }
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {time_rms} |",
+            ball.name(),
+            caught.len(),
+            cells.join(" | ")
+        );
+    }
+    let stats: Vec<_> = trials
+        .iter()
+        .filter_map(|(_, t)| t.platform.as_ref().map(|p| p.planner))
+        .collect();
+    let updates: usize = stats.iter().map(|p| p.updates).sum();
+    let planned: usize = stats.iter().map(|p| p.planned).sum();
+    let infeasible: usize = stats.iter().map(|p| p.infeasible).sum();
+    let seconds: f64 = stats.iter().map(|p| p.seconds).sum();
+    let max = stats.iter().map(|p| p.max_seconds).fold(0.0, f64::max);
+    let _ = writeln!(s, "\nPlanner: {updates} updates in {} trials, {planned} committed plans, {infeasible} where every fraction broke a limit; {:.2} ms per update on average, {:.1} ms at most (cpu, one thread per episode, the other episodes running beside it).\n", trials.len(), 1e3 * seconds / updates.max(1) as f64, 1e3 * max);
+    // An abort at or after the first committed plan would be the planner's; the planner
+    // checks every command it commits, so this must be 0.
+    let (mut by_planner, mut before_plan) = (0, 0);
+    for (_, t) in &trials {
+        let (Some(abort), Some(p)) = (&t.aborted, &t.platform) else {
+            continue;
+        };
+        match p.first_plan_tick {
+            Some(first) if abort.start >= first as f64 / CONTROL_RATE_HZ - 1e-9 => by_planner += 1,
+            _ => before_plan += 1,
+        }
+    }
+    let _ = writeln!(s, "Limit aborts with the adaptive catch: {by_planner} after a committed plan (caused by the planner), {before_plan} in the method's own command before any plan, over {} trials.\n", trials.len());
 }
 
 fn write_alignment(s: &mut String, Alignment { before, after }: &Alignment) {
@@ -203,21 +434,29 @@ fn write_alignment(s: &mut String, Alignment { before, after }: &Alignment) {
 
 fn write_paired_errors(s: &mut String, evaluations: &[Evaluated]) {
     let _ = writeln!(s, "## Paired-set errors and limits\n");
-    let _ = writeln!(s, "| method | ball | T_gen per trajectory (ms) | joint RMSE (rad) | hand error (m) | pass limit check unchanged | aborted at a limit (as generated / rate-limited) |\n|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "| method | ball | T_gen per trajectory (ms) | joint RMSE (rad) | hand error (m) | pass limit check unchanged | aborted at a limit (open loop / rate limiter / adaptive catch) |\n|---|---|---|---|---|---|---|");
     let f = |v: Option<f64>| v.map_or("—".to_string(), |x| format!("{x:.3}"));
-    for e in evaluations.iter().filter(|e| e.evaluation.raw.reproduced) {
-        let (r, filtered) = (&e.evaluation.raw, &e.evaluation.filtered);
+    for e in evaluations.iter().filter(|e| e.evaluation.reproduced()) {
+        let Some(r) = e.evaluation.results().next() else {
+            continue;
+        };
+        let aborts = |x: Execution| {
+            e.evaluation
+                .result(x)
+                .map_or("—".to_string(), |r| r.limit_aborts.to_string())
+        };
         let _ = writeln!(
             s,
-            "| {} | {} | {:.3} | {} | {} | {:.0} % | {} / {} of {} |",
+            "| {} | {} | {:.3} | {} | {} | {:.0} % | {} / {} / {} of {} |",
             e.id.label(),
             r.ball.name(),
             1e3 * r.t_gen_seconds,
             f(r.joint_rmse),
             f(r.hand_error),
             100.0 * r.limit_pass_fraction,
-            r.limit_aborts,
-            filtered.limit_aborts,
+            aborts(Execution::OpenLoop),
+            aborts(Execution::RateLimiter),
+            aborts(Execution::AdaptiveCatch),
             r.trials
         );
     }

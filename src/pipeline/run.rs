@@ -9,6 +9,7 @@ use super::models::{RunFolders, TrainedModels};
 use super::report::{write_report, write_results_and_figures};
 use super::stage::{Stage, StageTimes};
 use crate::error::{Error, Result};
+use crate::eval::Execution;
 use crate::sim::EpisodeOptions;
 
 pub use super::config::PipelineConfig;
@@ -35,8 +36,13 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
     let evaluations = times.run(Stage::Evaluate, || {
         let methods = pipeline_methods(&data, &models, cfg.seed, &cfg.device)?;
         let options = EpisodeOptions::default();
-        let evaluations =
-            evaluate_methods(&methods, &data.paired_human, &data.paired_robot, &options)?;
+        let evaluations = evaluate_methods(
+            &methods,
+            &data.paired_human,
+            &data.paired_robot,
+            &options,
+            &Execution::ALL,
+        )?;
         Ok((evaluations, false))
     })?;
     times.run(Stage::Report, || {

@@ -44,6 +44,21 @@ impl AdaptiveCatch {
     }
 }
 
+/// One prediction of the catch against what the ball really did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PredictionError {
+    /// How long before the catch the prediction was made, s (the catch: when the hand
+    /// grasped the ball; for a ball not caught, when it really crossed the last
+    /// prediction's height).
+    pub before_catch: f64,
+    /// Horizontal distance between the predicted crossing of the cup's height and the
+    /// ball's true crossing of that height, m (the planner corrects the horizontal miss;
+    /// the vertical is met by the timing).
+    pub horizontal: f64,
+    /// Predicted minus true crossing time, s.
+    pub time: f64,
+}
+
 /// The closed loop's record of one episode.
 #[derive(Clone, Debug, Default)]
 pub struct PlatformRecord {
@@ -58,6 +73,8 @@ pub struct PlatformRecord {
     pub planner: PlannerStats,
     /// Tick of the first committed plan.
     pub first_plan_tick: Option<usize>,
+    /// Every prediction against the ball's true flight, in order.
+    pub prediction_errors: Vec<PredictionError>,
 }
 
 /// The camera, tracker and planner of one episode.
@@ -71,6 +88,8 @@ pub struct ClosedLoop<'a> {
     next_exposure: Option<u64>,
     pending: VecDeque<Detection>,
     record: PlatformRecord,
+    /// The true ball centre at every tick the loop ran, (t, centre).
+    flight: Vec<(f64, Point3<f64>)>,
 }
 
 impl<'a> ClosedLoop<'a> {
@@ -90,6 +109,7 @@ impl<'a> ClosedLoop<'a> {
             next_exposure: None,
             pending: VecDeque::new(),
             record: PlatformRecord::default(),
+            flight: Vec::new(),
         }
     }
 
@@ -104,6 +124,7 @@ impl<'a> ClosedLoop<'a> {
         palm: &Isometry3<f64>,
         command: &mut ControlSamples,
     ) -> Result<bool> {
+        self.flight.push((t, *ball));
         let period = 1.0 / self.camera.rate_hz;
         // The tracker starts at the commanded release: the first exposure after it.
         let n = *self.next_exposure.get_or_insert((t / period).ceil() as u64);
@@ -150,9 +171,48 @@ impl<'a> ClosedLoop<'a> {
         Ok(planned)
     }
 
-    /// The record, with the planner's statistics.
-    pub fn finish(mut self) -> PlatformRecord {
+    /// The record, with the planner's statistics and every prediction's error against
+    /// the flight the loop saw; `catch_time` is when the hand grasped the ball (None: not
+    /// caught).
+    pub fn finish(mut self, catch_time: Option<f64>) -> PlatformRecord {
         self.record.planner = self.planner.stats;
+        let truths: Vec<(f64, Point3<f64>)> = self
+            .record
+            .predictions
+            .iter()
+            .map(|(_, _, p)| true_crossing(&self.flight, p.z))
+            .collect();
+        let reference = catch_time.or_else(|| truths.last().map(|t| t.0));
+        if let Some(reference) = reference {
+            self.record.prediction_errors = self
+                .record
+                .predictions
+                .iter()
+                .zip(&truths)
+                .map(|((at, time, p), (true_time, truth))| PredictionError {
+                    before_catch: reference - at,
+                    horizontal: (p.xy() - truth.xy()).norm(),
+                    time: time - true_time,
+                })
+                .collect();
+        }
         self.record
     }
+}
+
+/// The ball's first descending crossing of height `z` in `flight` (linearly interpolated
+/// between ticks), or its last recorded state when it never came down through `z` (it
+/// was caught, or hit something, above it).
+fn true_crossing(flight: &[(f64, Point3<f64>)], z: f64) -> (f64, Point3<f64>) {
+    for pair in flight.windows(2) {
+        let [(t0, p0), (t1, p1)] = [pair[0], pair[1]];
+        if p0.z >= z && p1.z < z {
+            let s = (p0.z - z) / (p0.z - p1.z);
+            return (t0 + s * (t1 - t0), p0 + (p1 - p0) * s);
+        }
+    }
+    flight
+        .last()
+        .copied()
+        .unwrap_or((f64::NAN, Point3::new(f64::NAN, f64::NAN, f64::NAN)))
 }

@@ -17,4 +17,4 @@ pub use ballistic::Ballistic;
 pub use calibration::HandEye;
 pub use camera::{DepthCamera, Detection, Intrinsics, Occluder, StereoDepthNoise};
 pub use catch_planner::{CatchPlanner, CatchPlannerConfig, PlanOutcome, PlannerStats};
-pub use closed_loop::{AdaptiveCatch, ClosedLoop, PlatformRecord};
+pub use closed_loop::{AdaptiveCatch, ClosedLoop, PlatformRecord, PredictionError};

@@ -34,7 +34,7 @@ use super::interpolate::{validate_robot, ControlSamples, CONTROL_RATE_HZ};
 use super::limits::{check_samples, LimitKind, LimitReport, LimitViolation};
 use super::panda::{Panda, DOF};
 use super::rate_limit::limit_rate;
-use super::world::{SimWorld, KD, KP};
+use super::world::{SimWorld, KD, KP, SOLVER_ITERATIONS};
 use crate::data::channels::{Embodiment, ROBOT_DIM};
 use crate::data::Trajectory;
 use crate::error::{Error, Result};
@@ -65,6 +65,8 @@ pub struct EpisodeOptions {
     pub ball_record_dt: f64,
     /// The platform's closed loop (camera, tracker, catch planner); None: open loop.
     pub adaptive_catch: Option<AdaptiveCatch>,
+    /// Constraint-solver iterations per control tick ([`SOLVER_ITERATIONS`] by default).
+    pub solver_iterations: usize,
 }
 
 impl Default for EpisodeOptions {
@@ -78,6 +80,7 @@ impl Default for EpisodeOptions {
             min_rise_in_palm: 0.02,
             ball_record_dt: 0.005,
             adaptive_catch: None,
+            solver_iterations: SOLVER_ITERATIONS,
         }
     }
 }
@@ -165,6 +168,10 @@ pub struct EpisodeOutcome {
     /// synergies, the simulated ball position (12 robot channels). After an abort the
     /// frames repeat the state at the abort.
     pub executed: Trajectory,
+    /// The 1 kHz command as executed (after the rate limiter, or as the adaptive catch
+    /// re-planned it), sampled at the input's frame times: joints and synergies, with the
+    /// input's ball channels.
+    pub commanded: Trajectory,
     /// Ball height over time: (t s, z m), every `ball_record_dt` (at least one point, the
     /// start, even when the motion was aborted there).
     pub ball_height: Vec<(f64, f64)>,
@@ -256,7 +263,8 @@ impl Episode {
                 format!("first frame {q0:?} is outside the joint limits"),
             ));
         }
-        let mut sim = SimWorld::new(panda, ball, &q0, dt)?;
+        let mut sim =
+            SimWorld::with_solver_iterations(panda, ball, &q0, dt, options.solver_iterations)?;
         let cup = capture_center(ball);
         let mut latch = GraspLatch::new(true);
         sim.grasp();
@@ -403,7 +411,8 @@ impl Episode {
         } else {
             limits
         };
-        let platform = platform.map(ClosedLoop::finish);
+        let platform = platform.map(|p| p.finish(flight.caught.map(|c| c.0)));
+        let commanded = commanded_frames(traj, &samples, frame_every);
         // An abort at the first tick ran no tick at all: the ball's height at the abort is
         // still one point of its record.
         if ball_height.is_empty() {
@@ -460,11 +469,28 @@ impl Episode {
             peak_tracking_error: peak_err,
             limits,
             executed: Trajectory::new(Embodiment::Robot, traj.dt, executed)?,
+            commanded,
             ball_height,
             sim_time: run_ticks as f64 * dt,
             platform,
         })
     }
+}
+
+/// `samples` at the frame times of `traj` (one frame every `frame_every` ticks): joints and
+/// synergies from the samples, ball channels from `traj`.
+fn commanded_frames(traj: &Trajectory, samples: &ControlSamples, frame_every: f64) -> Trajectory {
+    let last = samples.len().saturating_sub(1);
+    let mut out = traj.clone();
+    for (i, frame) in out.values.chunks_mut(ROBOT_DIM).enumerate() {
+        let k = ((i as f64 * frame_every).round() as usize).min(last);
+        for (dst, q) in frame[..DOF].iter_mut().zip(samples.q[k]) {
+            *dst = q as f32;
+        }
+        frame[7] = samples.s1[k] as f32;
+        frame[8] = samples.s2[k] as f32;
+    }
+    out
 }
 
 /// Ball position of a ballistic flight (gravity only) after `tau` seconds.

@@ -19,6 +19,16 @@ pub const KD: [f64; DOF] = [50.0, 50.0, 50.0, 20.0, 20.0, 20.0, 10.0];
 /// contact solver's slop is well below this).
 pub const TOUCH_DISTANCE: f64 = 1e-3;
 
+/// Constraint-solver iterations (rapier substeps) per 1 ms control tick in an episode.
+///
+/// One, where rapier's default is 4: the Panda's controller evaluates its torque law once
+/// per millisecond, and `examples/solver_convergence.rs` measured 1 against 8 iterations
+/// on 400 expert tosses, perturbed until a third fail, open loop and with the adaptive
+/// catch: 399 of 400 outcomes the same (4 iterations: 400), release times equal, catch
+/// times within 1 ms, catch positions within 5.5 mm (4 iterations: 3.3 mm), 2.5x faster
+/// than 4 (docs/solver-convergence.md).
+pub const SOLVER_ITERATIONS: usize = 1;
+
 /// Height of the floor below the table top (the robot base stands on the table at z = 0), m.
 pub const FLOOR_DEPTH: f64 = 0.75;
 
@@ -81,6 +91,23 @@ impl SimWorld {
     /// A world with the arm at `q0` (at rest), the ball of type `ball` resting at the hand's
     /// cup point, and the control time step `dt` (s).
     pub fn new(panda: &Panda, ball: Ball, q0: &[f64; DOF], dt: f64) -> Result<SimWorld> {
+        Self::with_solver_iterations(panda, ball, q0, dt, SOLVER_ITERATIONS)
+    }
+
+    /// [`SimWorld::new`] with `iterations` constraint-solver iterations (substeps) per step.
+    pub fn with_solver_iterations(
+        panda: &Panda,
+        ball: Ball,
+        q0: &[f64; DOF],
+        dt: f64,
+        iterations: usize,
+    ) -> Result<SimWorld> {
+        if iterations == 0 {
+            return Err(Error::invalid(
+                "solver iterations",
+                "at least one constraint-solver iteration per step is needed",
+            ));
+        }
         if !panda.within_limits(q0) {
             return Err(Error::invalid(
                 "initial configuration",
@@ -90,6 +117,7 @@ impl SimWorld {
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -GRAVITY as f32);
         world.integration_parameters.dt = dt as f32;
+        world.integration_parameters.num_solver_iterations = iterations;
 
         let options = UrdfLoaderOptions {
             make_roots_fixed: true,
