@@ -140,3 +140,51 @@ fn generate_is_thread_count_independent_and_records_the_observed_ball() {
         assert!(differs, "ball channels equal the plan's guess");
     }
 }
+
+#[test]
+fn one_solver_iteration_per_tick_gives_the_outcome_of_eight() {
+    // The episode's default of one constraint-solver iteration per 1 ms tick
+    // (docs/solver-convergence.md) against eight, on tosses that succeed and tosses that
+    // fail (a 10-frame delay): the same outcome, release and catch within 2 ms.
+    let panda = Panda::shipped().unwrap();
+    let converged = EpisodeOptions {
+        solver_iterations: 8,
+        ..EpisodeOptions::default()
+    };
+    let mut outcomes = Vec::new();
+    for ball in Ball::ALL {
+        for i in 0..2 {
+            let task = TaskParams::sample(&mut Rng::for_item(31, i), ball);
+            let planned = plan(panda, &task).unwrap().trajectory;
+            for t in [planned.clone(), delay(&planned, 10).unwrap()] {
+                let fast = Episode::run_with(panda, &t, ball, &EpisodeOptions::default()).unwrap();
+                let slow = Episode::run_with(panda, &t, ball, &converged).unwrap();
+                assert_eq!(fast.failure, slow.failure, "{ball:?} task {i}");
+                for (a, b) in [
+                    (fast.release_time, slow.release_time),
+                    (fast.catch_time, slow.catch_time),
+                ] {
+                    assert_eq!(a.is_some(), b.is_some());
+                    if let (Some(a), Some(b)) = (a, b) {
+                        assert!((a - b).abs() <= 0.002, "{ball:?} task {i}: {a} vs {b}");
+                    }
+                }
+                outcomes.push(fast.success);
+            }
+        }
+    }
+    // Both kinds of outcome were compared.
+    assert!(
+        outcomes.contains(&true) && outcomes.contains(&false),
+        "{outcomes:?}"
+    );
+    // Zero iterations is refused with a clear error.
+    let task = TaskParams::sample(&mut Rng::for_item(31, 0), Ball::Light);
+    let planned = plan(panda, &task).unwrap().trajectory;
+    let none = EpisodeOptions {
+        solver_iterations: 0,
+        ..EpisodeOptions::default()
+    };
+    let err = Episode::run_with(panda, &planned, Ball::Light, &none).unwrap_err();
+    assert!(err.to_string().contains("solver iteration"), "{err}");
+}

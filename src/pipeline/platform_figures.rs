@@ -84,7 +84,7 @@ fn cup_top_view(panda: &Panda, ball: Ball, trajectory: &Trajectory) -> Result<Ve
         .collect())
 }
 
-/// Top view of one trial from `from_time` s on: the cup point executed open loop
+/// Top view of one trial over the time `window` (s): the cup point executed open loop
 /// (`open_loop`, the same task's open-loop trial), as the adaptive catch planned it and as
 /// it was executed, and the ball's centre, as a chart at `path`.
 pub fn palm_path_chart(
@@ -93,15 +93,16 @@ pub fn palm_path_chart(
     ball: Ball,
     adaptive: &TrialRecord,
     open_loop: Option<&TrialRecord>,
-    from_time: f64,
+    window: (f64, f64),
 ) -> Result<()> {
     let panda = Panda::shipped()?;
     let mut series = Vec::new();
+    let (from, to) = window;
     let window = |t: &Trajectory, points: Vec<(f64, f64)>| -> Vec<(f64, f64)> {
         points
             .into_iter()
             .enumerate()
-            .filter(|(i, _)| *i as f64 * t.dt >= from_time)
+            .filter(|(i, _)| (from..=to).contains(&(*i as f64 * t.dt)))
             .map(|(_, p)| p)
             .collect()
     };

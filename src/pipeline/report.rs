@@ -162,23 +162,26 @@ fn write_platform_figures(cfg: &PipelineConfig, evaluations: &[Evaluated]) -> Re
             })
             .and_then(|e| e.evaluation.condition(Execution::OpenLoop))
             .and_then(|c| c.trials.iter().find(|t| t.index == trial.index));
-        let from = trial
-            .platform
-            .as_ref()
-            .and_then(|p| p.predictions.first())
-            .map_or(0.0, |p| p.0 - 0.1);
+        // From 0.1 s before the first prediction to 0.1 s after the last predicted catch.
+        let predictions = trial.platform.as_ref().map(|p| p.predictions.as_slice());
+        let window = match predictions {
+            Some([first, .., last]) => (first.0 - 0.1, last.1 + 0.1),
+            Some([only]) => (only.0 - 0.1, only.1 + 0.1),
+            _ => (0.0, f64::INFINITY),
+        };
         palm_path_chart(
             &cfg.out.join(format!("palm_path_{name}.png")),
             &format!(
-                "{}, {} ball, trial {} ({name}): cup path, top view",
+                "{}, {} ball, trial {} ({}): cup path, top view",
                 id.label(),
                 ball.name(),
-                trial.index
+                trial.index,
+                trial.failure.as_deref().unwrap_or(name)
             ),
             ball,
             trial,
             open_loop,
-            from,
+            window,
         )?;
     }
     Ok(())
@@ -281,6 +284,7 @@ pub fn report_text(
         .cloned()
         .collect();
     let _ = writeln!(s, "## Table II: expert (held-out human) demonstrations vs behavior-transformer demonstrations, both mapped by the CycleVAE\n\nOpen loop:\n\n{}\nWith the adaptive catch:\n\n{}", table_two(&result_rows(&table2), Execution::OpenLoop)?, table_two(&result_rows(&table2), Execution::AdaptiveCatch)?);
+    write_failures(&mut s, evaluations);
     write_platform(&mut s, evaluations);
     write_alignment(&mut s, alignment);
     write_paired_errors(&mut s, evaluations);
@@ -319,6 +323,58 @@ pub fn report_text(
     }
     let _ = writeln!(s, "\nRaw numbers: `results.csv`.");
     Ok(s)
+}
+
+/// Failure reasons of `trials`, most frequent first: "not caught 3, limit 1" ("none").
+fn failure_counts(trials: &[TrialRecord]) -> String {
+    let mut counts: Vec<(String, usize)> = Vec::new();
+    for t in trials {
+        let Some(reason) = &t.failure else { continue };
+        // Refusals and failed generations carry their detail after a colon.
+        let reason = reason.split(':').next().unwrap_or(reason).to_string();
+        match counts.iter_mut().find(|(r, _)| *r == reason) {
+            Some((_, n)) => *n += 1,
+            None => counts.push((reason, 1)),
+        }
+    }
+    if counts.is_empty() {
+        return "none".into();
+    }
+    counts.sort_by(|a, b| b.1.cmp(&a.1).then_with(|| a.0.cmp(&b.0)));
+    counts
+        .iter()
+        .map(|(r, n)| format!("{r} {n}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Why the trials failed, per method, ball and execution.
+fn write_failures(s: &mut String, evaluations: &[Evaluated]) {
+    let _ = writeln!(s, "## Failure reasons\n");
+    let _ = writeln!(
+        s,
+        "| method | ball | open loop | rate limiter | adaptive catch |\n|---|---|---|---|---|"
+    );
+    for e in evaluations.iter().filter(|e| e.evaluation.reproduced()) {
+        let Some(ball) = e.evaluation.results().next().map(|r| r.ball) else {
+            continue;
+        };
+        let cell = |x: Execution| {
+            e.evaluation
+                .condition(x)
+                .map_or("—".to_string(), |c| failure_counts(&c.trials))
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} |",
+            e.id.label(),
+            ball.name(),
+            cell(Execution::OpenLoop),
+            cell(Execution::RateLimiter),
+            cell(Execution::AdaptiveCatch)
+        );
+    }
+    let _ = writeln!(s);
 }
 
 /// Lead times at which the tracker's intercept error is reported, s.
