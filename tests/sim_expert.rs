@@ -145,7 +145,8 @@ fn generate_is_thread_count_independent_and_records_the_observed_ball() {
 fn one_solver_iteration_per_tick_gives_the_outcome_of_eight() {
     // The episode's default of one constraint-solver iteration per 1 ms tick
     // (docs/solver-convergence.md) against eight, on tosses that succeed and tosses that
-    // fail (a 10-frame delay): the same outcome, release and catch within 2 ms.
+    // fail (a 25-frame moving average flattens the toss): the same outcome, release and
+    // catch within 2 ms.
     let panda = Panda::shipped().unwrap();
     let converged = EpisodeOptions {
         solver_iterations: 8,
@@ -156,7 +157,7 @@ fn one_solver_iteration_per_tick_gives_the_outcome_of_eight() {
         for i in 0..2 {
             let task = TaskParams::sample(&mut Rng::for_item(31, i), ball);
             let planned = plan(panda, &task).unwrap().trajectory;
-            for t in [planned.clone(), delay(&planned, 10).unwrap()] {
+            for t in [planned.clone(), moving_average(&planned, 25).unwrap()] {
                 let fast = Episode::run_with(panda, &t, ball, &EpisodeOptions::default()).unwrap();
                 let slow = Episode::run_with(panda, &t, ball, &converged).unwrap();
                 assert_eq!(fast.failure, slow.failure, "{ball:?} task {i}");

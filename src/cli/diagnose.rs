@@ -1,7 +1,8 @@
 //! `xembody diagnose`: a trained CycleVAE on the paired tasks of a data folder. Executes
 //! the expert robot trajectories, the robot VAE's own reconstruction of them, and
 //! human->robot of the paired human demonstrations in the simulator, and prints success
-//! counts, failure reasons and joint RMSE against the expert for each; then the latent
+//! counts and failure reasons, open loop and with the platform's adaptive catch
+//! ([`Execution::AdaptiveCatch`]), and joint RMSE against the expert for each; then the latent
 //! MMD^2 between M_HR(mu_H) and mu_R on training trajectories, for this checkpoint and
 //! optionally a second one (for example the unaligned model: "before alignment").
 //!
@@ -21,6 +22,7 @@ use crate::data::Trajectory;
 use crate::error::{Error, Result};
 use crate::eval::metrics::joint_rmse;
 use crate::eval::mmd::mmd;
+use crate::eval::Execution;
 use crate::model::{BehaviorTransformer, CycleVae};
 use crate::pipeline::config::DEFAULT_SEED;
 use crate::pipeline::methods::{BehaviorDemosMethod, NoHumanMethod, BEHAVIOR_PREFIX};
@@ -139,15 +141,18 @@ impl Run for DiagnoseArgs {
             }
         }
 
-        println!("\n| robot trajectories | success | failures | joint RMSE vs expert, rad |");
-        println!("|---|---|---|---|");
+        println!("\n| robot trajectories | open loop: success | failures | adaptive catch: success | failures | joint RMSE vs expert, rad |");
+        println!("|---|---|---|---|---|---|");
         for (label, trajectories) in &rows {
-            let row = execute(trajectories, &tasks.balls)?;
+            let open = execute(trajectories, &tasks.balls, Execution::OpenLoop)?;
+            let adaptive = execute(trajectories, &tasks.balls, Execution::AdaptiveCatch)?;
             let rmse = mean_rmse(trajectories, &tasks.experts)?;
             println!(
-                "| {label} | {}/{n} | {} | {rmse:.4} |",
-                row.successes,
-                row.failures_text()
+                "| {label} | {}/{n} | {} | {}/{n} | {} | {rmse:.4} |",
+                open.successes,
+                open.failures_text(),
+                adaptive.successes,
+                adaptive.failures_text()
             );
         }
         println!("\nhuman_to_robot: {per_traj_ms:.3} ms per trajectory (batch of {n})");
@@ -241,13 +246,15 @@ impl Executed {
     }
 }
 
-/// Runs every trajectory in the simulator with its task's ball (in parallel).
-fn execute(trajectories: &[Trajectory], balls: &[Ball]) -> Result<Executed> {
-    let options = EpisodeOptions::default();
+/// Runs every trajectory in the simulator with its task's ball under `execution` (in
+/// parallel; trial i's camera noise, with the adaptive catch, is the pipeline's).
+fn execute(trajectories: &[Trajectory], balls: &[Ball], execution: Execution) -> Result<Executed> {
+    let base = EpisodeOptions::default();
     let outcomes = trajectories
         .par_iter()
         .zip(balls)
-        .map(|(t, &ball)| Episode::run(t, ball, &options))
+        .enumerate()
+        .map(|(i, (t, &ball))| Episode::run(t, ball, &execution.episode_options(&base, ball, i)?))
         .collect::<Result<Vec<_>>>()?;
     let mut executed = Executed {
         successes: 0,
