@@ -29,7 +29,7 @@
 //!    [`EpisodeOptions::hold_after`] s of holding the last frame ([`Failure::Dropped`]).
 
 use super::ball::Ball;
-use super::hand::{capture_center, GraspEvent, GraspLatch, CATCH_RADIUS};
+use super::hand::{capture_center, within_grasp, GraspEvent, GraspLatch};
 use super::interpolate::{validate_robot, ControlSamples, CONTROL_RATE_HZ};
 use super::limits::{check_samples, LimitKind, LimitReport, LimitViolation};
 use super::panda::{Panda, DOF};
@@ -338,7 +338,7 @@ impl Episode {
                 ball_height.push((t, ball_pos.z));
             }
 
-            let in_palm = contacts.palm && from_cup < CATCH_RADIUS;
+            let in_palm = within_grasp(contacts.palm, from_cup);
             match latch.update(t, samples.s1[i], in_palm) {
                 GraspEvent::Release => {
                     sim.release();

@@ -43,6 +43,13 @@ pub const FINGER_REACH_TIME: f64 = 0.1;
 /// enclose it, m.
 pub const CATCH_RADIUS: f64 = 0.03;
 
+/// Whether the ball is where the fingers can close on it: touching the palm, with its
+/// centre `from_cup` m from the cup centre within [`CATCH_RADIUS`]. Nearness alone is not
+/// enough: a ball passing the cup without touching the hand is not caught.
+pub fn within_grasp(touching_palm: bool, from_cup: f64) -> bool {
+    touching_palm && from_cup < CATCH_RADIUS
+}
+
 /// The cup point, in the palm frame: where a ball of this size rests on the palm.
 pub fn capture_center(ball: Ball) -> Vector3<f64> {
     Vector3::new(0.0, 0.0, ball.radius())

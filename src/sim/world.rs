@@ -391,6 +391,42 @@ impl SimWorld {
         Vector3::new(v.x as f64, v.y as f64, v.z as f64)
     }
 
+    /// Puts the (released) ball at `position` with `velocity` (m, m/s): a throw from
+    /// outside the arm, for tests of the grasp rule. Fails while the ball is grasped.
+    pub fn set_ball_state(
+        &mut self,
+        position: &Vector3<f64>,
+        velocity: &Vector3<f64>,
+    ) -> Result<()> {
+        if self.grasp.is_some() {
+            return Err(Error::invalid(
+                "set_ball_state",
+                "the ball is grasped; release it first",
+            ));
+        }
+        if !(position
+            .iter()
+            .chain(velocity.iter())
+            .all(|v| v.is_finite()))
+        {
+            return Err(Error::invalid(
+                "set_ball_state",
+                format!("position {position:?} and velocity {velocity:?} must be finite"),
+            ));
+        }
+        let body = &mut self.world.bodies[self.ball_body];
+        body.set_translation(
+            Vector::new(position.x as f32, position.y as f32, position.z as f32),
+            true,
+        );
+        body.set_linvel(
+            Vector::new(velocity.x as f32, velocity.y as f32, velocity.z as f32),
+            true,
+        );
+        body.set_angvel(Vector::ZERO, true);
+        Ok(())
+    }
+
     /// Whether the ball is attached to the palm.
     pub fn grasped(&self) -> bool {
         self.grasp.is_some()
