@@ -7,40 +7,43 @@
 //!
 //! A limit abort shows as the failure "limit"; the planner commits only commands that
 //! pass the limit check, so with the adaptive catch an abort is one of the command itself.
+use clap::Parser;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
-use xembody::data::{TaskParams, Trajectory};
+use xembody::data::TaskParams;
 use xembody::eval::metrics::wilson_interval;
 use xembody::platform::{AdaptiveCatch, PlannerStats};
 use xembody::rng::Rng;
 use xembody::sim::expert::plan;
-use xembody::sim::perturbation::{delay, joint_offset, moving_average};
+use xembody::sim::perturbation::Perturbation;
 use xembody::sim::{Ball, Episode, EpisodeOptions, Panda};
 use xembody::Result;
 
+/// Positional arguments.
+#[derive(Parser)]
+#[command(about = "The scripted expert under perturbations, open loop and with the adaptive catch")]
+struct Args {
+    /// Sampled tasks per ball.
+    #[arg(default_value_t = 50)]
+    tasks_per_ball: u64,
+    /// Seed of the task sampling (and of the camera noise).
+    #[arg(default_value_t = 7)]
+    seed: u64,
+}
+
 fn main() -> Result<()> {
-    let arg = |i: usize, d: u64| {
-        std::env::args()
-            .nth(i)
-            .and_then(|s| s.parse().ok())
-            .unwrap_or(d)
-    };
-    let (n, seed) = (arg(1, 50), arg(2, 7));
+    let Args {
+        tasks_per_ball: n,
+        seed,
+    } = Args::parse();
     let panda = Panda::shipped()?;
-    type Perturb = fn(&Trajectory) -> Result<Trajectory>;
-    let perturbations: [(&str, Perturb); 4] = [
-        ("as planned", |t| Ok(t.clone())),
-        ("5-frame moving average", |t| moving_average(t, 5)),
-        ("+0.05 rad on every joint", |t| joint_offset(t, 0.05)),
-        ("4-frame delay", |t| delay(t, 4)),
-    ];
-    let conditions = perturbations
+    let conditions = Perturbation::ISSUE_13
         .iter()
-        .map(|(name, p)| (name.to_string(), *p, false))
+        .map(|p| (p.name(), *p, false))
         .chain(
-            perturbations
+            Perturbation::ISSUE_13
                 .iter()
-                .map(|(name, p)| (format!("{name}, adaptive catch"), *p, true)),
+                .map(|p| (format!("{}, adaptive catch", p.name()), *p, true)),
         );
     for ball in Ball::ALL {
         let plans: Vec<_> = (0..n)
@@ -73,7 +76,8 @@ fn main() -> Result<()> {
                         },
                         ..EpisodeOptions::default()
                     };
-                    let out = Episode::run_with(panda, &perturb(&p.trajectory)?, ball, &options)?;
+                    let out =
+                        Episode::run_with(panda, &perturb.apply(&p.trajectory)?, ball, &options)?;
                     Ok((
                         out.failure.map(|f| f.name()),
                         out.platform.map(|r| r.planner),

@@ -6,13 +6,14 @@
 //! of the release time, the catch time and the catch position error.
 //!
 //! cargo run --release --example solver_convergence -- [TASKS_PER_BALL] [SEED]
+use clap::Parser;
 use rayon::prelude::*;
 use std::time::Instant;
 use xembody::data::{TaskParams, Trajectory};
 use xembody::platform::AdaptiveCatch;
 use xembody::rng::Rng;
 use xembody::sim::expert::plan;
-use xembody::sim::perturbation::{delay, joint_offset, moving_average};
+use xembody::sim::perturbation::Perturbation;
 use xembody::sim::{Ball, Episode, EpisodeOptions, EpisodeOutcome, Panda};
 use xembody::Result;
 
@@ -47,21 +48,31 @@ fn max_change(a: &[Summary], b: &[Summary], field: fn(&Summary) -> Option<f64>) 
         .fold(0.0, f64::max)
 }
 
+/// Positional arguments.
+#[derive(Parser)]
+#[command(
+    about = "Compares 8, 4, 2 and 1 constraint-solver iterations per tick on the same expert tosses"
+)]
+struct Args {
+    /// Sampled tasks per ball.
+    #[arg(default_value_t = 20)]
+    tasks_per_ball: u64,
+    /// Seed of the task sampling (and of the camera noise).
+    #[arg(default_value_t = 11)]
+    seed: u64,
+}
+
 fn main() -> Result<()> {
-    let arg = |i: usize, d: u64| {
-        std::env::args()
-            .nth(i)
-            .and_then(|s| s.parse().ok())
-            .unwrap_or(d)
-    };
-    let (n, seed) = (arg(1, 20), arg(2, 11));
+    let Args {
+        tasks_per_ball: n,
+        seed,
+    } = Args::parse();
     let panda = Panda::shipped()?;
-    type Perturb = fn(&Trajectory) -> Result<Trajectory>;
-    let perturbations: [(&str, Perturb); 4] = [
-        ("as planned", |t| Ok(t.clone())),
-        ("11-frame moving average", |t| moving_average(t, 11)),
-        ("+0.12 rad on every joint", |t| joint_offset(t, 0.12)),
-        ("10-frame delay", |t| delay(t, 10)),
+    let perturbations = [
+        Perturbation::AsPlanned,
+        Perturbation::MovingAverage(11),
+        Perturbation::JointOffset(0.12),
+        Perturbation::Delay(10),
     ];
     // Every trial: (ball, trajectory, adaptive catch seed or None).
     let mut trials: Vec<(Ball, Trajectory, Option<u64>)> = Vec::new();
@@ -71,8 +82,8 @@ fn main() -> Result<()> {
             let Ok(planned) = plan(panda, &task) else {
                 continue;
             };
-            for (_, perturb) in &perturbations {
-                let t = perturb(&planned.trajectory)?;
+            for perturbation in perturbations {
+                let t = perturbation.apply(&planned.trajectory)?;
                 trials.push((ball, t.clone(), None));
                 trials.push((ball, t, Some(seed ^ (j << 8))));
             }
@@ -82,7 +93,7 @@ fn main() -> Result<()> {
         "{} trials: {n} tasks per ball x {} perturbations ({}) x open loop / adaptive catch",
         trials.len(),
         perturbations.len(),
-        perturbations.map(|p| p.0).join(", ")
+        perturbations.map(|p| p.name()).join(", ")
     );
     println!("| iterations per tick | successes | same outcome as 8 | max change of release time, ms | of catch time, ms | of catch error, mm | wall per episode, ms (cpu, 1 thread) |");
     println!("|---|---|---|---|---|---|---|");

@@ -10,6 +10,52 @@ use crate::error::{Error, Result};
 /// Joint and synergy channels: the ones a robot is commanded with.
 const COMMAND_CHANNELS: usize = 9;
 
+/// One of the perturbations of this module, with its size: a value to list and name.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Perturbation {
+    /// The trajectory unchanged.
+    AsPlanned,
+    /// [`moving_average`] over this many frames.
+    MovingAverage(usize),
+    /// [`joint_offset`] by this many radians.
+    JointOffset(f64),
+    /// [`delay`] by this many frames.
+    Delay(usize),
+}
+
+impl Perturbation {
+    /// The three the expert must survive (issue 13), after the unperturbed trajectory.
+    pub const ISSUE_13: [Perturbation; 4] = [
+        Perturbation::AsPlanned,
+        Perturbation::MovingAverage(5),
+        Perturbation::JointOffset(0.05),
+        Perturbation::Delay(4),
+    ];
+
+    /// Name in tables ("5-frame moving average").
+    pub fn name(self) -> String {
+        match self {
+            Perturbation::AsPlanned => "as planned".into(),
+            Perturbation::MovingAverage(k) => format!("{k}-frame moving average"),
+            Perturbation::JointOffset(r) => format!("+{r} rad on every joint"),
+            Perturbation::Delay(k) => format!("{k}-frame delay"),
+        }
+    }
+
+    /// The perturbed trajectory.
+    pub fn apply(self, traj: &Trajectory) -> Result<Trajectory> {
+        match self {
+            Perturbation::AsPlanned => {
+                robot(traj, "Perturbation::apply")?;
+                Ok(traj.clone())
+            }
+            Perturbation::MovingAverage(k) => moving_average(traj, k),
+            Perturbation::JointOffset(r) => joint_offset(traj, r),
+            Perturbation::Delay(k) => delay(traj, k),
+        }
+    }
+}
+
 fn robot(traj: &Trajectory, what: &str) -> Result<()> {
     if traj.embodiment != Embodiment::Robot {
         return Err(Error::invalid(
