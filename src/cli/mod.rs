@@ -8,6 +8,7 @@ pub mod diagnose;
 pub mod expert_generate;
 pub mod generate_data;
 pub mod generate_demos;
+pub mod import_human;
 pub mod pipeline;
 pub mod simulate;
 pub mod synthesize;
@@ -52,6 +53,9 @@ pub enum Command {
     /// Generates human demonstrations with a behavior transformer (or robot ones without
     /// a human, with --to-robot).
     GenerateDemos(generate_demos::GenerateDemosArgs),
+    /// Imports a human recording (MediaPipe or 3D keypoints, depth, ball detections) as
+    /// toss demonstrations in a human MCAP dataset.
+    ImportHuman(import_human::ImportHumanArgs),
     /// Replays a robot trajectory in the simulated Panda and pictures the episode.
     Simulate(simulate::SimulateArgs),
     /// Executes a trained CycleVAE's paired tasks several ways and prints what fails.
@@ -72,6 +76,7 @@ impl Run for Command {
             Command::Synthesize(a) => a.run(),
             Command::GenerateDemos(a) => a.run(),
             Command::Simulate(a) => a.run(),
+            Command::ImportHuman(a) => a.run(),
             Command::Diagnose(a) => a.run(),
             Command::ExpertGenerate(a) => a.run(),
             Command::Completions(a) => a.run(),

@@ -3,6 +3,7 @@
 pub mod channels;
 pub mod dataset;
 pub mod human;
+pub mod import;
 pub mod mcap;
 pub mod normalize;
 pub mod task;

@@ -109,12 +109,24 @@ impl HandEye {
 
     /// Parses the text of a calibration file (`path` names it in errors).
     pub fn parse(text: &str, path: &Path) -> Result<HandEye> {
+        HandEye::parse_in(text, path, BASE_FRAME)
+    }
+
+    /// Reads a camera pose in another parent frame than panda_link0 (a human recording's
+    /// gravity-aligned world, for example); `to_base` then maps into that frame.
+    pub fn read_in(path: &Path, parent: &str) -> Result<HandEye> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        HandEye::parse_in(&text, path, parent)
+    }
+
+    /// Parses a camera pose whose parent frame must be `parent`.
+    pub fn parse_in(text: &str, path: &Path, parent: &str) -> Result<HandEye> {
         let file: HandEyeFile = serde_json::from_str(text)
             .map_err(|e| Error::format(path, format!("not a hand-eye calibration: {e}")))?;
-        if file.parent != BASE_FRAME {
+        if file.parent != parent {
             return Err(Error::format(
                 path,
-                format!("parent frame is {:?}; expected {BASE_FRAME:?}", file.parent),
+                format!("parent frame is {:?}; expected {parent:?}", file.parent),
             ));
         }
         if file.translation.iter().any(|v| !v.is_finite()) {
@@ -143,10 +155,15 @@ impl HandEye {
 
     /// Writes the calibration file atomically.
     pub fn write(&self, path: &Path) -> Result<()> {
+        self.write_in(path, BASE_FRAME)
+    }
+
+    /// Writes the camera pose with `parent` as its parent frame (see [`HandEye::read_in`]).
+    pub fn write_in(&self, path: &Path, parent: &str) -> Result<()> {
         let t = self.camera_to_base.translation.vector;
         let q = self.camera_to_base.rotation.quaternion();
         let file = HandEyeFile {
-            parent: BASE_FRAME.into(),
+            parent: parent.into(),
             child: self.camera_frame.clone(),
             translation: [t.x, t.y, t.z],
             quaternion_xyzw: [q.i, q.j, q.k, q.w],

@@ -26,6 +26,8 @@
 use glam::DVec3;
 
 use super::anthropometry::Subject;
+use super::body_frame::UP;
+use crate::error::{Error, Result};
 
 /// Joint angles of the arm model at one instant (see the module doc for definitions).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -85,7 +87,125 @@ pub struct Arm {
 }
 
 fn plane_dir(u: DVec3, phi: f64) -> DVec3 {
-    u * phi.sin() - DVec3::Z * phi.cos()
+    u * phi.sin() - UP * phi.cos()
+}
+
+/// The in-plane angle of direction `d` from straight down towards `u` (the inverse of
+/// `plane_dir` for a direction in the plane; one out of it is projected onto it).
+fn plane_angle(u: DVec3, d: DVec3) -> f64 {
+    d.dot(u).atan2(-d.dot(UP))
+}
+
+/// `a` in (-pi, pi].
+fn wrapped(a: f64) -> f64 {
+    let tau = std::f64::consts::TAU;
+    let r = a.rem_euclid(tau);
+    if r > std::f64::consts::PI {
+        r - tau
+    } else {
+        r
+    }
+}
+
+/// The arm plane's horizontal forward axis, body frame: the horizontal line through the
+/// shoulder, elbow, wrist and the MCPs' midpoint (all in the plane; a least-squares fit
+/// for a measured arm), pointing forward (+x), as [`Arm::solve`] places it in front of
+/// the body.
+fn arm_plane_axis(kp: &Keypoints) -> Result<DVec3> {
+    let points = [kp[0], kp[1], kp[2], 0.5 * (kp[3] + kp[4])];
+    let mean = points.iter().copied().sum::<DVec3>() / points.len() as f64;
+    let (mut cxx, mut cxy, mut cyy) = (0.0, 0.0, 0.0);
+    for p in points {
+        let d = p - mean;
+        (cxx, cxy, cyy) = (cxx + d.x * d.x, cxy + d.x * d.y, cyy + d.y * d.y);
+    }
+    // The principal axis of the horizontal spread and its RMS extent along it.
+    let theta = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
+    let axis = DVec3::new(theta.cos(), theta.sin(), 0.0);
+    let extent = (points
+        .iter()
+        .map(|p| (*p - mean).dot(axis).powi(2))
+        .sum::<f64>()
+        / points.len() as f64)
+        .sqrt();
+    if !extent.is_finite() || extent < 0.01 || axis.x.abs() < 0.1 {
+        return Err(Error::invalid(
+            "arm angles",
+            format!(
+                "the arm spans {extent:.3} m horizontally along {axis:?}; the arm plane needs at least 0.01 m, and an axis less than 84 degrees from forward"
+            ),
+        ));
+    }
+    Ok(if axis.x < 0.0 { -axis } else { axis })
+}
+
+/// The hand's in-plane pitch, its direction and its palm normal, from the keypoints.
+fn hand_axes(kp: &Keypoints, u: DVec3) -> (f64, DVec3, DVec3) {
+    // The two MCPs sit at +-half the spacing across the hand axis, so their midpoint lies
+    // on it.
+    let hand = plane_angle(u, 0.5 * (kp[3] + kp[4]) - kp[2]);
+    (
+        hand,
+        plane_dir(u, hand),
+        plane_dir(u, hand + std::f64::consts::FRAC_PI_2),
+    )
+}
+
+/// The seven angle channels (`HUMAN_CHANNELS` order) of a right arm from its keypoints
+/// (body frame) and the two fingers' DIP joints: the inverse of [`Arm::keypoints`], with
+/// the angles defined as in the module docs.
+///
+/// The PIP angles need a point beyond the PIP joint; the DIP joints give the middle
+/// phalanges' direction. On a measured arm that is not exactly planar, every direction is
+/// projected onto the arm plane (through the shoulder, the vertical and the wrist) before
+/// its angle is taken.
+pub fn angles_from_keypoints(
+    kp: &Keypoints,
+    index_dip: DVec3,
+    middle_dip: DVec3,
+) -> Result<[f64; 7]> {
+    let u = arm_plane_axis(kp)?;
+    let upper = plane_angle(u, kp[1] - kp[0]);
+    let fore = plane_angle(u, kp[2] - kp[1]);
+    let (hand, h, n) = hand_axes(kp, u);
+    let flexion = |from: DVec3, to: DVec3| {
+        let v = to - from;
+        v.dot(n).atan2(v.dot(h))
+    };
+    let index_mcp = flexion(kp[3], kp[5]);
+    let middle_mcp = flexion(kp[4], kp[6]);
+    let angles = [
+        upper,
+        wrapped(fore - upper),
+        wrapped(hand - fore),
+        index_mcp,
+        middle_mcp,
+        wrapped(flexion(kp[5], index_dip) - index_mcp),
+        wrapped(flexion(kp[6], middle_dip) - middle_mcp),
+    ];
+    if angles.iter().any(|a| !a.is_finite()) {
+        return Err(Error::NonFinite(format!(
+            "arm angles from keypoints {kp:?}"
+        )));
+    }
+    Ok(angles)
+}
+
+/// The DIP joints `(index, middle)` of a right arm at these keypoints and angle channels
+/// (`HUMAN_CHANNELS` order), for middle phalanges of these lengths: where a hand tracker
+/// would see them. [`angles_from_keypoints`] recovers the PIP angles from them.
+pub fn dip_joints(
+    kp: &Keypoints,
+    angles: &[f64; 7],
+    lengths: (f64, f64),
+) -> Result<(DVec3, DVec3)> {
+    let u = arm_plane_axis(kp)?;
+    let (_, h, n) = hand_axes(kp, u);
+    let along = |flex: f64| flex.cos() * h + flex.sin() * n;
+    Ok((
+        kp[5] + lengths.0 * along(angles[3] + angles[5]),
+        kp[6] + lengths.1 * along(angles[4] + angles[6]),
+    ))
 }
 
 impl Arm {
@@ -137,7 +257,7 @@ impl Arm {
         let u = DVec3::new(angles.plane_azimuth.cos(), angles.plane_azimuth.sin(), 0.0);
         // Lateral axis of the arm plane, to the person's left; on a supinated right hand
         // (palm up) the thumb and index finger lie on the right side, -lateral.
-        let lateral = DVec3::Z.cross(u);
+        let lateral = UP.cross(u);
         let upper = angles.shoulder;
         let fore = upper + angles.elbow;
         let hand = fore + angles.wrist;
@@ -152,7 +272,7 @@ impl Arm {
         let index_pip = index_mcp + s.index_proximal * finger(angles.index_mcp);
         let middle_pip = middle_mcp + s.middle_proximal * finger(angles.middle_mcp);
         let (bx, bz) = self.ball_offset_in_plane(hand);
-        let ball = wrist + bx * u + bz * DVec3::Z;
+        let ball = wrist + bx * u + bz * UP;
         (
             [
                 shoulder, elbow, wrist, index_mcp, middle_mcp, index_pip, middle_pip,
@@ -184,6 +304,42 @@ mod tests {
         assert!(((kp[2] - kp[1]).length() - arm.subject.forearm).abs() < 1e-12);
         // Elbow below the shoulder, bent (natural pose for holding in front of the chest).
         assert!(kp[1].z < shoulder.z && angles.elbow > 0.5);
+    }
+
+    #[test]
+    fn angles_from_keypoints_invert_forward_kinematics() {
+        let mut rng = Rng::new(9);
+        for _ in 0..200 {
+            let arm = Arm {
+                subject: Subject::sample(&mut rng),
+                ball_radius: 0.0335,
+            };
+            let a = ArmAngles {
+                plane_azimuth: rng.range(-0.6, 0.6),
+                shoulder: rng.range(-0.3, 1.5),
+                elbow: rng.range(0.3, 2.4),
+                wrist: rng.range(-1.0, 1.0),
+                index_mcp: rng.range(0.0, 1.2),
+                middle_mcp: rng.range(0.0, 1.2),
+                index_pip: rng.range(0.0, 1.4),
+                middle_pip: rng.range(0.0, 1.4),
+            };
+            let (kp, _) = arm.keypoints(DVec3::new(0.1, -0.2, 1.4), &a);
+            let (i, m) = dip_joints(&kp, &a.channels(), (0.025, 0.028)).unwrap();
+            let back = angles_from_keypoints(&kp, i, m).unwrap();
+            for (got, want) in back.iter().zip(a.channels()) {
+                assert!((got - want).abs() < 1e-9, "{back:?} vs {:?}", a.channels());
+            }
+        }
+    }
+
+    #[test]
+    fn a_wrist_above_the_shoulder_has_no_arm_plane() {
+        let mut kp = [DVec3::ZERO; 7];
+        kp[1] = DVec3::new(0.0, 0.0, -0.3);
+        kp[2] = DVec3::new(0.001, 0.0, -0.5);
+        let err = angles_from_keypoints(&kp, DVec3::ZERO, DVec3::ZERO).unwrap_err();
+        assert!(err.to_string().contains("arm plane"), "{err}");
     }
 
     #[test]

@@ -14,6 +14,7 @@ use std::f64::consts::{FRAC_PI_2, PI};
 
 use super::anthropometry::Subject;
 use super::arm::{Arm, ArmAngles};
+use super::body_frame::shoulder_position;
 use super::camera::{CameraFrame, CameraModel};
 use super::min_jerk::{blend, MinJerk3, State3};
 use crate::data::channels::{Embodiment, DT, HUMAN_DIM, STEPS};
@@ -358,7 +359,7 @@ pub fn simulate_demo(task: &TaskParams, camera: &CameraModel, rng: &mut Rng) -> 
         subject,
         ball_radius: task.ball.radius(),
     };
-    let shoulder = DVec3::new(0.0, 0.0, subject.shoulder_height);
+    let shoulder = shoulder_position(subject.shoulder_height);
     let frame = CameraFrame::sample(camera, rng);
     for _ in 0..MAX_ATTEMPTS {
         let plan = MotionPlan::sample(task, &arm, shoulder, rng);

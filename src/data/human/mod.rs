@@ -8,6 +8,7 @@
 
 pub mod anthropometry;
 pub mod arm;
+pub mod body_frame;
 pub mod camera;
 pub mod demo;
 pub mod min_jerk;
