@@ -212,3 +212,69 @@ fn damaged_dataset_files_are_errors_naming_the_file() {
     let err = read_dataset(&path).unwrap_err().to_string();
     assert!(err.contains("not an MCAP file"), "{err}");
 }
+
+#[test]
+fn single_bit_flips_are_refused_or_change_nothing() {
+    // Every CRC the file carries is verified, so a flipped bit anywhere is an error naming
+    // the file, or (in padding or an unchecked field the reader ignores) gives the same data.
+    let set = robot_dataset(2);
+    let path = temp("flips.mcap");
+    write_dataset(&path, &set).unwrap();
+    let clean = std::fs::read(&path).unwrap();
+    let (mut refused, mut same) = (0, 0);
+    for (case, at) in (8..clean.len() - 8).step_by(7).enumerate() {
+        let mut bytes = clean.clone();
+        bytes[at] ^= 1 << (case % 8);
+        let flipped = temp("flipped.mcap");
+        std::fs::write(&flipped, &bytes).unwrap();
+        match read_dataset(&flipped) {
+            Err(e) => {
+                assert!(e.to_string().contains("flipped.mcap"), "{e}");
+                refused += 1;
+            }
+            Ok(read) => {
+                assert_bit_exact(&read, &set);
+                same += 1;
+            }
+        }
+    }
+    println!(
+        "{refused} flips refused, {same} read back unchanged, of {} bytes",
+        clean.len()
+    );
+    assert!(refused > 10 * same, "{refused} refused, {same} unchanged");
+}
+
+#[test]
+fn a_header_declaring_more_episodes_than_the_file_holds_is_refused_before_allocating() {
+    use std::collections::BTreeMap;
+    use xembody::data::mcap::{DATASET_RECORD, FORMAT_VERSION};
+    let path = temp("huge-count.mcap");
+    let mut file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+    let mut w = mcap::WriteOptions::new().create(&mut file).unwrap();
+    let header: BTreeMap<String, String> = [
+        ("format", "xembody-dataset".to_string()),
+        ("version", FORMAT_VERSION.to_string()),
+        ("embodiment", "robot".to_string()),
+        ("dt_s", DT.to_string()),
+        ("steps", STEPS.to_string()),
+        ("episodes", u64::MAX.to_string()),
+        ("channels", Embodiment::Robot.channels().join(",")),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    w.write_metadata(&mcap::records::Metadata {
+        name: DATASET_RECORD.to_string(),
+        metadata: header,
+    })
+    .unwrap();
+    w.finish().unwrap();
+    drop(w);
+    drop(file);
+    let err = read_dataset(&path).unwrap_err().to_string();
+    assert!(
+        err.contains("huge-count.mcap") && err.contains("declares 18446744073709551615 episodes"),
+        "{err}"
+    );
+}

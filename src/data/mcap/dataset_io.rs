@@ -342,6 +342,14 @@ pub fn read_dataset(path: &Path) -> Result<Dataset> {
         )));
     }
     let count: usize = parse(&source, header, "episodes")?;
+    // The count is checked against the records the file holds before anything of that
+    // size is allocated.
+    let described = metadata.iter().filter(|m| m.name == EPISODE_RECORD).count();
+    if count != described {
+        return Err(source.error(format!(
+            "the header declares {count} episodes but the file describes {described}"
+        )));
+    }
     let mut slots: Vec<Option<Episode>> = (0..count).map(|_| None).collect();
     for m in metadata.iter().filter(|m| m.name == EPISODE_RECORD) {
         let (p, e) = read_episode(&source, m, dim)?;

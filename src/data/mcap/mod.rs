@@ -13,7 +13,10 @@ pub mod joint_states;
 pub mod ros_msgs;
 pub mod source;
 
-pub use dataset_io::{read_dataset, write_dataset, BALL_TOPIC, HUMAN_TOPIC, JOINT_TOPIC};
+pub use dataset_io::{
+    read_dataset, write_dataset, BALL_TOPIC, DATASET_RECORD, EPISODE_RECORD, FORMAT_VERSION,
+    HUMAN_TOPIC, JOINT_TOPIC,
+};
 pub use joint_states::{
     read_joint_states, read_robot_joints, robot_joint_names, robot_joint_track, RobotJointTrack,
 };

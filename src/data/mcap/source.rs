@@ -33,14 +33,21 @@ impl ChannelInfo {
     }
 }
 
-/// The bytes of one MCAP file.
+/// Largest record the reader accepts, compressed or decompressed, bytes (256 MiB). The
+/// datasets' chunks are a few MiB, rosbag2's default chunk is 768 KiB; a length field
+/// beyond this is damage, and is refused before anything that size is allocated.
+pub const MAX_RECORD_BYTES: usize = 1 << 28;
+
+/// The bytes of one MCAP file, verified: every CRC the file carries (chunks, data
+/// section, summary section) matches, and no record is longer than [`MAX_RECORD_BYTES`].
 pub struct McapSource {
     path: PathBuf,
     bytes: Vec<u8>,
 }
 
 impl McapSource {
-    /// Reads `path`, checking that it starts like an MCAP file.
+    /// Reads `path`, checking that it starts like an MCAP file and verifying it (see the
+    /// type's docs).
     pub fn open(path: &Path) -> Result<Self> {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
         if !bytes.starts_with(mcap::MAGIC) {
@@ -49,10 +56,44 @@ impl McapSource {
                 "not an MCAP file (it does not start with the MCAP magic bytes)",
             ));
         }
-        Ok(Self {
+        let source = Self {
             path: path.to_path_buf(),
             bytes,
-        })
+        };
+        source.verify()?;
+        Ok(source)
+    }
+
+    /// One pass over the file with every CRC check and the record length limit on. A
+    /// CRC of 0 means "not computed" in MCAP and is not checked.
+    fn verify(&self) -> Result<()> {
+        use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+        let options = LinearReaderOptions::default()
+            .with_prevalidate_chunk_crcs(true)
+            .with_validate_data_section_crc(true)
+            .with_validate_summary_section_crc(true)
+            .with_record_length_limit(MAX_RECORD_BYTES);
+        let mut reader = LinearReader::new_with_options(options);
+        let mut offset = 0;
+        while let Some(event) = reader.next_event() {
+            match event.map_err(|e| {
+                self.error(format!(
+                    "truncated or damaged MCAP file (verified up to byte {offset} of {}): {e}",
+                    self.bytes.len()
+                ))
+            })? {
+                LinearReadEvent::ReadRequest(need) => {
+                    let n = need.min(self.bytes.len() - offset);
+                    reader
+                        .insert(n)
+                        .copy_from_slice(&self.bytes[offset..offset + n]);
+                    reader.notify_read(n);
+                    offset += n;
+                }
+                LinearReadEvent::Record { .. } => {}
+            }
+        }
+        Ok(())
     }
 
     /// The file's path.
