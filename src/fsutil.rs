@@ -44,9 +44,68 @@ pub fn write_atomic_with(
     Ok(())
 }
 
+/// `path` made absolute with symlinks resolved; a file that does not exist yet is its
+/// resolved parent folder joined with its name.
+fn resolved(path: &Path) -> std::path::PathBuf {
+    if let Ok(p) = path.canonicalize() {
+        return p;
+    }
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    match (parent.canonicalize(), path.file_name()) {
+        (Ok(dir), Some(name)) => dir.join(name),
+        _ => path.to_path_buf(),
+    }
+}
+
+/// Refuses to write `output` when it is one of `inputs` (however the paths are spelled:
+/// relative, absolute, through a symlink), so a run never overwrites what it reads.
+pub fn refuse_overwrite(output: &Path, inputs: &[&Path]) -> Result<()> {
+    let out = resolved(output);
+    match inputs.iter().find(|i| resolved(i) == out) {
+        Some(input) => Err(Error::invalid(
+            "output",
+            format!(
+                "{} is also an input ({}); writing it would destroy that input: choose another output",
+                output.display(),
+                input.display()
+            ),
+        )),
+        None => Ok(()),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_output_that_is_an_input_is_refused_however_it_is_spelled() {
+        let dir = std::env::temp_dir().join(format!("xembody-overwrite-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("sub")).unwrap();
+        let input = dir.join("data.mcap");
+        std::fs::write(&input, b"x").unwrap();
+        let other_spelling = dir.join("sub").join("..").join("data.mcap");
+        let err = refuse_overwrite(&other_spelling, &[Path::new("/nonexistent"), &input])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("data.mcap") && err.contains("also an input"),
+            "{err}"
+        );
+        #[cfg(unix)]
+        {
+            let link = dir.join("link.mcap");
+            let _ = std::fs::remove_file(&link);
+            std::os::unix::fs::symlink(&input, &link).unwrap();
+            assert!(refuse_overwrite(&link, &[&input]).is_err());
+        }
+        // A new file beside the input is fine.
+        assert!(refuse_overwrite(&dir.join("out.mcap"), &[&input]).is_ok());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn atomic_write_replaces_contents_and_leaves_no_temp_file() {

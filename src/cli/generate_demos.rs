@@ -203,6 +203,12 @@ impl GenerateDemosArgs {
             .out
             .clone()
             .unwrap_or_else(|| PathBuf::from(default_out));
+        let mut inputs = vec![self.checkpoint.as_path()];
+        if self.to_robot {
+            inputs.extend([self.cyclevae.as_path(), self.robot.as_path()]);
+        }
+        inputs.extend(self.prefixes.as_deref());
+        crate::fsutil::refuse_overwrite(&out, &inputs)?;
         write_dataset(&out, &Dataset::new(trajectories, info)?)?;
         println!("wrote {}", out.display());
         Ok(())

@@ -85,13 +85,27 @@ impl Run for ImportHumanArgs {
         let seconds = start.elapsed().as_secs_f64();
         print_summary(&imported, seconds);
         let dataset = imported.to_dataset()?;
+        let picture = self
+            .picture
+            .clone()
+            .unwrap_or_else(|| self.out.with_extension("png"));
+        let files = crate::data::import::RecordingFiles::find(&self.recording)?;
+        let inputs: Vec<&Path> = [
+            files.landmarks.as_deref(),
+            files.keypoints.as_deref(),
+            Some(files.ball.as_path()),
+            Some(files.camera_pose.as_path()),
+            files.intrinsics.as_deref(),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        crate::fsutil::refuse_overwrite(&self.out, &inputs)?;
+        crate::fsutil::refuse_overwrite(&picture, &inputs)?;
         if let Some(dir) = self.out.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         }
         write_dataset(&self.out, &dataset)?;
-        let picture = self
-            .picture
-            .unwrap_or_else(|| self.out.with_extension("png"));
         let first = &imported.demos[0];
         picture_beside_synthetic(&picture, &first.trajectory, &first.task)?;
         println!(

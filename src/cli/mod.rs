@@ -119,6 +119,41 @@ mod tests {
     }
 
     #[test]
+    fn no_command_writes_over_its_own_input() {
+        let dir = std::env::temp_dir().join(format!("xembody-cli-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let data = dir.join("human.mcap");
+        let same = format!("{}/./human.mcap", dir.display());
+        let checkpoint = dir.join("checkpoint.safetensors");
+        let folder = dir.to_str().unwrap();
+        let runs = [
+            vec![
+                "xembody",
+                "synthesize",
+                "--human",
+                data.to_str().unwrap(),
+                "--out",
+                &same,
+            ],
+            // The run folder's checkpoint is the dataset.
+            vec![
+                "xembody",
+                "train-behavior",
+                "--human",
+                checkpoint.to_str().unwrap(),
+                "--out",
+                folder,
+            ],
+        ];
+        for args in runs {
+            let cli = Cli::try_parse_from(args.clone()).unwrap();
+            let err = cli.command.run().unwrap_err().to_string();
+            assert!(err.contains("also an input"), "{args:?}: {err}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn subcommands_parse_with_their_defaults() {
         let cli =
             Cli::try_parse_from(["xembody", "pipeline", "--tiny", "--out", "/tmp/x"]).unwrap();

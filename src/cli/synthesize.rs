@@ -39,6 +39,7 @@ pub struct SynthesizeArgs {
 
 impl Run for SynthesizeArgs {
     fn run(self) -> Result<()> {
+        crate::fsutil::refuse_overwrite(&self.out, &[&self.human, &self.checkpoint])?;
         let device = self.device.device()?;
         let model = CycleVae::load(&self.checkpoint, &device)?;
         let human = read_dataset(&self.human)?;

@@ -88,6 +88,10 @@ impl TrainBehaviorArgs {
 
 impl Run for TrainBehaviorArgs {
     fn run(self) -> Result<()> {
+        // The run folder's files must not be the datasets it trains on.
+        for written in ["checkpoint.safetensors", "train.csv", "val.csv"] {
+            crate::fsutil::refuse_overwrite(&self.out.join(written), &[&self.human])?;
+        }
         let device = self.device.device()?;
         let data = match self.synthetic {
             Some(n) => generate(n, self.seed, &HumanOptions::default())?,

@@ -107,6 +107,10 @@ impl TrainCycleVaeArgs {
 
 impl Run for TrainCycleVaeArgs {
     fn run(self) -> Result<()> {
+        // The run folder's files must not be the datasets it trains on.
+        for written in ["checkpoint.safetensors", "train.csv", "val.csv"] {
+            crate::fsutil::refuse_overwrite(&self.out.join(written), &[&self.human, &self.robot])?;
+        }
         let device = self.device.device()?;
         let human = read_dataset(&self.human)?;
         let robot = read_dataset(&self.robot)?;
