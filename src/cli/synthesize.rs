@@ -32,6 +32,10 @@ pub struct SynthesizeArgs {
     /// Execute every generated trajectory and print the outcome.
     #[arg(long)]
     pub simulate: bool,
+    /// Project every generated trajectory onto the Panda's limits with its timing kept
+    /// (`sim::limit_projection`, as the pipeline's "+ projection" rows) before writing it.
+    #[arg(long)]
+    pub project: bool,
     /// Where the model generates.
     #[command(flatten)]
     pub device: DeviceArg,
@@ -44,7 +48,7 @@ impl Run for SynthesizeArgs {
         let model = CycleVae::load(&self.checkpoint, &device)?;
         let human = read_dataset(&self.human)?;
         let t = Instant::now();
-        let robots = model.human_to_robot(human.trajectories())?;
+        let mut robots = model.human_to_robot(human.trajectories())?;
         let secs = t.elapsed().as_secs_f64();
         println!(
             "mapped {} demonstrations in {:.3} s ({:.2} ms per trajectory, {})",
@@ -53,6 +57,18 @@ impl Run for SynthesizeArgs {
             1e3 * secs / robots.len() as f64,
             device.describe()
         );
+        if self.project {
+            let t = Instant::now();
+            let options = crate::sim::limit_projection::ProjectionOptions::default();
+            for (traj, meta) in robots.iter_mut().zip(human.info()) {
+                let ball = meta.ball.unwrap_or(Ball::Tennis);
+                *traj = crate::sim::limit_projection::project(traj, ball, &options)?.trajectory;
+            }
+            println!(
+                "projected onto the limits in {:.2} s",
+                t.elapsed().as_secs_f64()
+            );
+        }
         // The generated trajectories keep the demonstrations' metadata (task, ball), not
         // their success: that is only known after execution.
         let info = human
