@@ -108,6 +108,18 @@ fn errors(imported: &ImportedRecording, truth: &RenderedTruth) -> Errors {
     }
 }
 
+/// One toss rendered with `spec` comes back as one demonstration within a millimetre.
+fn one_toss_within_a_millimetre(name: &str, spec: &RenderSpec) {
+    let (imported, e) = round_trip(name, spec, 1);
+    assert_eq!(imported.demos.len(), 1, "{:?}", imported.rejected);
+    assert!(
+        e.keypoints < 1e-3 && e.ball < 1e-3,
+        "{} {}",
+        e.keypoints,
+        e.ball
+    );
+}
+
 fn round_trip(name: &str, spec: &RenderSpec, n: usize) -> (ImportedRecording, Errors) {
     let dir = folder(name);
     let truth = render_recording(&dir, &demos(n, Ball::Tennis, 3), spec).unwrap();
@@ -163,14 +175,7 @@ fn without_depth_the_world_landmarks_give_the_same_channels() {
         with_depth: false,
         ..RenderSpec::bench().unwrap()
     };
-    let (imported, e) = round_trip("world", &spec, 1);
-    assert_eq!(imported.demos.len(), 1, "{:?}", imported.rejected);
-    assert!(
-        e.keypoints < 1e-3 && e.ball < 1e-3,
-        "{} {}",
-        e.keypoints,
-        e.ball
-    );
+    one_toss_within_a_millimetre("world", &spec);
 }
 
 #[test]
@@ -179,14 +184,7 @@ fn keypoint_tracks_and_3d_ball_detections_give_the_same_channels() {
         keypoint_tracks: true,
         ..RenderSpec::bench().unwrap()
     };
-    let (imported, e) = round_trip("tracks", &spec, 1);
-    assert_eq!(imported.demos.len(), 1, "{:?}", imported.rejected);
-    assert!(
-        e.keypoints < 1e-3 && e.ball < 1e-3,
-        "{} {}",
-        e.keypoints,
-        e.ball
-    );
+    one_toss_within_a_millimetre("tracks", &spec);
 }
 
 #[test]
@@ -213,14 +211,7 @@ fn a_left_handed_recording_is_mirrored_into_a_right_arm() {
         side: Side::Left,
         ..RenderSpec::bench().unwrap()
     };
-    let (imported, e) = round_trip("left", &spec, 1);
-    assert_eq!(imported.demos.len(), 1, "{:?}", imported.rejected);
-    assert!(
-        e.keypoints < 1e-3 && e.ball < 1e-3,
-        "{} {}",
-        e.keypoints,
-        e.ball
-    );
+    one_toss_within_a_millimetre("left", &spec);
 }
 
 /// A one-toss recording with the arm missed in camera frames `missed`.

@@ -65,19 +65,12 @@ struct Row {
 /// not seen (or scored below [`MIN_CONFIDENCE`]) are left out. Errors name the file, the
 /// row and the field.
 pub fn read_detections(path: &Path) -> Result<Vec<BallDetection>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let rows = match path.extension().and_then(|e| e.to_str()) {
-        Some("csv") => csv_rows(&text, path)?,
-        Some("jsonl") => text
-            .lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty())
-            .map(|(i, l)| {
-                serde_json::from_str::<Row>(l)
-                    .map(|r| (i + 1, r))
-                    .map_err(|e| Error::format(path, format!("line {}: {e}", i + 1)))
-            })
-            .collect::<Result<Vec<_>>>()?,
+        Some("csv") => {
+            let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+            csv_rows(&text, path)?
+        }
+        Some("jsonl") => super::json_lines::<Row>(path)?,
         _ => {
             return Err(Error::format(
                 path,

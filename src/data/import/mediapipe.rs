@@ -129,15 +129,10 @@ pub struct MediaPipeFrame {
 /// landmark counts, finite timestamps, one world list per image list. Errors name the
 /// file, the line and the field.
 pub fn read_frames(path: &Path) -> Result<Vec<MediaPipeFrame>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let mut frames = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let at = |reason: String| Error::format(path, format!("line {}: {reason}", i + 1));
-        let mut f: MediaPipeFrame = serde_json::from_str(line).map_err(|e| at(e.to_string()))?;
-        f.frame.get_or_insert(i as u64);
+    for (line, mut f) in super::json_lines::<MediaPipeFrame>(path)? {
+        let at = |reason: String| Error::format(path, format!("line {line}: {reason}"));
+        f.frame.get_or_insert(line as u64 - 1);
         if !f.timestamp_ms.is_finite() {
             return Err(at(format!("timestamp_ms is {}", f.timestamp_ms)));
         }

@@ -61,6 +61,21 @@ use crate::platform::calibration::HandEye;
 use crate::platform::camera::{DepthCamera, Intrinsics};
 use crate::sim::Ball;
 
+/// The non-empty lines of a JSON Lines file, each parsed as `T`, with their line numbers
+/// (from 1); a line that does not parse is an error naming the file and the line.
+pub fn json_lines<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<(usize, T)>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            serde_json::from_str(l)
+                .map(|v| (i + 1, v))
+                .map_err(|e| Error::format(path, format!("line {}: {e}", i + 1)))
+        })
+        .collect()
+}
+
 /// The parent frame of a recording's `camera_pose.json`.
 pub const WORLD_FRAME: &str = "world";
 /// Frames where the hand tracker's wrist is further than this from the body tracker's are

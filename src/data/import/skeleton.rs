@@ -86,14 +86,9 @@ pub fn normalise_name(name: &str) -> String {
 
 /// Reads a keypoint-track file; errors name the file, the line and the field.
 pub fn read_frames(path: &Path) -> Result<Vec<SkeletonFrame>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let mut frames = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let at = |reason: String| Error::format(path, format!("line {}: {reason}", i + 1));
-        let f: FrameJson = serde_json::from_str(line).map_err(|e| at(e.to_string()))?;
+    for (line, f) in super::json_lines::<FrameJson>(path)? {
+        let at = |reason: String| Error::format(path, format!("line {line}: {reason}"));
         if !f.timestamp_ms.is_finite() {
             return Err(at(format!("timestamp_ms is {}", f.timestamp_ms)));
         }
