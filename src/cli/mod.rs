@@ -154,6 +154,37 @@ mod tests {
     }
 
     #[test]
+    fn meaningless_values_are_refused() {
+        for cmd in ["train-cyclevae", "train-behavior"] {
+            let cli = Cli::try_parse_from(["xembody", cmd, "--steps", "0"]).unwrap();
+            let err = cli.command.run().unwrap_err().to_string();
+            assert!(
+                err.contains("--steps") && err.contains("untrained"),
+                "{cmd}: {err}"
+            );
+        }
+        for (name, config) in [
+            (
+                "kl_weight",
+                crate::model::CycleVaeConfig {
+                    kl_weight: -5.0,
+                    ..Default::default()
+                },
+            ),
+            (
+                "lambda_align",
+                crate::model::CycleVaeConfig {
+                    lambda_align: f32::NAN,
+                    ..Default::default()
+                },
+            ),
+        ] {
+            let err = config.validate().unwrap_err().to_string();
+            assert!(err.contains(name), "{err}");
+        }
+    }
+
+    #[test]
     fn subcommands_parse_with_their_defaults() {
         let cli =
             Cli::try_parse_from(["xembody", "pipeline", "--tiny", "--out", "/tmp/x"]).unwrap();

@@ -4,7 +4,7 @@
 use super::{DeviceArg, Run};
 use crate::data::human::{generate, HumanOptions};
 use crate::data::mcap::read_dataset;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::model::{
     BehaviorConfig, BehaviorLoss, BehaviorTask, BehaviorTransformer, DEFAULT_INPUT_NOISE,
 };
@@ -88,6 +88,12 @@ impl TrainBehaviorArgs {
 
 impl Run for TrainBehaviorArgs {
     fn run(self) -> Result<()> {
+        if self.steps == 0 {
+            return Err(Error::invalid(
+                "--steps",
+                "0 steps would write an untrained checkpoint; give at least 1",
+            ));
+        }
         // The run folder's files must not be the datasets it trains on.
         for written in ["checkpoint.safetensors", "train.csv", "val.csv"] {
             crate::fsutil::refuse_overwrite(&self.out.join(written), &[&self.human])?;

@@ -107,6 +107,12 @@ impl TrainCycleVaeArgs {
 
 impl Run for TrainCycleVaeArgs {
     fn run(self) -> Result<()> {
+        if self.steps == 0 {
+            return Err(Error::invalid(
+                "--steps",
+                "0 steps would write an untrained checkpoint; give at least 1",
+            ));
+        }
         // The run folder's files must not be the datasets it trains on.
         for written in ["checkpoint.safetensors", "train.csv", "val.csv"] {
             crate::fsutil::refuse_overwrite(&self.out.join(written), &[&self.human, &self.robot])?;

@@ -77,6 +77,52 @@ pub struct CycleVaeConfig {
 /// acceleration).
 pub const FEASIBLE_FRACTION: f32 = 0.95;
 
+impl CycleVaeConfig {
+    /// Checks that the sizes are positive, `top_k` fits the latent and every loss weight
+    /// is finite and non-negative (a negative weight would reward the loss it weighs).
+    pub fn validate(&self) -> Result<()> {
+        if self.top_k == 0 || self.top_k > self.latent {
+            return Err(Error::invalid(
+                "CycleVaeConfig",
+                format!("top_k {} must be in 1..={}", self.top_k, self.latent),
+            ));
+        }
+        let sizes = [
+            ("steps", self.steps),
+            ("latent", self.latent),
+            ("map_hidden", self.map_hidden),
+        ];
+        for (name, v) in sizes {
+            if v == 0 {
+                return Err(Error::invalid("CycleVaeConfig", format!("{name} is 0")));
+            }
+        }
+        if let Some(w) = self.hidden.iter().find(|&&w| w == 0) {
+            return Err(Error::invalid(
+                "CycleVaeConfig",
+                format!("hidden width {w} is not positive"),
+            ));
+        }
+        let weights = [
+            ("kl_weight", self.kl_weight),
+            ("lambda_cycle", self.lambda_cycle),
+            ("lambda_align", self.lambda_align),
+            ("cov_weight", self.cov_weight),
+            ("motion_weight", self.motion_weight),
+            ("feasibility_weight", self.feasibility_weight),
+        ];
+        for (name, w) in weights {
+            if !(w.is_finite() && w >= 0.0) {
+                return Err(Error::invalid(
+                    "CycleVaeConfig",
+                    format!("{name} = {w}; a loss weight must be finite and non-negative"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Default for CycleVaeConfig {
     fn default() -> Self {
         Self {
@@ -203,12 +249,7 @@ impl CycleVae {
                 "statistics must be (human, robot)",
             ));
         }
-        if config.top_k == 0 || config.top_k > config.latent {
-            return Err(Error::invalid(
-                "CycleVaeConfig",
-                format!("top_k {} must be in 1..={}", config.top_k, config.latent),
-            ));
-        }
+        config.validate()?;
         let mut rng = Rng::new(seed);
         let (t, l) = (config.steps, config.latent);
         let (hidden, decoder) = (&config.hidden, &config.decoder);
