@@ -9,6 +9,7 @@ use xembody::data::mcap::{
 };
 use xembody::data::{Dataset, Embodiment, ItemInfo, TaskParams, Trajectory};
 use xembody::rng::Rng;
+use xembody::sim::limits::{Q_MAX, Q_MIN};
 use xembody::sim::Ball;
 
 fn temp(name: &str) -> PathBuf {
@@ -28,10 +29,19 @@ fn robot_dataset(n: usize) -> Dataset {
     let mut trajectories = Vec::new();
     let mut info = Vec::new();
     for i in 0..n {
+        // Joints inside their limits with random low mantissa bits; the other channels
+        // any finite bit pattern now and then.
         let values: Vec<f32> = (0..STEPS * ROBOT_DIM)
-            .map(|k| match k % 4 {
-                0 => f32::from_bits(rng.next_u64() as u32 & 0xBF7F_FFFF), // finite, any mantissa
-                _ => rng.range(-2.9, 2.9) as f32,
+            .map(|k| {
+                let c = k % ROBOT_DIM;
+                if c < 7 {
+                    let v = rng.range(Q_MIN[c], Q_MAX[c]) as f32;
+                    f32::from_bits(v.to_bits() ^ (rng.next_u64() as u32 & 0xFFFF))
+                } else if k % 4 == 0 {
+                    f32::from_bits(rng.next_u64() as u32 & 0xBF7F_FFFF) // finite, any mantissa
+                } else {
+                    rng.range(-2.9, 2.9) as f32
+                }
             })
             .collect();
         trajectories.push(Trajectory::new(Embodiment::Robot, DT, values).unwrap());
@@ -275,6 +285,39 @@ fn a_header_declaring_more_episodes_than_the_file_holds_is_refused_before_alloca
     let err = read_dataset(&path).unwrap_err().to_string();
     assert!(
         err.contains("huge-count.mcap") && err.contains("declares 18446744073709551615 episodes"),
+        "{err}"
+    );
+}
+
+#[test]
+fn implausible_values_are_refused_naming_episode_frame_and_field() {
+    // A joint far outside the Panda's limits (a flipped exponent bit, another robot's file).
+    let mut set = robot_dataset(1);
+    let mut t = set.trajectories()[0].clone();
+    t.values[3 * ROBOT_DIM + 1] = 1e30;
+    set = Dataset::new(vec![t], set.info().to_vec()).unwrap();
+    let path = temp("far-joint.mcap");
+    write_dataset(&path, &set).unwrap();
+    let err = read_dataset(&path).unwrap_err().to_string();
+    assert!(
+        err.contains("episode 0, frame 3")
+            && err.contains("panda_joint2")
+            && err.contains("outside its limits"),
+        "{err}"
+    );
+    // A task with a NaN release speed.
+    let good = robot_dataset(1);
+    let mut info = good.info()[0].clone();
+    info.task = Some(TaskParams {
+        release_speed: f64::NAN,
+        ..TaskParams::sample(&mut Rng::new(1), Ball::Tennis)
+    });
+    let set = Dataset::new(good.trajectories().to_vec(), vec![info]).unwrap();
+    let path = temp("nan-task.mcap");
+    write_dataset(&path, &set).unwrap();
+    let err = read_dataset(&path).unwrap_err().to_string();
+    assert!(
+        err.contains("episode 0") && err.contains("plausible"),
         "{err}"
     );
 }

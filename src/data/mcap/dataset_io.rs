@@ -32,7 +32,9 @@ use crate::data::dataset::{Dataset, ItemInfo};
 use crate::data::task::TaskParams;
 use crate::data::trajectory::Trajectory;
 use crate::error::{Error, Result};
+use crate::sim::limits::{Q_MAX, Q_MIN};
 use crate::sim::Ball;
+use crate::sim::DOF;
 
 /// Topic of the robot joint states.
 pub const JOINT_TOPIC: &str = "/joint_states";
@@ -255,6 +257,28 @@ fn parse_ball(source: &McapSource, name: &str) -> Result<Ball> {
         .ok_or_else(|| source.error(format!("unknown ball `{name}` in episode metadata")))
 }
 
+/// How far outside the Panda's joint limits (`sim::limits::Q_MIN`/`Q_MAX`) a stored joint
+/// angle may lie, rad. A decoder's output may overshoot a limit (and abort there when
+/// executed); half a radian beyond is no Panda posture, but damage or another robot's file.
+pub const JOINT_LIMIT_MARGIN: f64 = 0.5;
+
+/// Checks that a task read from a file is finite and physically meaningful: release speed
+/// in (0, 10] m/s, lift and sideways offset within 1 m, release phase in (0, 1).
+fn check_task(source: &McapSource, position: usize, t: &TaskParams) -> Result<()> {
+    let ok = t.release_speed > 0.0
+        && t.release_speed <= 10.0
+        && t.release_lift.abs() <= 1.0
+        && t.lateral_offset.abs() <= 1.0
+        && t.release_phase > 0.0
+        && t.release_phase < 1.0;
+    if !ok {
+        return Err(source.error(format!(
+            "episode {position}: task {t:?} is outside the plausible ranges (release speed in (0, 10] m/s, lift and lateral offset within 1 m, release phase in (0, 1))"
+        )));
+    }
+    Ok(())
+}
+
 /// One episode's metadata and the buffer its frames are read into.
 struct Episode {
     start_ns: u64,
@@ -284,6 +308,9 @@ fn read_episode(source: &McapSource, m: &Metadata, dim: usize) -> Result<(usize,
         }),
         None => None,
     };
+    if let Some(t) = &task {
+        check_task(source, position, t)?;
+    }
     let info = ItemInfo {
         index: parse(source, m, "index")?,
         seed,
@@ -408,6 +435,18 @@ pub fn read_dataset(path: &Path) -> Result<Dataset> {
             (Embodiment::Robot, 0) => {
                 let msg = JointStateMsg::decode(data)
                     .map_err(|r| fail(format!("episode {}, frame {frame}: {r}", e - 1)))?;
+                if let Some(d) = msg
+                    .name
+                    .iter()
+                    .enumerate()
+                    .find(|(i, n)| msg.name[..*i].contains(n))
+                {
+                    return Err(fail(format!(
+                        "episode {}, frame {frame}: joint {} is listed twice",
+                        e - 1,
+                        d.1
+                    )));
+                }
                 for (c, name) in joint_names.iter().enumerate() {
                     let k = msg.name.iter().position(|n| n == name).ok_or_else(|| {
                         fail(format!(
@@ -421,12 +460,29 @@ pub fn read_dataset(path: &Path) -> Result<Dataset> {
                             e - 1
                         ))
                     })?;
+                    if c < DOF {
+                        let (lo, hi) = (Q_MIN[c], Q_MAX[c]);
+                        let m = JOINT_LIMIT_MARGIN;
+                        if !(lo - m..=hi + m).contains(&v) {
+                            return Err(fail(format!(
+                                "episode {}, frame {frame}: joint {name} = {v} rad is more than {m} rad outside its limits [{lo}, {hi}]",
+                                e - 1
+                            )));
+                        }
+                    }
                     row[c] = v as f32;
                 }
             }
             (Embodiment::Robot, _) => {
                 let msg = PointStampedMsg::decode(data)
                     .map_err(|r| fail(format!("episode {}, frame {frame}: {r}", e - 1)))?;
+                if msg.frame_id != BALL_FRAME {
+                    return Err(fail(format!(
+                        "episode {}, frame {frame}: the ball is in frame `{}`, expected `{BALL_FRAME}`",
+                        e - 1,
+                        msg.frame_id
+                    )));
+                }
                 for (c, v) in ROBOT_BALL.zip(msg.point) {
                     row[c] = v as f32;
                 }
