@@ -70,6 +70,11 @@ impl Checkpoint {
         self.metadata.get(key).map(String::as_str)
     }
 
+    /// The metadata keys, sorted.
+    pub fn meta_keys(&self) -> impl Iterator<Item = &str> {
+        self.metadata.keys().map(String::as_str)
+    }
+
     /// Stores normalisation statistics as exact f64 JSON in metadata `key` (a reloaded
     /// model must normalise identically) and, with `tensors`, f32 copies as the tensors
     /// `key.mean` and `key.std` for readers of the safetensors file.

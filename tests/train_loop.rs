@@ -12,6 +12,8 @@ struct Regression {
     mlp: Mlp,
     device: Device,
     poison_at: Option<usize>,
+    /// Saved as the task's config: a resume with another must be refused.
+    config: &'static str,
 }
 
 impl Regression {
@@ -28,6 +30,7 @@ impl Regression {
             mlp,
             device: device.clone(),
             poison_at: None,
+            config: "regression",
         }
     }
 
@@ -71,7 +74,7 @@ impl TrainTask for Regression {
         ])
     }
     fn save_extra(&self, ck: &mut Checkpoint) -> Result<()> {
-        ck.set_meta("task", "regression");
+        ck.set_meta("task", self.config);
         Ok(())
     }
     fn device(&self) -> &Device {
@@ -165,4 +168,40 @@ fn a_nan_loss_stops_with_a_clear_error_and_keeps_the_last_good_checkpoint() {
     );
     let ck = Checkpoint::load(&cfg.out_dir.join("checkpoint.safetensors")).unwrap();
     assert_eq!(ck.meta("train.step"), Some("20"));
+}
+
+#[test]
+fn a_resume_that_does_not_match_the_checkpoint_is_refused() {
+    let dev = Device::cpu();
+    let cfg = config("mismatch", 30);
+    train(&mut Regression::new(&dev), &mut Sgd::new(0.0, 0.9), &cfg).unwrap();
+    let before = std::fs::read(cfg.out_dir.join("checkpoint.safetensors")).unwrap();
+    // Fewer steps than the checkpoint has.
+    let fewer = TrainConfig {
+        steps: 20,
+        ..cfg.clone()
+    };
+    let err = train(&mut Regression::new(&dev), &mut Sgd::new(0.0, 0.9), &fewer)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("step 30") && err.contains("20 steps"), "{err}");
+    // Another config.
+    let mut other = Regression::new(&dev);
+    other.config = "another regression";
+    let longer = TrainConfig {
+        steps: 40,
+        ..cfg.clone()
+    };
+    let err = train(&mut other, &mut Sgd::new(0.0, 0.9), &longer)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("task") && err.contains("mix two runs"),
+        "{err}"
+    );
+    // Neither refusal touched the checkpoint.
+    assert_eq!(
+        std::fs::read(cfg.out_dir.join("checkpoint.safetensors")).unwrap(),
+        before
+    );
 }

@@ -39,6 +39,28 @@ pub trait TrainTask {
     fn device(&self) -> &Device;
 }
 
+/// Refuses to resume from a checkpoint of another run: what the task would save now
+/// (its config, loss weights and the data's exact normalisation statistics, which change
+/// with any other training data) must equal what the checkpoint holds.
+fn check_resumable(ck: &Checkpoint, task: &dyn TrainTask, path: &std::path::Path) -> Result<()> {
+    let mut now = Checkpoint::new();
+    task.save_extra(&mut now)?;
+    let differing: Vec<&str> = now
+        .meta_keys()
+        .filter(|k| now.meta(k) != ck.meta(k))
+        .collect();
+    if differing.is_empty() {
+        return Ok(());
+    }
+    Err(Error::format(
+        path,
+        format!(
+            "resuming would mix two runs: {} differ from this run's (another config, loss weight or training data); start fresh or write to another folder",
+            differing.join(", ")
+        ),
+    ))
+}
+
 /// How long and how to train.
 #[derive(Clone, Debug)]
 pub struct TrainConfig {
@@ -124,12 +146,22 @@ pub fn train(
     let mut start_step = 0;
     if cfg.resume && ck_path.exists() {
         let ck = Checkpoint::load(&ck_path)?;
+        check_resumable(&ck, task, &ck_path)?;
         ck.load_params(&params, &device)?;
         opt.load_state(&ck, "optim.", &params, &device)?;
         start_step = ck
             .meta("train.step")
             .and_then(|s| s.parse().ok())
             .ok_or_else(|| Error::format(&ck_path, "checkpoint has no train.step"))?;
+        if start_step > cfg.steps {
+            return Err(Error::format(
+                &ck_path,
+                format!(
+                    "the checkpoint is at step {start_step}, beyond the {} steps asked for; resuming would write a lower step over later weights (ask for at least {start_step} steps, or start fresh)",
+                    cfg.steps
+                ),
+            ));
+        }
     }
     let mut names = vec!["total".to_string()];
     names.extend(task.term_names());
