@@ -73,18 +73,7 @@ impl Run for ImportHumanArgs {
                 self.recording.display()
             );
         }
-        let start = Instant::now();
-        let imported = import_recording(
-            &self.recording,
-            &ImportOptions {
-                side,
-                ball,
-                ball_drag: !self.no_drag,
-            },
-        )?;
-        let seconds = start.elapsed().as_secs_f64();
-        print_summary(&imported, seconds);
-        let dataset = imported.to_dataset()?;
+        // Refused before the work: neither output may be one of the recording's files.
         let picture = self
             .picture
             .clone()
@@ -102,6 +91,18 @@ impl Run for ImportHumanArgs {
         .collect();
         crate::fsutil::refuse_overwrite(&self.out, &inputs)?;
         crate::fsutil::refuse_overwrite(&picture, &inputs)?;
+        let start = Instant::now();
+        let imported = import_recording(
+            &self.recording,
+            &ImportOptions {
+                side,
+                ball,
+                ball_drag: !self.no_drag,
+            },
+        )?;
+        let seconds = start.elapsed().as_secs_f64();
+        print_summary(&imported, seconds);
+        let dataset = imported.to_dataset()?;
         if let Some(dir) = self.out.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         }

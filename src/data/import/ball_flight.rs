@@ -121,11 +121,11 @@ impl BallPath {
         let references: Vec<Option<DVec3>> = (0..detections.len())
             .map(|k| {
                 offsets[k]?;
+                // Detections come in time order: the window is one slice.
                 let t = detections[k].time;
-                let mut near: Vec<DVec3> = (0..detections.len())
-                    .filter(|&j| (detections[j].time - t).abs() <= REFERENCE_WINDOW)
-                    .filter_map(|j| offsets[j])
-                    .collect();
+                let from = detections.partition_point(|d| d.time < t - REFERENCE_WINDOW);
+                let to = detections.partition_point(|d| d.time <= t + REFERENCE_WINDOW);
+                let mut near: Vec<DVec3> = offsets[from..to].iter().flatten().copied().collect();
                 Some(component_median(&mut near))
             })
             .collect();

@@ -365,11 +365,13 @@ fn world_detections(
                     Some(z) => Some(z),
                     None => {
                         // The depth image of the frame exposed at the detection's time.
+                        // The frame times increase: the nearest is found by bisection.
+                        let k = arm.times.partition_point(|t| *t < d.time - 1e-4);
                         let frame = arm
                             .times
-                            .iter()
-                            .position(|t| (t - d.time).abs() < 1e-4)
-                            .map(|k| arm.frames[k]);
+                            .get(k)
+                            .filter(|t| (*t - d.time).abs() < 1e-4)
+                            .map(|_| arm.frames[k]);
                         match (depth, frame) {
                             (Some(folder), Some(k)) => match folder.path(k) {
                                 Some(p) => DepthImage::read(p, intrinsics)?.sample(pixel),

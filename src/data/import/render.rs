@@ -227,6 +227,8 @@ pub fn render_recording(
         let w = spec.person.to_world(side);
         spec.camera_pose.to_camera(&Point3::new(w.x, w.y, w.z))
     };
+    // The ball's detections are measured as the platform's camera model measures them.
+    let ball_camera = crate::platform::camera::DepthCamera::d435i(spec.camera_pose.clone());
     let mut landmarks = String::new();
     let mut balls = Vec::new();
     let mut ball_points = String::new();
@@ -278,12 +280,10 @@ pub fn render_recording(
             Side::Right => ball,
             Side::Left => mirror(ball),
         });
-        if let Some((px, depth)) =
-            crate::platform::camera::DepthCamera::d435i(spec.camera_pose.clone()).ideal(
-                &Point3::new(ball_world.x, ball_world.y, ball_world.z),
-                spec.ball.radius(),
-            )
-        {
+        if let Some((px, depth)) = ball_camera.ideal(
+            &Point3::new(ball_world.x, ball_world.y, ball_world.z),
+            spec.ball.radius(),
+        ) {
             let noisy = [
                 px[0] + spec.pixel_sigma * rng.normal(),
                 px[1] + spec.pixel_sigma * rng.normal(),
