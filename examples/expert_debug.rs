@@ -1,16 +1,26 @@
 //! Plans and runs a few expert tosses and prints what happened (a development aid).
 //!
 //! cargo run --release --example expert_debug -- [N]
+use clap::Parser;
 use xembody::data::TaskParams;
 use xembody::rng::Rng;
 use xembody::sim::expert::plan;
 use xembody::sim::{Ball, Episode, EpisodeOptions, Panda};
 
-fn main() -> xembody::Result<()> {
-    let n: u64 = std::env::args()
-        .nth(1)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(4);
+/// Plans and runs a few expert tosses and prints what happened.
+#[derive(Parser)]
+struct Args {
+    /// Tosses to run.
+    #[arg(default_value_t = 4)]
+    tosses: u64,
+}
+
+fn main() -> std::process::ExitCode {
+    xembody::cli::finish("expert_debug", run())
+}
+
+fn run() -> xembody::Result<()> {
+    let Args { tosses: n } = Args::parse();
     let panda = Panda::shipped()?;
     let l = xembody::sim::expert::expert_line(panda)?;
     println!("toss line: use {:.3}, yaw {:.3} rad", l.design_use, l.yaw);

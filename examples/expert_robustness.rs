@@ -31,7 +31,11 @@ struct Args {
     seed: u64,
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
+    xembody::cli::finish("expert_robustness", run())
+}
+
+fn run() -> Result<()> {
     let Args {
         tasks_per_ball: n,
         seed,

@@ -62,7 +62,11 @@ struct Args {
     seed: u64,
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
+    xembody::cli::finish("solver_convergence", run())
+}
+
+fn run() -> Result<()> {
     let Args {
         tasks_per_ball: n,
         seed,

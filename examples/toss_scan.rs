@@ -4,7 +4,11 @@
 use xembody::sim::toss_line::TossLine;
 use xembody::sim::{Ball, Panda};
 
-fn main() -> xembody::Result<()> {
+fn main() -> std::process::ExitCode {
+    xembody::cli::finish("toss_scan", run())
+}
+
+fn run() -> xembody::Result<()> {
     let panda = Panda::shipped()?;
     for x in [0.45, 0.55, 0.65, 0.75] {
         for y in [-0.2, 0.0, 0.2] {

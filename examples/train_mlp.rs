@@ -32,7 +32,11 @@ struct Args {
     steps: usize,
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
+    xembody::cli::finish("train_mlp", run())
+}
+
+fn run() -> Result<()> {
     let steps = Args::parse().steps;
     let device = Device::from_env()?;
     println!("device: {}", device.describe());

@@ -3,6 +3,13 @@
 //! A checkpoint is a set of named f32 tensors plus string metadata (configs as JSON,
 //! training counters). safetensors stores little-endian F32 with the shape, so PyTorch
 //! reads them with `safetensors.torch.load_file(path)`.
+//!
+//! safetensors itself carries no checksum, so a flipped bit in a weight or a digit of a
+//! config would load silently. Every checkpoint written here therefore stores a CRC-32 of
+//! its whole content (names, shapes, values and metadata) under [`CRC_KEY`], and
+//! [`Checkpoint::load`] requires and verifies it: a file without it (written elsewhere,
+//! or by an xembody before the CRC, or whose key itself was damaged) is refused, and
+//! [`Checkpoint::load_unverified`] reads such a file deliberately.
 
 use crate::data::normalize::NormStats;
 use crate::data::Embodiment;
@@ -13,6 +20,9 @@ use crate::tensor::{Device, Tensor};
 use safetensors::tensor::{Dtype, TensorView};
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
+
+/// Metadata key of the content CRC-32 (hex) written by [`Checkpoint::save`].
+pub const CRC_KEY: &str = "xembody.crc32";
 
 /// Named tensors (host copies) and metadata, ready to save or just loaded.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -115,6 +125,19 @@ impl Checkpoint {
                 ),
             ));
         }
+        // A zero or negative std would write constant or mirrored trajectories.
+        let channels = embodiment.channels();
+        for (c, (m, s)) in exact.mean.iter().zip(&exact.std).enumerate() {
+            if !(m.is_finite() && s.is_finite() && *s > 0.0) {
+                return Err(Error::invalid(
+                    format!("checkpoint {key}"),
+                    format!(
+                        "channel {c} ({}): mean {m}, std {s}; a std must be finite and positive",
+                        channels.get(c).copied().unwrap_or("?")
+                    ),
+                ));
+            }
+        }
         Ok(NormStats {
             embodiment,
             mean: exact.mean,
@@ -139,8 +162,18 @@ impl Checkpoint {
     /// Sets every parameter from the tensor of the same name (shapes must match).
     pub fn load_params(&self, params: &[Param], device: &Device) -> Result<()> {
         for p in params {
+            let (_, values) = self.values(p.name())?;
+            // A NaN weight would surface much later as a NaN trajectory; name it here.
+            if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+                return Err(Error::invalid(
+                    format!("checkpoint tensor {}", p.name()),
+                    format!("element {i} is {}; weights must be finite", values[i]),
+                ));
+            }
             let t = self.tensor(p.name(), device)?;
-            p.set(t)?;
+            p.set(t).map_err(|e| {
+                Error::invalid(format!("checkpoint tensor {}", p.name()), e.to_string())
+            })?;
         }
         Ok(())
     }
@@ -150,7 +183,34 @@ impl Checkpoint {
         self.tensors.keys().map(String::as_str)
     }
 
-    /// Writes the checkpoint to `path` atomically (temp file + rename).
+    /// CRC-32 of everything the checkpoint holds, in a canonical order (tensors and
+    /// metadata sorted by name; every field length-prefixed so no two contents collide by
+    /// concatenation).
+    fn content_crc(&self) -> u32 {
+        let mut crc = crc32fast::Hasher::new();
+        let mut field = |bytes: &[u8]| {
+            crc.update(&(bytes.len() as u64).to_le_bytes());
+            crc.update(bytes);
+        };
+        for (name, (shape, values)) in &self.tensors {
+            field(name.as_bytes());
+            let dims: Vec<u8> = shape
+                .iter()
+                .flat_map(|&d| (d as u64).to_le_bytes())
+                .collect();
+            field(&dims);
+            let raw: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+            field(&raw);
+        }
+        for (key, value) in self.metadata.iter().filter(|(k, _)| *k != CRC_KEY) {
+            field(key.as_bytes());
+            field(value.as_bytes());
+        }
+        crc.finalize()
+    }
+
+    /// Writes the checkpoint to `path` atomically (temp file + rename), with its content
+    /// CRC under [`CRC_KEY`].
     pub fn save(&self, path: &Path) -> Result<()> {
         let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = self
             .tensors
@@ -168,15 +228,17 @@ impl Checkpoint {
                     .map_err(|e| Error::format(path, format!("tensor {name}: {e}")))
             })
             .collect::<Result<Vec<_>>>()?;
-        let metadata: HashMap<String, String> = self.metadata.clone().into_iter().collect();
+        let mut metadata: HashMap<String, String> = self.metadata.clone().into_iter().collect();
+        metadata.insert(CRC_KEY.to_string(), format!("{:08x}", self.content_crc()));
         let buffer = safetensors::serialize(views, Some(metadata))
             .map_err(|e| Error::format(path, e.to_string()))?;
         write_atomic(path, &buffer)
     }
 
     /// Builds a model with `build` from the checkpoint at `path`: a checkpoint file, or a
-    /// training folder holding one (see [`crate::train::checkpoint_path`]). An
-    /// invalid-argument error of `build` (not this kind of model) names the file.
+    /// training folder holding one (see [`crate::train::checkpoint_path`]). Every error
+    /// of `build` (not this kind of model, a bad config, a missing or misshapen tensor)
+    /// names the file.
     pub fn load_model<T>(path: &Path, build: impl FnOnce(&Checkpoint) -> Result<T>) -> Result<T> {
         let file = if path.is_dir() {
             crate::train::checkpoint_path(path)
@@ -187,16 +249,35 @@ impl Checkpoint {
             Error::InvalidArgument { reason, what } => {
                 Error::format(&file, format!("{what}: {reason}"))
             }
+            e @ (Error::Shape { .. } | Error::NonFinite(_)) => Error::format(&file, e.to_string()),
             other => other,
         })
     }
 
-    /// Reads a checkpoint written by [`Checkpoint::save`] (or any F32 safetensors file).
+    /// Reads a checkpoint written by [`Checkpoint::save`], verifying its content CRC (a
+    /// file without one is refused).
     pub fn load(path: &Path) -> Result<Checkpoint> {
         let buffer = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let st = safetensors::SafeTensors::deserialize(&buffer)
+        Checkpoint::from_bytes(path, &buffer)
+    }
+
+    /// Reads any F32 safetensors file (from PyTorch, say): a content CRC is verified
+    /// when present, and its absence accepted.
+    pub fn load_unverified(path: &Path) -> Result<Checkpoint> {
+        let buffer = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        Checkpoint::parse(path, &buffer, false)
+    }
+
+    /// [`Checkpoint::load`] of a file's bytes already in memory; `path` names them in
+    /// errors.
+    pub fn from_bytes(path: &Path, buffer: &[u8]) -> Result<Checkpoint> {
+        Checkpoint::parse(path, buffer, true)
+    }
+
+    fn parse(path: &Path, buffer: &[u8], require_crc: bool) -> Result<Checkpoint> {
+        let st = safetensors::SafeTensors::deserialize(buffer)
             .map_err(|e| Error::format(path, format!("not a safetensors file: {e}")))?;
-        let (_, header) = safetensors::SafeTensors::read_metadata(&buffer)
+        let (_, header) = safetensors::SafeTensors::read_metadata(buffer)
             .map_err(|e| Error::format(path, format!("bad safetensors header: {e}")))?;
         let mut ck = Checkpoint::new();
         if let Some(meta) = header.metadata() {
@@ -218,6 +299,26 @@ impl Checkpoint {
                 .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
                 .collect();
             ck.tensors.insert(name, (view.shape().to_vec(), values));
+        }
+        let stored = ck.metadata.remove(CRC_KEY);
+        if stored.is_none() && require_crc {
+            return Err(Error::format(
+                path,
+                format!(
+                    "no content CRC ({CRC_KEY}): not written by this version of xembody, or damaged; Checkpoint::load_unverified reads it without the check"
+                ),
+            ));
+        }
+        if let Some(stored) = stored {
+            let computed = ck.content_crc();
+            if u32::from_str_radix(&stored, 16).ok() != Some(computed) || stored.len() != 8 {
+                return Err(Error::format(
+                    path,
+                    format!(
+                        "damaged checkpoint: content CRC-32 {stored} stored, {computed:08x} computed"
+                    ),
+                ));
+            }
         }
         Ok(ck)
     }

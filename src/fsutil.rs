@@ -24,11 +24,7 @@ pub fn write_atomic_with(
     let file_name = path
         .file_name()
         .ok_or_else(|| Error::invalid("path", format!("{} has no file name", path.display())))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp-{}",
-        file_name.to_string_lossy(),
-        std::process::id()
-    ));
+    let tmp = dir.join(format!("{}{}", temp_prefix(file_name), std::process::id()));
     let result = (|| {
         let file = std::fs::File::create(&tmp)?;
         let mut writer = std::io::BufWriter::new(file);
@@ -40,6 +36,45 @@ pub fn write_atomic_with(
     if let Err(e) = result {
         let _ = std::fs::remove_file(&tmp);
         return Err(Error::io(path, e));
+    }
+    Ok(())
+}
+
+/// The name of a temporary file for `file_name` up to the writer's process id.
+fn temp_prefix(file_name: &std::ffi::OsStr) -> String {
+    format!(".{}.tmp-", file_name.to_string_lossy())
+}
+
+/// Removes the temporary files [`write_atomic_with`] left beside `path` when a process
+/// writing it was killed before the rename (their writer is no longer running; on systems
+/// without `/proc`, any writer other than this process counts as gone).
+pub fn remove_stale_temps(path: &Path) -> Result<()> {
+    let (Some(dir), Some(name)) = (path.parent(), path.file_name()) else {
+        return Ok(());
+    };
+    let dir = if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        dir
+    };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    let prefix = temp_prefix(name);
+    for entry in entries.flatten() {
+        let entry_name = entry.file_name();
+        let Some(pid) = entry_name.to_str().and_then(|n| n.strip_prefix(&prefix)) else {
+            continue;
+        };
+        let Ok(pid) = pid.parse::<u32>() else {
+            continue;
+        };
+        let alive = pid == std::process::id()
+            || (Path::new("/proc/self").exists()
+                && Path::new("/proc").join(pid.to_string()).exists());
+        if !alive {
+            std::fs::remove_file(entry.path()).map_err(|e| Error::io(entry.path(), e))?;
+        }
     }
     Ok(())
 }
@@ -104,6 +139,27 @@ mod tests {
         }
         // A new file beside the input is fine.
         assert!(refuse_overwrite(&dir.join("out.mcap"), &[&input]).is_ok());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn temp_files_of_dead_writers_are_removed_and_live_ones_kept() {
+        let dir = std::env::temp_dir().join(format!("xembody-stale-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("checkpoint.safetensors");
+        // PIDs above the kernel's maximum (2^22) never run.
+        let dead = dir.join(".checkpoint.safetensors.tmp-4294967295");
+        let live = dir.join(format!(
+            ".checkpoint.safetensors.tmp-{}",
+            std::process::id()
+        ));
+        let other = dir.join(".train.csv.tmp-4294967295");
+        for f in [&dead, &live, &other] {
+            std::fs::write(f, b"half").unwrap();
+        }
+        remove_stale_temps(&path).unwrap();
+        assert!(!dead.exists());
+        assert!(live.exists() && other.exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

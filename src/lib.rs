@@ -13,6 +13,7 @@ pub mod data;
 pub mod error;
 pub mod eval;
 pub mod fsutil;
+pub mod limits;
 pub mod model;
 pub mod nn;
 pub mod pipeline;

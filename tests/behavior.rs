@@ -315,7 +315,7 @@ fn a_small_model_learns_a_periodic_motion() {
         log_every: 10,
         val_every: 50,
         out_dir: out_dir.clone(),
-        resume: false,
+        resume: xembody::train::Resume::Never,
         progress: false,
     };
     let mut adam = Adam::new(AdamConfig::adam(3e-3)).unwrap();
@@ -730,7 +730,7 @@ fn training_resumes_exactly_from_its_checkpoint() {
             log_every: 1,
             val_every: 3,
             out_dir: dir.to_path_buf(),
-            resume: true,
+            resume: xembody::train::Resume::Exact,
             progress: false,
         };
         train(

@@ -50,6 +50,12 @@ fn robot_stand_in(n: usize, seed: u64) -> Dataset {
 }
 
 fn task(model_seed: u64, batch_seed: u64) -> CycleVaeTask {
+    task_with(model_seed, batch_seed, |d| d)
+}
+
+/// [`task`] with its robot training set passed through `edit` (the model keeps the
+/// statistics of the unedited set).
+fn task_with(model_seed: u64, batch_seed: u64, edit: impl Fn(Dataset) -> Dataset) -> CycleVaeTask {
     let opts = HumanOptions {
         progress: false,
         ..HumanOptions::default()
@@ -84,7 +90,7 @@ fn task(model_seed: u64, batch_seed: u64) -> CycleVaeTask {
         &Device::cpu(),
     )
     .unwrap();
-    CycleVaeTask::new(model, (ht, hv), (rt, rv), (16, 16), batch_seed).unwrap()
+    CycleVaeTask::new(model, (ht, hv), (edit(rt), rv), (16, 16), batch_seed).unwrap()
 }
 
 fn config(name: &str, steps: usize) -> TrainConfig {
@@ -103,7 +109,7 @@ fn config(name: &str, steps: usize) -> TrainConfig {
         log_every: 10,
         val_every: 50,
         out_dir,
-        resume: true,
+        resume: xembody::train::Resume::Exact,
         progress: false,
     }
 }
@@ -175,5 +181,42 @@ fn resume_gives_the_same_weights_as_an_uninterrupted_run() {
         0,
         "{differing} of {} weights differ after resume",
         a.len()
+    );
+}
+
+#[test]
+fn a_resume_on_other_training_data_is_refused_naming_the_data() {
+    let mut cfg = config("other-data", 10);
+    cfg.val_every = 10;
+    let mut first = task(5, 5);
+    let mut adam = Adam::new(AdamConfig::adam(2e-3)).unwrap();
+    train(&mut first, &mut adam, &cfg).unwrap();
+    let ck = cfg.out_dir.join("checkpoint.safetensors");
+    let before = std::fs::read(&ck).unwrap();
+    // One joint angle of one robot trajectory moved by 1 mrad: same sizes, same
+    // normalisation statistics in the model, other data.
+    let mut other = task_with(5, 5, |d| {
+        let mut trajectories = d.trajectories().to_vec();
+        trajectories[0].values[3] += 1e-3;
+        Dataset::new(trajectories, d.info().to_vec()).unwrap()
+    });
+    cfg.steps = 20;
+    let err = train(
+        &mut other,
+        &mut Adam::new(AdamConfig::adam(2e-3)).unwrap(),
+        &cfg,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("cyclevae.train")
+            && err.contains("mix two runs")
+            && err.contains("checkpoint.safetensors"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read(&ck).unwrap(),
+        before,
+        "the refusal touched the checkpoint"
     );
 }

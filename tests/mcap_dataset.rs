@@ -321,3 +321,73 @@ fn implausible_values_are_refused_naming_episode_frame_and_field() {
         "{err}"
     );
 }
+
+/// `clean` rewritten message by message through `edit` (topic, CDR payload), with the
+/// same metadata records, schemas and channels: a file another writer could have made.
+fn rewritten(clean: &std::path::Path, out: &str, edit: impl Fn(&str, &[u8]) -> Vec<u8>) -> PathBuf {
+    let bytes = std::fs::read(clean).unwrap();
+    let path = temp(out);
+    let mut file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+    let mut w = mcap::WriteOptions::new().create(&mut file).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    for index in &summary.metadata_indexes {
+        let record = mcap::read::metadata(&bytes, index).unwrap();
+        w.write_metadata(&record).unwrap();
+    }
+    for message in mcap::MessageStream::new(&bytes).unwrap() {
+        let message = message.unwrap();
+        let data = edit(&message.channel.topic, &message.data);
+        w.write(&mcap::Message {
+            data: std::borrow::Cow::Owned(data),
+            ..message
+        })
+        .unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+    drop(file);
+    path
+}
+
+#[test]
+fn a_ball_in_another_frame_and_a_joint_listed_twice_are_refused() {
+    use xembody::data::mcap::{JointStateMsg, PointStampedMsg};
+    let set = robot_dataset(1);
+    let clean = temp("frames-clean.mcap");
+    write_dataset(&clean, &set).unwrap();
+    // The unedited rewrite reads back: the edits below are what is refused.
+    let same = rewritten(&clean, "frames-same.mcap", |_, d| d.to_vec());
+    assert_bit_exact(&read_dataset(&same).unwrap(), &set);
+
+    let world = rewritten(&clean, "frames-world.mcap", |topic, data| {
+        if topic != BALL_TOPIC {
+            return data.to_vec();
+        }
+        let mut msg = PointStampedMsg::decode(data).unwrap();
+        msg.frame_id = "world".into();
+        msg.encode()
+    });
+    let err = read_dataset(&world).unwrap_err().to_string();
+    assert!(
+        err.contains("frames-world.mcap") && err.contains("world") && err.contains("panda_link0"),
+        "{err}"
+    );
+
+    let twice = rewritten(&clean, "frames-twice.mcap", |topic, data| {
+        if topic != JOINT_TOPIC {
+            return data.to_vec();
+        }
+        let mut msg = JointStateMsg::decode(data).unwrap();
+        // panda_joint3's slot now names panda_joint2 again.
+        msg.name[2] = msg.name[1].clone();
+        msg.encode()
+    });
+    let err = read_dataset(&twice).unwrap_err().to_string();
+    assert!(
+        err.contains("frames-twice.mcap")
+            && err.contains("episode 0, frame 0")
+            && err.contains("panda_joint2")
+            && err.contains("listed twice"),
+        "{err}"
+    );
+}

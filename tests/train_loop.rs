@@ -97,7 +97,7 @@ fn config(dir: &str, steps: usize) -> TrainConfig {
         log_every: 1,
         val_every: 10,
         out_dir,
-        resume: true,
+        resume: xembody::train::Resume::Exact,
         progress: false,
     }
 }
@@ -204,4 +204,89 @@ fn a_resume_that_does_not_match_the_checkpoint_is_refused() {
         std::fs::read(cfg.out_dir.join("checkpoint.safetensors")).unwrap(),
         before
     );
+}
+
+#[test]
+fn a_kill_after_the_curve_flush_leaves_no_duplicate_rows_and_no_temp_files() {
+    let dev = Device::cpu();
+    let full_cfg = config("kill-full", 60);
+    train(
+        &mut Regression::new(&dev),
+        &mut Sgd::new(0.0, 0.9),
+        &full_cfg,
+    )
+    .unwrap();
+    let full_train = std::fs::read_to_string(full_cfg.out_dir.join("train.csv")).unwrap();
+    let full_val = std::fs::read_to_string(full_cfg.out_dir.join("val.csv")).unwrap();
+
+    let mut cfg = config("kill", 30);
+    train(&mut Regression::new(&dev), &mut Sgd::new(0.0, 0.9), &cfg).unwrap();
+    // What a kill between the curve flush at step 40 and the checkpoint's rename leaves:
+    // curve rows beyond the checkpoint (train steps 30..39, validation 40) and the
+    // checkpoint's temporary file (a PID above the kernel's maximum never runs).
+    let later_train: String = full_train
+        .lines()
+        .skip(31)
+        .take(10)
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let train_csv = cfg.out_dir.join("train.csv");
+    let mut text = std::fs::read_to_string(&train_csv).unwrap();
+    text.push_str(&later_train);
+    std::fs::write(&train_csv, text).unwrap();
+    let val_csv = cfg.out_dir.join("val.csv");
+    let mut text = std::fs::read_to_string(&val_csv).unwrap();
+    text.push_str(full_val.lines().nth(4).unwrap());
+    text.push('\n');
+    std::fs::write(&val_csv, text).unwrap();
+    let temp = cfg.out_dir.join(".checkpoint.safetensors.tmp-4294967295");
+    std::fs::write(&temp, b"half a checkpoint").unwrap();
+
+    cfg.steps = 60;
+    let report = train(&mut Regression::new(&dev), &mut Sgd::new(0.0, 0.9), &cfg).unwrap();
+    assert_eq!(report.start_step, 30);
+    assert!(!temp.exists(), "the dead writer's temporary file is left");
+    assert_eq!(std::fs::read_to_string(&train_csv).unwrap(), full_train);
+    assert_eq!(std::fs::read_to_string(&val_csv).unwrap(), full_val);
+}
+
+#[test]
+fn a_deliberate_fine_tune_starts_from_the_weights_and_is_recorded() {
+    use xembody::train::{Resume, FINE_TUNED_FROM};
+    let dev = Device::cpu();
+    let cfg = config("fine-tune", 30);
+    let mut source = Regression::new(&dev);
+    train(&mut source, &mut Sgd::new(0.0, 0.9), &cfg).unwrap();
+    let mut other = Regression::new(&dev);
+    other.config = "another regression";
+    let tune = TrainConfig {
+        steps: 20,
+        resume: Resume::OrFineTune,
+        ..cfg.clone()
+    };
+    let report = train(&mut other, &mut Sgd::new(0.0, 0.9), &tune).unwrap();
+    assert_eq!(
+        report.start_step, 0,
+        "a fine-tune is a new run of its own steps"
+    );
+    let ck = Checkpoint::load(&cfg.out_dir.join("checkpoint.safetensors")).unwrap();
+    let from = ck.meta(FINE_TUNED_FROM).expect("the fine-tune is recorded");
+    assert!(
+        from.contains("\"step\":30") && from.contains("task"),
+        "{from}"
+    );
+    assert_eq!(ck.meta("train.step"), Some("20"));
+    assert_eq!(ck.meta("task"), Some("another regression"));
+    // The fine-tune's own checkpoint then resumes exactly, keeping the record.
+    let mut again = Regression::new(&dev);
+    again.config = "another regression";
+    let longer = TrainConfig {
+        steps: 25,
+        resume: Resume::Exact,
+        ..cfg.clone()
+    };
+    let report = train(&mut again, &mut Sgd::new(0.0, 0.9), &longer).unwrap();
+    assert_eq!(report.start_step, 20);
+    let ck = Checkpoint::load(&cfg.out_dir.join("checkpoint.safetensors")).unwrap();
+    assert_eq!(ck.meta(FINE_TUNED_FROM), Some(from));
 }

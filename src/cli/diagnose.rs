@@ -73,6 +73,14 @@ pub struct DiagnoseArgs {
 
 impl Run for DiagnoseArgs {
     fn run(self) -> Result<()> {
+        use crate::limits::{positive_at_most, MAX_GENERATED};
+        positive_at_most("--count", self.count, MAX_GENERATED, "MAX_GENERATED")?;
+        positive_at_most(
+            "--mmd-count",
+            self.mmd_count,
+            MAX_GENERATED,
+            "MAX_GENERATED",
+        )?;
         let device = self.device.device()?;
         let model = CycleVae::load(&self.checkpoint, &device)?;
         let data = Datasets::read(&self.data)?;

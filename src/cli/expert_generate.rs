@@ -24,6 +24,12 @@ pub struct ExpertGenerateArgs {
 
 impl Run for ExpertGenerateArgs {
     fn run(self) -> Result<()> {
+        crate::limits::positive_at_most(
+            "--count",
+            self.count,
+            crate::limits::MAX_GENERATED,
+            "MAX_GENERATED",
+        )?;
         let panda = Panda::shipped()?;
         let line = expert_line(panda)?;
         println!(

@@ -52,6 +52,16 @@ impl GenerateDataArgs {
 
 impl Run for GenerateDataArgs {
     fn run(self) -> Result<()> {
+        use crate::limits::{at_most, MAX_GENERATED};
+        let sizes = self.sizes();
+        at_most("--human", sizes.human, MAX_GENERATED, "MAX_GENERATED")?;
+        at_most("--robot", sizes.robot, MAX_GENERATED, "MAX_GENERATED")?;
+        at_most(
+            "--paired",
+            sizes.paired_per_ball,
+            MAX_GENERATED,
+            "MAX_GENERATED",
+        )?;
         let start = Instant::now();
         let data = Datasets::generate_logged(self.sizes(), self.seed)?;
         data.write(&self.out)?;

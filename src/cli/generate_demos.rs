@@ -4,7 +4,7 @@
 
 use super::{DeviceArg, Run};
 use crate::data::human::{generate, HumanOptions};
-use crate::data::mcap::{read_dataset, write_dataset};
+use crate::data::mcap::{read_dataset_of, write_dataset};
 use crate::data::{Dataset, Embodiment, ItemInfo, Trajectory, STEPS};
 use crate::error::{Error, Result};
 use crate::model::{
@@ -87,14 +87,11 @@ impl GenerateDemosArgs {
     fn human_demos(&self, model: &BehaviorTransformer, device: &Device) -> Result<()> {
         let (count, k, seed, sampling) =
             (self.count, self.prefix_frames, self.seed, self.sampling());
-        let chunk = self.chunk.max(1);
+        let chunk = self.chunk;
         let source = match &self.prefixes {
-            Some(p) => read_dataset(p)?,
+            Some(p) => read_dataset_of(p, Embodiment::Human, "--prefixes")?,
             None => generate(count.min(2000), seed ^ 0x5EED, &HumanOptions::default())?,
         };
-        if source.embodiment() != Embodiment::Human {
-            return Err(Error::invalid("--prefixes", "is not a human dataset"));
-        }
         let prefixes: Vec<Trajectory> = (0..count)
             .map(|i| source.trajectories()[i % source.len()].first_frames(k))
             .collect::<Result<_>>()?;
@@ -137,11 +134,8 @@ impl GenerateDemosArgs {
     fn to_robot(&self, model: &BehaviorTransformer, device: &Device) -> Result<()> {
         let map = CycleVae::load(&self.cyclevae, device)?;
         let (count, k, seed) = (self.count, self.prefix_frames, self.seed);
-        let chunk = self.chunk.max(1);
-        let robot = read_dataset(&self.robot)?;
-        if robot.embodiment() != Embodiment::Robot {
-            return Err(Error::invalid("--robot", "is not a robot dataset"));
-        }
+        let chunk = self.chunk;
+        let robot = read_dataset_of(&self.robot, Embodiment::Robot, "--robot")?;
         let first: Vec<Trajectory> = (0..count)
             .map(|i| robot.trajectories()[i % robot.len()].first_frames(1))
             .collect::<Result<_>>()?;
@@ -217,10 +211,13 @@ impl GenerateDemosArgs {
 
 impl Run for GenerateDemosArgs {
     fn run(self) -> Result<()> {
-        if self.count == 0 || self.prefix_frames == 0 || self.prefix_frames >= STEPS {
+        use crate::limits::{positive_at_most, MAX_BATCH, MAX_GENERATED};
+        positive_at_most("--count", self.count, MAX_GENERATED, "MAX_GENERATED")?;
+        positive_at_most("--chunk", self.chunk, MAX_BATCH, "MAX_BATCH")?;
+        if self.prefix_frames == 0 || self.prefix_frames >= STEPS {
             return Err(Error::invalid(
-                "generate-demos",
-                format!("need --count > 0 and --prefix-frames in 1..{STEPS}"),
+                "--prefix-frames",
+                format!("{} is not in 1..{STEPS}", self.prefix_frames),
             ));
         }
         let device = self.device.device()?;

@@ -67,10 +67,18 @@ impl PipelineArgs {
     /// The configuration of the run: the scale's preset with --steps and --trials applied.
     pub fn config(&self) -> Result<PipelineConfig> {
         let mut cfg = self.preset(self.scale())?;
+        use crate::limits::{positive_at_most, MAX_GENERATED};
         if let Some(steps) = self.steps {
+            if steps == 0 {
+                return Err(crate::error::Error::invalid(
+                    "--steps",
+                    "0 steps would evaluate untrained models; give at least 1",
+                ));
+            }
             cfg = cfg.with_cyclevae_steps(steps);
         }
         if let Some(trials) = self.trials {
+            positive_at_most("--trials", trials, MAX_GENERATED, "MAX_GENERATED")?;
             cfg = cfg.with_trials(trials);
         }
         Ok(cfg)

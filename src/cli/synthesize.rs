@@ -3,7 +3,7 @@
 
 use super::{DeviceArg, Run};
 use crate::data::dataset::{Dataset, ItemInfo};
-use crate::data::mcap::{read_dataset, write_dataset};
+use crate::data::mcap::write_dataset;
 use crate::error::Result;
 use crate::model::CycleVae;
 use crate::sim::{Ball, Episode, EpisodeOptions};
@@ -46,7 +46,11 @@ impl Run for SynthesizeArgs {
         crate::fsutil::refuse_overwrite(&self.out, &[&self.human, &self.checkpoint])?;
         let device = self.device.device()?;
         let model = CycleVae::load(&self.checkpoint, &device)?;
-        let human = read_dataset(&self.human)?;
+        let human = crate::data::mcap::read_dataset_of(
+            &self.human,
+            crate::data::Embodiment::Human,
+            "--human",
+        )?;
         let t = Instant::now();
         let mut robots = model.human_to_robot(human.trajectories())?;
         let secs = t.elapsed().as_secs_f64();

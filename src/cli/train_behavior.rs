@@ -3,7 +3,7 @@
 
 use super::{DeviceArg, Run};
 use crate::data::human::{generate, HumanOptions};
-use crate::data::mcap::read_dataset;
+use crate::data::mcap::read_dataset_of;
 use crate::error::{Error, Result};
 use crate::model::{
     BehaviorConfig, BehaviorLoss, BehaviorTask, BehaviorTransformer, DEFAULT_INPUT_NOISE,
@@ -65,8 +65,13 @@ pub struct TrainBehaviorArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Ignore an existing checkpoint in --out instead of resuming.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "fine_tune")]
     pub fresh: bool,
+    /// Start from the weights of a checkpoint in --out that was trained with another
+    /// config or data (same shapes), with a fresh optimiser, for --steps steps; recorded
+    /// in the checkpoint as train.fine_tuned_from. Without it such a resume is refused.
+    #[arg(long)]
+    pub fine_tune: bool,
     /// Where the model trains.
     #[command(flatten)]
     pub device: DeviceArg,
@@ -94,6 +99,15 @@ impl Run for TrainBehaviorArgs {
                 "0 steps would write an untrained checkpoint; give at least 1",
             ));
         }
+        use crate::limits::{at_most, positive_at_most, MAX_BATCH, MAX_GENERATED};
+        positive_at_most("--batch", self.batch, MAX_BATCH, "MAX_BATCH")?;
+        at_most(
+            "--synthetic",
+            self.synthetic.unwrap_or(0),
+            MAX_GENERATED,
+            "MAX_GENERATED",
+        )?;
+        self.config().validate()?;
         // The run folder's files must not be the datasets it trains on.
         for written in ["checkpoint.safetensors", "train.csv", "val.csv"] {
             crate::fsutil::refuse_overwrite(&self.out.join(written), &[&self.human])?;
@@ -101,7 +115,7 @@ impl Run for TrainBehaviorArgs {
         let device = self.device.device()?;
         let data = match self.synthetic {
             Some(n) => generate(n, self.seed, &HumanOptions::default())?,
-            None => read_dataset(&self.human)?,
+            None => read_dataset_of(&self.human, crate::data::Embodiment::Human, "--human")?,
         };
         let (train_set, val_set) = data.split(self.val_fraction, self.seed)?;
         let config = self.config();
@@ -122,7 +136,13 @@ impl Run for TrainBehaviorArgs {
         .with_input_noise(self.input_noise)?;
         let mut adam = Adam::new(AdamConfig::adam(self.lr))?;
         let cfg = TrainConfig {
-            resume: !self.fresh,
+            resume: if self.fresh {
+                crate::train::Resume::Never
+            } else if self.fine_tune {
+                crate::train::Resume::OrFineTune
+            } else {
+                crate::train::Resume::Exact
+            },
             ..TrainConfig::warmup_cosine(self.steps, self.lr, 1.0, self.out.clone())
         };
         let report = train(&mut task, &mut adam, &cfg)?;

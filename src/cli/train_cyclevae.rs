@@ -2,7 +2,7 @@
 //! (checkpoint and loss curves in its run folder; resumes unless --fresh).
 
 use super::{DeviceArg, Run};
-use crate::data::mcap::read_dataset;
+use crate::data::mcap::read_dataset_of;
 use crate::error::{Error, Result};
 use crate::model::{CycleVaeConfig, DecoderKind, TemporalDecoderConfig};
 use crate::pipeline::cyclevae_stage::{train_cyclevae, validation_fraction, TrainingBudget};
@@ -71,8 +71,13 @@ pub struct TrainCycleVaeArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Ignore an existing checkpoint in --out instead of resuming.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "fine_tune")]
     pub fresh: bool,
+    /// Start from the weights of a checkpoint in --out that was trained with another
+    /// config or data (same shapes), with a fresh optimiser, for --steps steps; recorded
+    /// in the checkpoint as train.fine_tuned_from. Without it such a resume is refused.
+    #[arg(long)]
+    pub fine_tune: bool,
     /// Where the model trains.
     #[command(flatten)]
     pub device: DeviceArg,
@@ -113,13 +118,20 @@ impl Run for TrainCycleVaeArgs {
                 "0 steps would write an untrained checkpoint; give at least 1",
             ));
         }
+        crate::limits::positive_at_most(
+            "--batch",
+            self.batch,
+            crate::limits::MAX_BATCH,
+            "MAX_BATCH",
+        )?;
+        self.config()?.validate()?;
         // The run folder's files must not be the datasets it trains on.
         for written in ["checkpoint.safetensors", "train.csv", "val.csv"] {
             crate::fsutil::refuse_overwrite(&self.out.join(written), &[&self.human, &self.robot])?;
         }
         let device = self.device.device()?;
-        let human = read_dataset(&self.human)?;
-        let robot = read_dataset(&self.robot)?;
+        let human = read_dataset_of(&self.human, crate::data::Embodiment::Human, "--human")?;
+        let robot = read_dataset_of(&self.robot, crate::data::Embodiment::Robot, "--robot")?;
         println!(
             "training CycleVAE on {} human / {} robot trajectories ({:.0} % / {:.0} % held out), {}",
             human.len(),
@@ -134,7 +146,13 @@ impl Run for TrainCycleVaeArgs {
             lr: self.lr,
         };
         let train_cfg = TrainConfig {
-            resume: !self.fresh,
+            resume: if self.fresh {
+                crate::train::Resume::Never
+            } else if self.fine_tune {
+                crate::train::Resume::OrFineTune
+            } else {
+                crate::train::Resume::Exact
+            },
             ..TrainConfig::warmup_cosine(self.steps, self.lr, 5.0, self.out.clone())
         };
         let (_, report) = train_cyclevae(

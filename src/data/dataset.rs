@@ -145,6 +145,25 @@ impl Dataset {
         &self.stats
     }
 
+    /// A 64-bit fingerprint of the trajectories (embodiment, count, time step and every
+    /// value's bits, in order): equal datasets give equal fingerprints, and a resume
+    /// compares it to refuse training on other data. FNV-1a over 32-bit words; it
+    /// detects changes, it is not a cryptographic hash.
+    pub fn fingerprint(&self) -> u64 {
+        const PRIME: u64 = 0x0000_0100_0000_01b3;
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut mix = |w: u64| h = (h ^ w).wrapping_mul(PRIME);
+        mix(self.embodiment.dim() as u64);
+        mix(self.trajectories.len() as u64);
+        mix(self.dt.to_bits());
+        for t in &self.trajectories {
+            for v in &t.values {
+                mix(u64::from(v.to_bits()));
+            }
+        }
+        h
+    }
+
     /// Values per item in a flat batch: `steps * channels`.
     pub fn item_width(&self) -> usize {
         STEPS * self.embodiment.dim()

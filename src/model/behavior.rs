@@ -18,6 +18,7 @@ use crate::data::channels::{Embodiment, HUMAN_DIM, STEPS};
 use crate::data::normalize::NormStats;
 use crate::data::trajectory::Trajectory;
 use crate::error::{Error, Result};
+use crate::limits;
 use crate::nn::init::normal;
 use crate::nn::{KvCache, LayerNorm, Linear, Param, TransformerBlock};
 use crate::rng::Rng;
@@ -70,6 +71,61 @@ impl Default for BehaviorConfig {
             mlp_width: 512,
             context: STEPS,
         }
+    }
+}
+
+impl BehaviorConfig {
+    /// Checks that every size is positive and within [`crate::limits`] (a checkpoint's
+    /// config is read from a file: it must be refused before anything is allocated) and
+    /// that the heads divide the width.
+    pub fn validate(&self) -> Result<()> {
+        let what = "BehaviorConfig";
+        if self.d_model == 0 || self.layers == 0 || self.mlp_width == 0 || self.heads == 0 {
+            return Err(Error::invalid(
+                what,
+                format!("sizes must be positive, got {self:?}"),
+            ));
+        }
+        if self.context < 2 {
+            return Err(Error::invalid(
+                what,
+                format!("context must be at least 2 frames, got {}", self.context),
+            ));
+        }
+        let bound = |name: &str, v: usize, max: usize, max_name: &str| {
+            limits::at_most(&format!("{what} {name}"), v, max, max_name)
+        };
+        bound(
+            "d_model",
+            self.d_model,
+            limits::MAX_LAYER_WIDTH,
+            "MAX_LAYER_WIDTH",
+        )?;
+        bound(
+            "mlp_width",
+            self.mlp_width,
+            limits::MAX_LAYER_WIDTH,
+            "MAX_LAYER_WIDTH",
+        )?;
+        bound("layers", self.layers, limits::MAX_LAYERS, "MAX_LAYERS")?;
+        bound("context", self.context, limits::MAX_FRAMES, "MAX_FRAMES")?;
+        if self.d_model % self.heads != 0 {
+            return Err(Error::invalid(
+                what,
+                format!(
+                    "{} heads do not divide d_model {}",
+                    self.heads, self.d_model
+                ),
+            ));
+        }
+        // Per block: Q, K, V and output projections (4 d^2) and the MLP (2 d m); plus
+        // the position table (context d). Biases and norms are lower-order terms.
+        let (d, m) = (self.d_model, self.mlp_width);
+        let block = (4 * d * d).checked_add(2 * d * m);
+        let count = block
+            .and_then(|b| b.checked_mul(self.layers))
+            .and_then(|n| n.checked_add(self.context.checked_mul(d)?));
+        limits::parameter_budget(what, count)
     }
 }
 
@@ -156,19 +212,7 @@ impl BehaviorTransformer {
         seed: u64,
         device: &Device,
     ) -> Result<BehaviorTransformer> {
-        let what = "BehaviorConfig";
-        if config.d_model == 0 || config.layers == 0 || config.mlp_width == 0 {
-            return Err(Error::invalid(
-                what,
-                format!("sizes must be positive, got {config:?}"),
-            ));
-        }
-        if config.context < 2 {
-            return Err(Error::invalid(
-                what,
-                format!("context must be at least 2 frames, got {}", config.context),
-            ));
-        }
+        config.validate()?;
         if stats.embodiment != Embodiment::Human || stats.dim() != HUMAN_DIM {
             return Err(Error::invalid(
                 "BehaviorTransformer::new",

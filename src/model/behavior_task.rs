@@ -65,6 +65,9 @@ pub struct BehaviorTask {
     loss: BehaviorLoss,
     seed: u64,
     input_noise: f32,
+    /// Fingerprints of the training and validation sets, recorded in checkpoints so a
+    /// resume on other data is refused.
+    fingerprints: (u64, u64),
 }
 
 impl BehaviorTask {
@@ -100,6 +103,7 @@ impl BehaviorTask {
         let (train_values, train_len) = all(train, usize::MAX)?;
         let (val_values, val_len) = all(val, MAX_VALIDATION)?;
         Ok(BehaviorTask {
+            fingerprints: (train.fingerprint(), val.fingerprint()),
             model,
             train: train_values,
             train_len,
@@ -221,6 +225,9 @@ impl TrainTask for BehaviorTask {
             "frames": self.frames,
             "input_noise": self.input_noise,
             "train_demos": self.train_len,
+            "val_demos": self.val_len,
+            "train_fingerprint": format!("{:016x}", self.fingerprints.0),
+            "val_fingerprint": format!("{:016x}", self.fingerprints.1),
         });
         ck.set_meta("behavior.train", train.to_string());
         Ok(())

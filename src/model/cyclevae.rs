@@ -10,6 +10,7 @@ use crate::checkpoint::Checkpoint;
 use crate::data::normalize::NormStats;
 use crate::data::{Embodiment, Trajectory, HUMAN_DIM, ROBOT_DIM, STEPS};
 use crate::error::{Error, Result};
+use crate::limits;
 use crate::nn::{Activation, Mlp, Param};
 use crate::rng::Rng;
 use crate::tensor::{Device, Tensor};
@@ -103,6 +104,7 @@ impl CycleVaeConfig {
                 format!("hidden width {w} is not positive"),
             ));
         }
+        self.validate_sizes()?;
         let weights = [
             ("kl_weight", self.kl_weight),
             ("lambda_cycle", self.lambda_cycle),
@@ -232,6 +234,83 @@ pub struct CycleVae {
     device: Device,
 }
 
+impl CycleVaeConfig {
+    /// Bounds every size (see [`crate::limits`]) before anything is allocated from them:
+    /// a checkpoint's config is read from a file, so a width of 4e9 must be an error,
+    /// not a 63 TB allocation.
+    fn validate_sizes(&self) -> Result<()> {
+        let what = "CycleVaeConfig";
+        limits::at_most(
+            &format!("{what} steps"),
+            self.steps,
+            limits::MAX_FRAMES,
+            "MAX_FRAMES",
+        )?;
+        limits::at_most(
+            &format!("{what} hidden layers"),
+            self.hidden.len(),
+            limits::MAX_LAYERS,
+            "MAX_LAYERS",
+        )?;
+        let widths = self.hidden.iter().chain([&self.latent, &self.map_hidden]);
+        for &w in widths {
+            limits::at_most(
+                &format!("{what} width"),
+                w,
+                limits::MAX_LAYER_WIDTH,
+                "MAX_LAYER_WIDTH",
+            )?;
+        }
+        // The human VAE is the larger one (31 channels against 12); encoder and flat
+        // decoder mirror each other, and there are two VAEs.
+        let mut enc = vec![self.steps.checked_mul(HUMAN_DIM)];
+        enc.extend(self.hidden.iter().map(|&w| Some(w)));
+        enc.push(self.latent.checked_mul(2));
+        let enc: Option<Vec<usize>> = enc.into_iter().collect();
+        let mut count = enc
+            .as_deref()
+            .and_then(limits::dense_parameters)
+            .and_then(|n| n.checked_mul(4));
+        if let DecoderKind::Temporal(t) = &self.decoder {
+            limits::at_most(
+                &format!("{what} temporal kernel"),
+                t.kernel,
+                limits::MAX_FRAMES,
+                "MAX_FRAMES",
+            )?;
+            limits::at_most(
+                &format!("{what} temporal levels"),
+                t.widths.len(),
+                17,
+                "17 (frame doublings)",
+            )?;
+            limits::at_most(
+                &format!("{what} temporal base_frames"),
+                t.base_frames,
+                limits::MAX_FRAMES,
+                "MAX_FRAMES",
+            )?;
+            for &w in &t.widths {
+                limits::at_most(
+                    &format!("{what} temporal width"),
+                    w,
+                    limits::MAX_LAYER_WIDTH,
+                    "MAX_LAYER_WIDTH",
+                )?;
+            }
+            let convs = t.widths.windows(2).try_fold(0usize, |sum, w| {
+                w[0].checked_mul(w[1])?
+                    .checked_mul(t.kernel)?
+                    .checked_add(sum)
+            });
+            count = count
+                .zip(convs)
+                .and_then(|(a, b)| a.checked_add(b.checked_mul(2)?));
+        }
+        limits::parameter_budget(what, count)
+    }
+}
+
 impl CycleVae {
     /// A freshly initialised model (seeded) for data normalised with the given statistics.
     pub fn new(
@@ -246,7 +325,11 @@ impl CycleVae {
         {
             return Err(Error::invalid(
                 "CycleVae::new",
-                "statistics must be (human, robot)",
+                format!(
+                    "statistics must be (human, robot), got ({}, {}): was a dataset of one embodiment given as the other's?",
+                    human_stats.embodiment.name(),
+                    robot_stats.embodiment.name()
+                ),
             ));
         }
         config.validate()?;

@@ -26,6 +26,9 @@ pub struct CycleVaeTask {
     /// Robot trajectories per batch.
     pub robot_batch: usize,
     seed: u64,
+    /// Sizes and fingerprints of the four sets, recorded in checkpoints so a resume on
+    /// other data is refused.
+    data_identity: serde_json::Value,
 }
 
 impl CycleVaeTask {
@@ -56,7 +59,18 @@ impl CycleVaeTask {
                 format!("need >= 2 per embodiment for covariances, got {batch:?}"),
             ));
         }
+        let set = |d: &Dataset| serde_json::json!({ "len": d.len(), "fingerprint": format!("{:016x}", d.fingerprint()) });
+        let data_identity = serde_json::json!({
+            "human_batch": batch.0,
+            "robot_batch": batch.1,
+            "seed": seed,
+            "human_train": set(&human_train),
+            "human_val": set(&human_val),
+            "robot_train": set(&robot_train),
+            "robot_val": set(&robot_val),
+        });
         Ok(CycleVaeTask {
+            data_identity,
             model,
             human_train,
             robot_train,
@@ -163,7 +177,9 @@ impl TrainTask for CycleVaeTask {
     }
 
     fn save_extra(&self, ck: &mut Checkpoint) -> Result<()> {
-        self.model.save_into(ck)
+        self.model.save_into(ck)?;
+        ck.set_meta("cyclevae.train", self.data_identity.to_string());
+        Ok(())
     }
 
     fn device(&self) -> &Device {

@@ -15,8 +15,9 @@ pub struct CurveLog {
 
 impl CurveLog {
     /// A log for `columns` written to `path`; an existing file with the same header is
-    /// read back (rows after `keep_until` are dropped: they belong to an abandoned run).
-    pub fn open(path: &Path, columns: &[&str], keep_until: usize) -> Result<CurveLog> {
+    /// read back, keeping the rows of steps below `keep_below` (later ones belong to an
+    /// interrupted run that is being redone).
+    pub fn open(path: &Path, columns: &[&str], keep_below: usize) -> Result<CurveLog> {
         let mut log = CurveLog {
             path: path.to_path_buf(),
             columns: columns.iter().map(|c| c.to_string()).collect(),
@@ -32,12 +33,24 @@ impl CurveLog {
                         .next()
                         .and_then(|s| s.parse().ok())
                         .ok_or_else(|| Error::format(path, format!("line {}: bad step", i + 2)))?;
-                    if step > keep_until {
+                    if step >= keep_below {
                         continue;
                     }
                     let values = fields
-                        .map(|f| f.parse::<f64>().unwrap_or(f64::NAN))
-                        .collect();
+                        .map(|f| f.parse::<f64>())
+                        .collect::<std::result::Result<Vec<f64>, _>>()
+                        .map_err(|e| Error::format(path, format!("line {}: {e}", i + 2)))?;
+                    if values.len() != log.columns.len() {
+                        return Err(Error::format(
+                            path,
+                            format!(
+                                "line {}: {} values for the {} columns",
+                                i + 2,
+                                values.len(),
+                                log.columns.len()
+                            ),
+                        ));
+                    }
                     log.rows.push((step, values));
                 }
             }
@@ -151,12 +164,13 @@ mod tests {
     fn csv_round_trips_and_resume_drops_later_rows() {
         let dir = std::env::temp_dir().join(format!("xembody-curves-{}", std::process::id()));
         let path = dir.join("train.csv");
+        let _ = std::fs::remove_dir_all(&dir);
         let mut log = CurveLog::open(&path, &["total", "kl"], usize::MAX).unwrap();
         for s in 0..5 {
             log.push(s, &[1.0 / (s + 1) as f64, 0.25]).unwrap();
         }
         log.flush().unwrap();
-        let back = CurveLog::open(&path, &["total", "kl"], 2).unwrap();
+        let back = CurveLog::open(&path, &["total", "kl"], 3).unwrap();
         assert_eq!(back.rows().len(), 3);
         assert_eq!(back.rows()[2], (2, vec![1.0 / 3.0, 0.25]));
         assert!(log.push(9, &[1.0]).is_err());

@@ -8,4 +8,6 @@ pub mod trainer;
 pub use clip::{clip_grad_norm, global_grad_norm};
 pub use curves::CurveLog;
 pub use schedule::LrSchedule;
-pub use trainer::{checkpoint_path, train, LossTerms, TrainConfig, TrainReport, TrainTask};
+pub use trainer::{
+    checkpoint_path, train, LossTerms, Resume, TrainConfig, TrainReport, TrainTask, FINE_TUNED_FROM,
+};

@@ -10,6 +10,7 @@ use super::curves::CurveLog;
 use super::schedule::LrSchedule;
 use crate::checkpoint::Checkpoint;
 use crate::error::{Error, Result};
+use crate::fsutil::remove_stale_temps;
 use crate::nn::{Optimizer, Param};
 use crate::tensor::{Device, Tensor};
 use std::path::{Path, PathBuf};
@@ -39,26 +40,35 @@ pub trait TrainTask {
     fn device(&self) -> &Device;
 }
 
-/// Refuses to resume from a checkpoint of another run: what the task would save now
-/// (its config, loss weights and the data's exact normalisation statistics, which change
-/// with any other training data) must equal what the checkpoint holds.
-fn check_resumable(ck: &Checkpoint, task: &dyn TrainTask, path: &std::path::Path) -> Result<()> {
+/// The metadata keys in which a checkpoint differs from what `task` would save now (its
+/// config, loss weights, normalisation statistics, data sizes and fingerprints): empty
+/// when the checkpoint belongs to this run.
+fn differing_keys(ck: &Checkpoint, task: &dyn TrainTask) -> Result<Vec<String>> {
     let mut now = Checkpoint::new();
     task.save_extra(&mut now)?;
-    let differing: Vec<&str> = now
+    Ok(now
         .meta_keys()
         .filter(|k| now.meta(k) != ck.meta(k))
-        .collect();
-    if differing.is_empty() {
-        return Ok(());
-    }
-    Err(Error::format(
-        path,
-        format!(
-            "resuming would mix two runs: {} differ from this run's (another config, loss weight or training data); start fresh or write to another folder",
-            differing.join(", ")
-        ),
-    ))
+        .map(str::to_string)
+        .collect())
+}
+
+/// Metadata key recording that a run started from another run's weights.
+pub const FINE_TUNED_FROM: &str = "train.fine_tuned_from";
+
+/// What to do with a checkpoint already in the run folder.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Resume {
+    /// Ignore it and train from scratch (it is overwritten at the first validation).
+    Never,
+    /// Continue it exactly when it belongs to this run (same config, loss weights, data
+    /// and not beyond the steps asked for); refuse it with a message naming what
+    /// differs otherwise.
+    Exact,
+    /// As [`Resume::Exact`] for a checkpoint of this run; one of another run (other
+    /// config or data, same shapes) gives its weights as the start of a new run of
+    /// `steps` steps with a fresh optimiser, recorded under [`FINE_TUNED_FROM`].
+    OrFineTune,
 }
 
 /// How long and how to train.
@@ -76,8 +86,8 @@ pub struct TrainConfig {
     pub val_every: usize,
     /// Folder for `checkpoint.safetensors`, `train.csv`, `val.csv` and the PNG curves.
     pub out_dir: PathBuf,
-    /// Continue from the checkpoint in `out_dir` when one exists.
-    pub resume: bool,
+    /// What to do with a checkpoint already in `out_dir`.
+    pub resume: Resume,
     /// Show a progress bar.
     pub progress: bool,
 }
@@ -99,7 +109,7 @@ impl TrainConfig {
             log_every: 5,
             val_every: (steps / 10).max(1),
             out_dir,
-            resume: true,
+            resume: Resume::Exact,
             progress: true,
         }
     }
@@ -143,16 +153,39 @@ pub fn train(
     let ck_path = checkpoint_path(&cfg.out_dir);
     let params = task.params();
     let device = task.device().clone();
+    let (train_csv, val_csv) = (cfg.out_dir.join("train.csv"), cfg.out_dir.join("val.csv"));
+    // A run killed while writing leaves its temporary files; they are never renamed.
+    for file in [&ck_path, &train_csv, &val_csv] {
+        remove_stale_temps(file)?;
+    }
     let mut start_step = 0;
-    if cfg.resume && ck_path.exists() {
+    let mut fine_tuned_from = None;
+    if cfg.resume != Resume::Never && ck_path.exists() {
         let ck = Checkpoint::load(&ck_path)?;
-        check_resumable(&ck, task, &ck_path)?;
-        ck.load_params(&params, &device)?;
-        opt.load_state(&ck, "optim.", &params, &device)?;
-        start_step = ck
+        let differing = differing_keys(&ck, task)?;
+        let step: usize = ck
             .meta("train.step")
             .and_then(|s| s.parse().ok())
             .ok_or_else(|| Error::format(&ck_path, "checkpoint has no train.step"))?;
+        if !differing.is_empty() && cfg.resume != Resume::OrFineTune {
+            return Err(Error::format(
+                &ck_path,
+                format!(
+                    "resuming would mix two runs: {} differ from this run's (another config, loss weight or training data); start fresh, write to another folder, or fine-tune from these weights deliberately",
+                    differing.join(", ")
+                ),
+            ));
+        }
+        ck.load_params(&params, &device)
+            .map_err(|e| Error::format(&ck_path, e.to_string()))?;
+        if differing.is_empty() {
+            opt.load_state(&ck, "optim.", &params, &device)?;
+            start_step = step;
+            fine_tuned_from = ck.meta(FINE_TUNED_FROM).map(str::to_string);
+        } else {
+            let from = serde_json::json!({ "step": step, "differing": differing });
+            fine_tuned_from = Some(from.to_string());
+        }
         if start_step > cfg.steps {
             return Err(Error::format(
                 &ck_path,
@@ -167,9 +200,12 @@ pub fn train(
     names.extend(task.term_names());
     let mut train_cols: Vec<&str> = names.iter().map(String::as_str).collect();
     train_cols.extend(["lr", "grad_norm"]);
-    let mut train_log = CurveLog::open(&cfg.out_dir.join("train.csv"), &train_cols, start_step)?;
+    // Train rows are logged under the index of the step they took (0-based), validation
+    // rows under the count of steps done: a checkpoint at step s covers train rows below s
+    // and validation rows up to s. Later rows belong to an interrupted run that is redone.
+    let mut train_log = CurveLog::open(&train_csv, &train_cols, start_step)?;
     let val_cols: Vec<&str> = names.iter().map(String::as_str).collect();
-    let mut val_log = CurveLog::open(&cfg.out_dir.join("val.csv"), &val_cols, start_step)?;
+    let mut val_log = CurveLog::open(&val_csv, &val_cols, start_step + 1)?;
 
     let save = |task: &dyn TrainTask, opt: &dyn Optimizer, step: usize| -> Result<()> {
         let mut ck = Checkpoint::new();
@@ -177,6 +213,9 @@ pub fn train(
         opt.save_state(&mut ck, "optim.")?;
         task.save_extra(&mut ck)?;
         ck.set_meta("train.step", step.to_string());
+        if let Some(from) = &fine_tuned_from {
+            ck.set_meta(FINE_TUNED_FROM, from.clone());
+        }
         ck.save(&ck_path)
     };
 

@@ -333,7 +333,33 @@ fn read_episode(source: &McapSource, m: &Metadata, dim: usize) -> Result<(usize,
 /// duplicated or misplaced message, a wrong schema or a non-finite value is an error
 /// naming the file, the topic and the episode.
 pub fn read_dataset(path: &Path) -> Result<Dataset> {
-    let source = McapSource::open(path)?;
+    read_dataset_from(McapSource::open(path)?)
+}
+
+/// [`read_dataset`] of a file that must hold `embodiment`'s trajectories: the other
+/// embodiment's file (a robot dataset given where human demonstrations are expected) is
+/// an error naming the file and `role` (the flag or input it was given as).
+pub fn read_dataset_of(path: &Path, embodiment: Embodiment, role: &str) -> Result<Dataset> {
+    let set = read_dataset(path)?;
+    if set.embodiment() != embodiment {
+        return Err(Error::format(
+            path,
+            format!(
+                "holds {} trajectories; {role} needs a {} dataset",
+                set.embodiment().name(),
+                embodiment.name()
+            ),
+        ));
+    }
+    Ok(set)
+}
+
+/// [`read_dataset`] of a file's bytes already in memory; `path` names them in errors.
+pub fn read_dataset_bytes(path: &Path, bytes: Vec<u8>) -> Result<Dataset> {
+    read_dataset_from(McapSource::from_bytes(path, bytes)?)
+}
+
+fn read_dataset_from(source: McapSource) -> Result<Dataset> {
     let metadata = source.metadata()?;
     let header = metadata.iter().find(|m| m.name == DATASET_RECORD).ok_or_else(|| {
         source.error(format!(

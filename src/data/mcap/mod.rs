@@ -14,8 +14,8 @@ pub mod ros_msgs;
 pub mod source;
 
 pub use dataset_io::{
-    read_dataset, write_dataset, BALL_TOPIC, DATASET_RECORD, EPISODE_RECORD, FORMAT_VERSION,
-    HUMAN_TOPIC, JOINT_TOPIC,
+    read_dataset, read_dataset_bytes, read_dataset_of, write_dataset, BALL_TOPIC, DATASET_RECORD,
+    EPISODE_RECORD, FORMAT_VERSION, HUMAN_TOPIC, JOINT_TOPIC,
 };
 pub use joint_states::{
     read_joint_states, read_robot_joints, robot_joint_names, robot_joint_track, RobotJointTrack,

@@ -50,6 +50,12 @@ impl McapSource {
     /// type's docs).
     pub fn open(path: &Path) -> Result<Self> {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        Self::from_bytes(path, bytes)
+    }
+
+    /// The file's `bytes` already in memory, verified as [`McapSource::open`] does;
+    /// `path` names them in errors.
+    pub fn from_bytes(path: &Path, bytes: Vec<u8>) -> Result<Self> {
         if !bytes.starts_with(mcap::MAGIC) {
             return Err(Error::format(
                 path,

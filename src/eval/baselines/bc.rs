@@ -532,7 +532,11 @@ pub fn train_policy_task(
             log_every: 10,
             val_every: config.steps.max(1),
             out_dir: out_dir.to_path_buf(),
-            resume,
+            resume: if resume {
+                crate::train::Resume::Exact
+            } else {
+                crate::train::Resume::Never
+            },
             progress: true,
         },
     )?;

@@ -91,7 +91,11 @@ impl PairedMapping {
         {
             return Err(Error::invalid(
                 "PairedMapping::new",
-                "statistics must be (human, robot)",
+                format!(
+                    "statistics must be (human, robot), got ({}, {}): was a dataset of one embodiment given as the other's?",
+                    human_stats.embodiment.name(),
+                    robot_stats.embodiment.name()
+                ),
             ));
         }
         let mut rng = Rng::new(seed);
