@@ -145,6 +145,23 @@ impl Checkpoint {
         })
     }
 
+    /// Stores `config` as JSON in metadata `key` (a model's sizes and weights, so that
+    /// [`Checkpoint::config`] rebuilds the same model).
+    pub fn put_config<T: serde::Serialize>(&mut self, key: &str, config: &T) -> Result<()> {
+        let text = serde_json::to_string(config).map_err(|e| Error::json(key, e))?;
+        self.set_meta(key, text);
+        Ok(())
+    }
+
+    /// The config [`Checkpoint::put_config`] stored under `key`; a checkpoint without it
+    /// is "not a `kind` checkpoint".
+    pub fn config<T: serde::de::DeserializeOwned>(&self, key: &str, kind: &str) -> Result<T> {
+        let text = self.meta(key).ok_or_else(|| {
+            Error::invalid("checkpoint", format!("no {key}: not a {kind} checkpoint"))
+        })?;
+        serde_json::from_str(text).map_err(|e| Error::json(format!("checkpoint {key}"), e))
+    }
+
     /// The shape and values stored under `name`.
     pub fn values(&self, name: &str) -> Result<(&[usize], &[f32])> {
         self.tensors
@@ -249,7 +266,9 @@ impl Checkpoint {
             Error::InvalidArgument { reason, what } => {
                 Error::format(&file, format!("{what}: {reason}"))
             }
-            e @ (Error::Shape { .. } | Error::NonFinite(_)) => Error::format(&file, e.to_string()),
+            e @ (Error::Shape { .. } | Error::NonFinite(_) | Error::Json { .. }) => {
+                Error::format(&file, e.to_string())
+            }
             other => other,
         })
     }
@@ -305,7 +324,7 @@ impl Checkpoint {
             return Err(Error::format(
                 path,
                 format!(
-                    "no content CRC ({CRC_KEY}): not written by this version of xembody, or damaged; Checkpoint::load_unverified reads it without the check"
+                    "no content CRC ({CRC_KEY}): not written by this version of xembody, or damaged; retrain it (e.g. with --fresh), or read it deliberately with Checkpoint::load_unverified"
                 ),
             ));
         }

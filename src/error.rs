@@ -59,6 +59,15 @@ pub enum Error {
     #[error("{path}: {reason}")]
     Format { path: PathBuf, reason: String },
 
+    /// A value that could not be encoded or decoded as JSON (a config in a checkpoint,
+    /// a metadata field), with what it was.
+    #[error("{what}: {source}")]
+    Json {
+        what: String,
+        #[source]
+        source: serde_json::Error,
+    },
+
     /// A robot description (URDF) problem: missing link or joint, bad limits.
     #[error("robot model: {0}")]
     Robot(String),
@@ -89,6 +98,14 @@ impl Error {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Error::Io {
             path: path.into(),
+            source,
+        }
+    }
+
+    /// Shorthand for [`Error::Json`].
+    pub fn json(what: impl Into<String>, source: serde_json::Error) -> Self {
+        Error::Json {
+            what: what.into(),
             source,
         }
     }

@@ -21,6 +21,7 @@ pub mod platform;
 pub mod plot;
 pub mod rng;
 pub mod sim;
+pub mod task;
 pub mod tensor;
 pub mod train;
 

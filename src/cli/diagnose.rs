@@ -208,7 +208,7 @@ fn behavior_row(
     let ms = 1e3 * trials.iter().map(|t| t.gen_seconds).sum::<f64>() / trials.len().max(1) as f64;
     let trajectories = trials
         .into_iter()
-        .map(|t| t.trajectory.map_err(|reason| Error::invalid(label, reason)))
+        .map(|t| t.trajectory.map_err(|e| Error::invalid(label, e.reason)))
         .collect::<Result<_>>()?;
     Ok((format!("{label}, {ms:.1} ms each"), trajectories))
 }

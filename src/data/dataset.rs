@@ -2,11 +2,11 @@
 
 use super::channels::{Embodiment, STEPS};
 use super::normalize::NormStats;
-use super::task::TaskParams;
 use super::trajectory::Trajectory;
 use crate::error::{Error, Result};
 use crate::rng::Rng;
-use crate::sim::Ball;
+use crate::task::Ball;
+use crate::task::TaskParams;
 
 /// What is known about one trajectory of a dataset besides its values.
 #[derive(Clone, Debug, PartialEq)]

@@ -6,11 +6,10 @@ pub mod human;
 pub mod import;
 pub mod mcap;
 pub mod normalize;
-pub mod task;
 pub mod trajectory;
 
+pub use crate::task::TaskParams;
 pub use channels::{Embodiment, DT, HUMAN_CHANNELS, HUMAN_DIM, ROBOT_CHANNELS, ROBOT_DIM, STEPS};
 pub use dataset::{Dataset, ItemInfo};
 pub use normalize::NormStats;
-pub use task::TaskParams;
 pub use trajectory::Trajectory;

@@ -34,12 +34,21 @@ use crate::sim::limits;
 use crate::sim::{Ball, Episode, EpisodeOptions, Failure, LimitViolation, Panda};
 use rayon::prelude::*;
 
+/// Why a method produced no trajectory for a trial (a planner that finds no path): the
+/// trial counts as failed with this reason.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{reason}")]
+pub struct GenerationFailed {
+    /// What the method reported.
+    pub reason: String,
+}
+
 /// One generated robot trajectory to evaluate (or the reason the method produced none).
 #[derive(Clone, Debug)]
 pub struct TrialInput {
     /// The generated 12-channel robot trajectory, or why generation failed (a planner that
     /// finds no path): a failed trial.
-    pub trajectory: std::result::Result<Trajectory, String>,
+    pub trajectory: std::result::Result<Trajectory, GenerationFailed>,
     /// The expert robot trajectory of the same task, when the trial comes from the paired set.
     pub expert: Option<Trajectory>,
     /// Wall time it took to generate this trajectory (or to fail), s.
@@ -59,7 +68,9 @@ impl TrialInput {
     /// A trial where the method produced no trajectory.
     pub fn failed(reason: impl Into<String>, expert: Option<Trajectory>, gen_seconds: f64) -> Self {
         Self {
-            trajectory: Err(reason.into()),
+            trajectory: Err(GenerationFailed {
+                reason: reason.into(),
+            }),
             expert,
             gen_seconds,
         }
@@ -231,7 +242,7 @@ impl MethodEvaluation {
 /// Runs one trajectory through the simulator under `execution` and records the outcome.
 fn run_trial(
     index: usize,
-    trajectory: &std::result::Result<Trajectory, String>,
+    trajectory: &std::result::Result<Trajectory, GenerationFailed>,
     ball: Ball,
     execution: Execution,
     options: &EpisodeOptions,

@@ -565,23 +565,14 @@ impl BehaviorTransformer {
     /// Writes the weights, the config (`behavior.config`) and the normalisation into `ck`.
     pub fn save_into(&self, ck: &mut Checkpoint) -> Result<()> {
         ck.put_params(&self.params())?;
-        let config = serde_json::to_string(&self.config)
-            .map_err(|e| Error::invalid("BehaviorConfig", e.to_string()))?;
-        ck.set_meta("behavior.config", config);
+        ck.put_config("behavior.config", &self.config)?;
         ck.put_norm_stats("behavior.norm", &self.stats, true)?;
         Ok(())
     }
 
     /// Rebuilds a model from a checkpoint written by [`save_into`](Self::save_into).
     pub fn from_checkpoint(ck: &Checkpoint, device: &Device) -> Result<BehaviorTransformer> {
-        let text = ck.meta("behavior.config").ok_or_else(|| {
-            Error::invalid(
-                "checkpoint",
-                "no behavior.config metadata: not a behavior transformer checkpoint",
-            )
-        })?;
-        let config: BehaviorConfig = serde_json::from_str(text)
-            .map_err(|e| Error::invalid("checkpoint behavior.config", e.to_string()))?;
+        let config: BehaviorConfig = ck.config("behavior.config", "behavior transformer")?;
         let stats = ck.norm_stats("behavior.norm", Embodiment::Human)?;
         let model = BehaviorTransformer::new(config, stats, 0, device)?;
         ck.load_params(&model.params(), device)?;

@@ -646,9 +646,7 @@ impl CycleVae {
     /// Writes the weights, config and normalisation into `ck`.
     pub fn save_into(&self, ck: &mut Checkpoint) -> Result<()> {
         ck.put_params(&self.params())?;
-        let config = serde_json::to_string(&self.config)
-            .map_err(|e| Error::invalid("CycleVaeConfig", e.to_string()))?;
-        ck.set_meta("cyclevae.config", config);
+        ck.put_config("cyclevae.config", &self.config)?;
         ck.put_norm_stats("norm.human", &self.human_stats, true)?;
         ck.put_norm_stats("norm.robot", &self.robot_stats, true)?;
         Ok(())
@@ -656,14 +654,7 @@ impl CycleVae {
 
     /// Rebuilds a model from a checkpoint written by [`CycleVae::save_into`].
     pub fn from_checkpoint(ck: &Checkpoint, device: &Device) -> Result<CycleVae> {
-        let config: CycleVaeConfig =
-            serde_json::from_str(ck.meta("cyclevae.config").ok_or_else(|| {
-                Error::invalid(
-                    "checkpoint",
-                    "no cyclevae.config: not a CycleVAE checkpoint",
-                )
-            })?)
-            .map_err(|e| Error::invalid("checkpoint cyclevae.config", e.to_string()))?;
+        let config: CycleVaeConfig = ck.config("cyclevae.config", "CycleVAE")?;
         let model = CycleVae::new(
             config,
             ck.norm_stats("norm.human", Embodiment::Human)?,

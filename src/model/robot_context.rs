@@ -93,8 +93,8 @@ mod tests {
     use super::*;
     use crate::data::channels::{DT, ROBOT_DIM, STEPS};
     use crate::data::dataset::ItemInfo;
-    use crate::data::task::TaskParams;
     use crate::sim::Ball;
+    use crate::task::TaskParams;
 
     /// A robot trajectory whose every value is `v` (first frame) then `v + 1`.
     fn traj(v: f32) -> Trajectory {

@@ -121,9 +121,9 @@ pub fn train_variant(
     let ck_path = checkpoint_path(&out_dir);
     if ck_path.exists() {
         let ck = Checkpoint::load(&ck_path)?;
-        let wanted = serde_json::to_string(&variant.config)
-            .map_err(|e| Error::invalid("CycleVaeConfig", e.to_string()))?;
-        if ck.meta("cyclevae.config") != Some(wanted.as_str()) {
+        let mut wanted = Checkpoint::new();
+        wanted.put_config("cyclevae.config", &variant.config)?;
+        if ck.meta("cyclevae.config") != wanted.meta("cyclevae.config") {
             return Err(Error::invalid(
                 format!("checkpoint {}", ck_path.display()),
                 "was trained with another CycleVAE configuration; rerun with --fresh or another --out",

@@ -22,7 +22,7 @@
 use super::ballistic::Ballistic;
 use super::camera::{DepthCamera, Detection};
 use crate::error::{Error, Result};
-use crate::sim::Ball;
+use crate::task::Ball;
 use nalgebra::{Matrix3, Matrix6, Point3, SMatrix, Vector3, Vector6};
 
 /// 3 x 6 measurement Jacobian.

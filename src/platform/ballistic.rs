@@ -9,8 +9,8 @@
 //! The flight is linear in the state `(p, v)`, so the tracker's prediction is exact and
 //! its transition matrix is the same formula.
 
-use crate::sim::panda::GRAVITY;
-use crate::sim::Ball;
+use crate::task::panda_limits::GRAVITY;
+use crate::task::Ball;
 use nalgebra::{Matrix3, Matrix6, Point3, Vector3, Vector6};
 
 /// Free flight with gravity along -z of the robot base frame.

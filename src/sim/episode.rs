@@ -28,7 +28,6 @@
 //! 7. it is still held, having touched nothing else, at the end, after
 //!    [`EpisodeOptions::hold_after`] s of holding the last frame ([`Failure::Dropped`]).
 
-use super::ball::Ball;
 use super::hand::{capture_center, within_grasp, GraspEvent, GraspLatch};
 use super::interpolate::{validate_robot, ControlSamples, CONTROL_RATE_HZ};
 use super::limits::{check_samples, LimitKind, LimitReport, LimitViolation};
@@ -39,6 +38,7 @@ use crate::data::channels::{Embodiment, ROBOT_DIM};
 use crate::data::Trajectory;
 use crate::error::{Error, Result};
 use crate::platform::{AdaptiveCatch, ClosedLoop, PlatformRecord};
+use crate::task::Ball;
 use nalgebra::{Point3, SVector, Vector3};
 
 /// Settings of an episode.

@@ -28,7 +28,6 @@
 //! Every planned trajectory is executed in the simulator; only successful ones are kept,
 //! with the ball channels replaced by the ball position the simulation observed.
 
-use super::ball::Ball;
 use super::episode::{Episode, EpisodeOptions};
 use super::hand::{capture_center, S_CLOSE, S_OPEN};
 use super::panda::{Panda, DOF, GRAVITY};
@@ -38,6 +37,7 @@ use crate::data::channels::{Embodiment, STEPS};
 use crate::data::{TaskParams, Trajectory};
 use crate::error::{Error, Result};
 use crate::rng::Rng;
+use crate::task::Ball;
 use nalgebra::{Isometry3, Translation3, Vector3};
 use rayon::prelude::*;
 use std::collections::BTreeMap;

@@ -24,7 +24,7 @@
 //!
 //! The gap between the thresholds keeps small wiggles of s1 from grasping and releasing.
 
-use super::ball::Ball;
+use crate::task::Ball;
 use nalgebra::Vector3;
 
 /// s1 above which the fingers close on the ball.

@@ -26,13 +26,13 @@
 //! returned as far as it got, and its report says so; nothing is passed off as feasible
 //! that is not.
 
-use super::ball::Ball;
 use super::interpolate::{validate_robot, ControlSamples, CONTROL_RATE_HZ};
 use super::limits::{self, LimitKind, LimitReport, DDDQ_MAX, DDQ_MAX, DQ_MAX, Q_MAX, Q_MIN};
 use super::panda::DOF;
 use super::spline_operator::SplineOperator;
 use crate::data::Trajectory;
 use crate::error::Result;
+use crate::task::Ball;
 use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
 
 /// One tick of the 1 kHz control loop, s.

@@ -10,31 +10,18 @@
 //! step there, which the check counts as the acceleration (and an acceleration step as
 //! the jerk) of a one-tick step.
 
-use super::ball::Ball;
 use super::hand::capture_center;
 use super::interpolate::{validate_robot, ControlSamples, CONTROL_RATE_HZ};
 use super::panda::{Panda, DOF};
 use crate::data::channels::ROBOT_CHANNELS;
 use crate::data::Trajectory;
 use crate::error::Result;
+use crate::task::Ball;
 use std::fmt;
 
-/// Lowest joint angles, rad.
-pub const Q_MIN: [f64; DOF] = [
-    -2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973,
-];
-/// Highest joint angles, rad (joint 4 never reaches 0).
-pub const Q_MAX: [f64; DOF] = [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973];
-/// Largest joint speeds, rad/s.
-pub const DQ_MAX: [f64; DOF] = [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61];
-/// Largest joint accelerations, rad/s^2.
-pub const DDQ_MAX: [f64; DOF] = [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0];
-/// Largest joint jerks, rad/s^3.
-pub const DDDQ_MAX: [f64; DOF] = [7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0];
-/// Largest joint torques, Nm.
-pub const TAU_MAX: [f64; DOF] = [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0];
-/// Largest rate of change of joint torque, Nm/s (libfranka's `kMaxTorqueRate`).
-pub const TAU_RATE_MAX: [f64; DOF] = [1000.0; DOF];
+pub use crate::task::panda_limits::{
+    DDDQ_MAX, DDQ_MAX, DQ_MAX, Q_MAX, Q_MIN, TAU_MAX, TAU_RATE_MAX,
+};
 
 /// Which limit a violation breaks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -1,6 +1,5 @@
 //! Simulation: the Panda arm with a two-synergy hand in rapier, and the toss-and-catch task.
 
-pub mod ball;
 pub mod cartesian_limits;
 pub mod dynamics;
 pub mod episode;
@@ -20,7 +19,7 @@ pub mod time_law;
 pub mod toss_line;
 pub mod world;
 
-pub use ball::Ball;
+pub use crate::task::Ball;
 pub use episode::{Episode, EpisodeOptions, EpisodeOutcome, Failure};
 pub use limits::{LimitKind, LimitReport, LimitViolation};
 pub use panda::{JointLimit, Panda, DOF};

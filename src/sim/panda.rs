@@ -9,8 +9,7 @@ use nalgebra::{Isometry3, Matrix3, SMatrix, Translation3, Unit, UnitQuaternion, 
 use rapier3d_urdf::urdf_rs;
 use std::path::Path;
 
-/// Number of actuated arm joints.
-pub const DOF: usize = 7;
+pub use crate::task::panda_limits::DOF;
 
 /// The shipped URDF (assets/panda/panda.urdf), compiled in so tests and examples find it.
 pub const PANDA_URDF: &str = include_str!("../../assets/panda/panda.urdf");
@@ -351,5 +350,4 @@ impl Panda {
     }
 }
 
-/// Standard gravity, m/s^2.
-pub const GRAVITY: f64 = 9.81;
+pub use crate::task::panda_limits::GRAVITY;

@@ -13,12 +13,12 @@
 //! (a convex problem in the four free parameters, solved by pattern search). The posture
 //! itself (palm yaw, elbow) is the best of a small search.
 
-use super::ball::Ball;
 use super::hand::capture_center;
 use super::ik::IkOptions;
 use super::limits::{DDQ_MAX, DQ_MAX, Q_MAX, Q_MIN, TAU_MAX};
 use super::panda::{Panda, DOF};
 use crate::error::{Error, Result};
+use crate::task::Ball;
 use nalgebra::{
     Isometry3, SMatrix, SVector, SymmetricEigen, Translation3, UnitQuaternion, Vector3,
 };

@@ -1,10 +1,10 @@
 //! The rapier world: the Panda + hand as a fixed-base multibody on a table, a ball, and the
 //! PD joint motors.
 
-use super::ball::Ball;
 use super::hand::capture_center;
 use super::panda::{Panda, DOF, GRAVITY, PALM_LINK};
 use crate::error::{Error, Result};
+use crate::task::Ball;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
 use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};

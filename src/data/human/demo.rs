@@ -18,10 +18,10 @@ use super::body_frame::shoulder_position;
 use super::camera::{CameraFrame, CameraModel};
 use super::min_jerk::{blend, MinJerk3, State3};
 use crate::data::channels::{Embodiment, DT, HUMAN_DIM, STEPS};
-use crate::data::task::TaskParams;
 use crate::data::trajectory::Trajectory;
 use crate::error::{Error, Result};
 use crate::rng::Rng;
+use crate::task::TaskParams;
 
 /// Standard gravity, m/s^2.
 pub const GRAVITY: f64 = 9.81;

@@ -21,11 +21,11 @@ use rayon::prelude::*;
 use std::time::Instant;
 
 use super::dataset::{Dataset, ItemInfo};
-use super::task::TaskParams;
 use super::trajectory::Trajectory;
 use crate::error::Result;
 use crate::rng::Rng;
-use crate::sim::Ball;
+use crate::task::Ball;
+use crate::task::TaskParams;
 
 /// Options of a human-demonstration run.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -53,13 +53,13 @@ use crate::data::channels::{Embodiment, DT, HUMAN_DIM, STEPS};
 use crate::data::dataset::{Dataset, ItemInfo};
 use crate::data::human::arm::angles_from_keypoints;
 use crate::data::human::body_frame::{mirror, BodyFrame};
-use crate::data::task::TaskParams;
 use crate::data::trajectory::Trajectory;
 use crate::error::{Error, Result};
 use crate::platform::ball_tracker::TrackerConfig;
 use crate::platform::calibration::HandEye;
 use crate::platform::camera::{DepthCamera, Intrinsics};
-use crate::sim::Ball;
+use crate::task::Ball;
+use crate::task::TaskParams;
 
 /// The non-empty lines of a JSON Lines file, each parsed as `T`, with their line numbers
 /// (from 1); a line that does not parse is an error naming the file and the line.

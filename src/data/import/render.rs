@@ -68,7 +68,7 @@ pub struct RenderSpec {
     /// The throwing arm (a left-handed recording is the demonstrations mirrored).
     pub side: Side,
     /// The ball tossed (its radius sets the detections' front-surface depth).
-    pub ball: crate::sim::Ball,
+    pub ball: crate::task::Ball,
     /// Camera frames (indices) in which the arm is not detected.
     pub arm_missed: Vec<usize>,
     pub seed: u64,
@@ -101,7 +101,7 @@ impl RenderSpec {
             with_depth: true,
             keypoint_tracks: false,
             side: Side::Right,
-            ball: crate::sim::Ball::Tennis,
+            ball: crate::task::Ball::Tennis,
             arm_missed: Vec::new(),
             seed: 1,
         })

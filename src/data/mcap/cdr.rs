@@ -7,16 +7,33 @@
 //! Alignment counts from after that header. Readers ignore bytes after the last field:
 //! some middleware pads or appends to the serialised message.
 
-use std::fmt;
-
-/// Why a CDR payload could not be decoded.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct CdrError(pub String);
-
-impl fmt::Display for CdrError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
+/// Why a CDR payload could not be decoded; `what` names the field being read.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum CdrError {
+    /// Fewer than the 4 bytes of the encapsulation header.
+    #[error("{len} bytes is too short for a CDR encapsulation header")]
+    NoHeader { len: usize },
+    /// An encapsulation other than plain CDR.
+    #[error(
+        "unsupported CDR encapsulation {0:02x} {1:02x} (only plain CDR, big or little endian)"
+    )]
+    Encapsulation(u8, u8),
+    /// The payload ends inside a field.
+    #[error("payload ends at byte {len} while reading {what} at byte {at}")]
+    Truncated { what: String, at: usize, len: usize },
+    /// A sequence (or string) count larger than the bytes left could hold.
+    #[error("{what}: sequence of {count} elements does not fit in the {left} bytes left")]
+    Oversized {
+        what: String,
+        count: usize,
+        left: usize,
+    },
+    /// A string without its terminating NUL.
+    #[error("{what}: string is not NUL-terminated")]
+    Unterminated { what: String },
+    /// A string whose bytes are not UTF-8.
+    #[error("{what}: string is not UTF-8")]
+    NotUtf8 { what: String },
 }
 
 /// Result of a CDR read.
@@ -36,20 +53,12 @@ impl<'a> CdrReader<'a> {
     /// A reader over a whole payload, encapsulation header included.
     pub fn new(payload: &'a [u8]) -> CdrResult<Self> {
         if payload.len() < 4 {
-            return Err(CdrError(format!(
-                "{} bytes is too short for a CDR encapsulation header",
-                payload.len()
-            )));
+            return Err(CdrError::NoHeader { len: payload.len() });
         }
         let little_endian = match [payload[0], payload[1]] {
             HEADER_LE => true,
             HEADER_BE => false,
-            other => {
-                return Err(CdrError(format!(
-                    "unsupported CDR encapsulation {:02x} {:02x} (only plain CDR, big or little endian)",
-                    other[0], other[1]
-                )))
-            }
+            other => return Err(CdrError::Encapsulation(other[0], other[1])),
         };
         Ok(Self {
             body: &payload[4..],
@@ -70,13 +79,14 @@ impl<'a> CdrReader<'a> {
     fn take<const N: usize>(&mut self, what: &str) -> CdrResult<[u8; N]> {
         self.align(N);
         let end = self.pos + N;
-        let bytes = self.body.get(self.pos..end).ok_or_else(|| {
-            CdrError(format!(
-                "payload ends at byte {} while reading {what} at byte {}",
-                self.body.len(),
-                self.pos
-            ))
-        })?;
+        let bytes = self
+            .body
+            .get(self.pos..end)
+            .ok_or_else(|| CdrError::Truncated {
+                what: what.to_string(),
+                at: self.pos,
+                len: self.body.len(),
+            })?;
         self.pos = end;
         let mut out = [0u8; N];
         out.copy_from_slice(bytes);
@@ -154,9 +164,11 @@ impl<'a> CdrReader<'a> {
         let n = self.u32(what)? as usize;
         let left = self.body.len().saturating_sub(self.pos);
         if n.saturating_mul(min_element_size) > left {
-            return Err(CdrError(format!(
-                "{what}: sequence of {n} elements does not fit in the {left} bytes left"
-            )));
+            return Err(CdrError::Oversized {
+                what: what.to_string(),
+                count: n,
+                left,
+            });
         }
         Ok(n)
     }
@@ -172,10 +184,13 @@ impl<'a> CdrReader<'a> {
         self.pos += n;
         let (text, nul) = bytes.split_at(n - 1);
         if nul != [0] {
-            return Err(CdrError(format!("{what}: string is not NUL-terminated")));
+            return Err(CdrError::Unterminated {
+                what: what.to_string(),
+            });
         }
-        String::from_utf8(text.to_vec())
-            .map_err(|_| CdrError(format!("{what}: string is not UTF-8")))
+        String::from_utf8(text.to_vec()).map_err(|_| CdrError::NotUtf8 {
+            what: what.to_string(),
+        })
     }
 
     /// A sequence of strings.

@@ -29,12 +29,12 @@ use super::ros_msgs::{
 use super::source::{ChannelInfo, McapSource};
 use crate::data::channels::{Embodiment, ROBOT_BALL, ROBOT_DIM, STEPS};
 use crate::data::dataset::{Dataset, ItemInfo};
-use crate::data::task::TaskParams;
 use crate::data::trajectory::Trajectory;
 use crate::error::{Error, Result};
-use crate::sim::limits::{Q_MAX, Q_MIN};
-use crate::sim::Ball;
-use crate::sim::DOF;
+use crate::task::panda_limits::{Q_MAX, Q_MIN};
+use crate::task::Ball;
+use crate::task::TaskParams;
+use crate::task::DOF;
 
 /// Topic of the robot joint states.
 pub const JOINT_TOPIC: &str = "/joint_states";

@@ -199,6 +199,7 @@ impl PointStampedMsg {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::data::mcap::cdr::CdrError;
 
     /// The same message as serde structs, encoded by the independent `cdr` crate.
     #[derive(serde::Serialize)]
@@ -284,26 +285,29 @@ mod tests {
             ..Default::default()
         };
         let bytes = msg.encode();
-        let err = JointStateMsg::decode(&bytes[..bytes.len() - 10])
-            .unwrap_err()
-            .0;
-        assert!(err.contains("position"), "{err}");
+        let err = JointStateMsg::decode(&bytes[..bytes.len() - 10]).unwrap_err();
+        assert!(
+            matches!(&err, CdrError::Oversized { what, .. } if what.contains("position")),
+            "{err}"
+        );
         let mut xcdr2 = bytes.clone();
         xcdr2[1] = 0x07;
-        assert!(JointStateMsg::decode(&xcdr2)
-            .unwrap_err()
-            .0
-            .contains("encapsulation"));
+        assert_eq!(
+            JointStateMsg::decode(&xcdr2).unwrap_err(),
+            CdrError::Encapsulation(0x00, 0x07)
+        );
         // A huge bogus count is refused before allocating.
         let mut w = CdrWriter::new();
         w.i32(0);
         w.u32(0);
         w.string("");
         w.u32(u32::MAX);
-        assert!(JointStateMsg::decode(&w.finish())
-            .unwrap_err()
-            .0
-            .contains("does not fit"));
+        let err = JointStateMsg::decode(&w.finish()).unwrap_err();
+        assert!(
+            matches!(err, CdrError::Oversized { count, .. } if count == u32::MAX as usize),
+            "{err}"
+        );
+        assert!(err.to_string().contains("does not fit"), "{err}");
     }
 
     #[test]

@@ -161,9 +161,7 @@ impl RobotPolicy {
     /// Writes the weights, sizes, conditioning and normalisation into `ck`.
     pub fn save_into(&self, ck: &mut Checkpoint) -> Result<()> {
         ck.put_params(&self.params())?;
-        let config = serde_json::to_string(&self.config)
-            .map_err(|e| Error::invalid("PolicyConfig", e.to_string()))?;
-        ck.set_meta("policy.config", config);
+        ck.put_config("policy.config", &self.config)?;
         ck.set_meta("policy.prefix", self.prefix.clone());
         ck.set_meta("policy.condition_dim", self.condition_dim().to_string());
         ck.put_norm_stats("policy.norm", &self.stats, false)?;
@@ -177,8 +175,7 @@ impl RobotPolicy {
                 Error::invalid("checkpoint", format!("no {key}: not a policy checkpoint"))
             })
         };
-        let config: PolicyConfig = serde_json::from_str(meta("policy.config")?)
-            .map_err(|e| Error::invalid("checkpoint policy.config", e.to_string()))?;
+        let config: PolicyConfig = ck.config("policy.config", "policy")?;
         let condition_dim: usize = meta("policy.condition_dim")?
             .parse()
             .map_err(|_| Error::invalid("checkpoint", "policy.condition_dim is not a count"))?;

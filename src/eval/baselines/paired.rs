@@ -167,9 +167,7 @@ impl PairedMapping {
     /// Writes the weights, config and normalisation into `ck`.
     pub fn save_into(&self, ck: &mut Checkpoint) -> Result<()> {
         ck.put_params(&self.params())?;
-        let config = serde_json::to_string(&self.config)
-            .map_err(|e| Error::invalid("PairedConfig", e.to_string()))?;
-        ck.set_meta("paired.config", config);
+        ck.put_config("paired.config", &self.config)?;
         ck.put_norm_stats("paired.norm.human", &self.human_stats, false)?;
         ck.put_norm_stats("paired.norm.robot", &self.robot_stats, false)?;
         Ok(())
@@ -177,14 +175,7 @@ impl PairedMapping {
 
     /// Rebuilds a model from a checkpoint written by [`PairedMapping::save_into`].
     pub fn from_checkpoint(ck: &Checkpoint, device: &Device) -> Result<PairedMapping> {
-        let config: PairedConfig =
-            serde_json::from_str(ck.meta("paired.config").ok_or_else(|| {
-                Error::invalid(
-                    "checkpoint",
-                    "no paired.config: not a paired-mapping checkpoint",
-                )
-            })?)
-            .map_err(|e| Error::invalid("checkpoint paired.config", e.to_string()))?;
+        let config: PairedConfig = ck.config("paired.config", "paired-mapping")?;
         let model = PairedMapping::new(
             config,
             ck.norm_stats("paired.norm.human", Embodiment::Human)?,

@@ -3,8 +3,8 @@
 //! Both embodiments perform "the same task" when they share these numbers; unpaired
 //! datasets draw them independently, a paired evaluation set reuses them.
 
+use super::ball::Ball;
 use crate::rng::Rng;
-use crate::sim::Ball;
 
 /// One toss-and-catch, described independently of the body that performs it.
 #[derive(Clone, Copy, Debug, PartialEq)]
