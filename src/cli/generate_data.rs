@@ -3,6 +3,7 @@
 use super::Run;
 use crate::error::Result;
 use crate::pipeline::config::DEFAULT_SEED;
+use crate::pipeline::shard::{generate_shard, merge_shards, ShardSpec};
 use crate::pipeline::{DatasetSizes, Datasets};
 use clap::Parser;
 use std::path::PathBuf;
@@ -32,6 +33,13 @@ pub struct GenerateDataArgs {
     /// Seed of the whole run.
     #[arg(long, default_value_t = DEFAULT_SEED)]
     pub seed: u64,
+    /// Make only shard INDEX/COUNT (0-based) of the human demos and robot attempts, in
+    /// --out/shard-INDEX-of-COUNT; `--merge` then writes the run's files.
+    #[arg(long, conflicts_with = "merge")]
+    pub shard: Option<ShardSpec>,
+    /// Combine the shard folders in --out into the four files an unsharded run writes.
+    #[arg(long)]
+    pub merge: bool,
 }
 
 impl GenerateDataArgs {
@@ -63,8 +71,29 @@ impl Run for GenerateDataArgs {
             "MAX_GENERATED",
         )?;
         let start = Instant::now();
-        let data = Datasets::generate_logged(self.sizes(), self.seed)?;
-        data.write(&self.out)?;
+        if self.merge {
+            let data = merge_shards(&self.out)?;
+            println!(
+                "merged {} human and {} robot trajectories from the shards in {}",
+                data.human.len(),
+                data.robot.len(),
+                self.out.display()
+            );
+        } else if let Some(shard) = self.shard {
+            let m = generate_shard(sizes, self.seed, shard, &self.out)?;
+            println!(
+                "shard {}/{}: human demos {:?}, expert attempts {:?} ({} accepted) in {}",
+                shard.index,
+                shard.count,
+                m.human_items,
+                m.robot_attempts,
+                m.robot_accepted,
+                shard.folder(&self.out).display()
+            );
+        } else {
+            let data = Datasets::generate_logged(sizes, self.seed)?;
+            data.write(&self.out)?;
+        }
         println!(
             "wrote {} in {:.1} s",
             self.out.display(),

@@ -62,7 +62,7 @@ pub fn dataset_paths(dir: &Path) -> [PathBuf; 4] {
     .map(|f| dir.join(f))
 }
 
-fn robot_dataset(items: &[expert::ExpertItem], seed: u64) -> Result<Dataset> {
+pub(crate) fn robot_dataset(items: &[expert::ExpertItem], seed: u64) -> Result<Dataset> {
     let trajs = items.iter().map(|i| i.trajectory.clone()).collect();
     let info = items
         .iter()

@@ -15,6 +15,7 @@ pub mod models;
 pub mod platform_figures;
 pub mod report;
 pub mod run;
+pub mod shard;
 pub mod stage;
 
 pub use baselines_stage::PairedBaseline;

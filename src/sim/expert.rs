@@ -512,11 +512,53 @@ impl ExpertStats {
 }
 
 /// Result of one attempt: the task, and the accepted trajectory or the rejection reason.
-type Attempt = (
+pub type Attempt = (
     u64,
     TaskParams,
     std::result::Result<Trajectory, &'static str>,
 );
+
+/// Attempts `range` of an expert run seeded with `seed`, in parallel: attempt j tosses
+/// `ball_mix[j % len]` with the task drawn from `Rng::for_item(seed, j)`; results in
+/// attempt order. A shard of a run is a range of its attempts.
+pub fn attempt_range(
+    panda: &Panda,
+    range: std::ops::Range<u64>,
+    ball_mix: &[Ball],
+    seed: u64,
+    options: &EpisodeOptions,
+    bar: &indicatif::ProgressBar,
+) -> Result<Vec<Attempt>> {
+    if ball_mix.is_empty() {
+        return Err(Error::invalid("expert::attempt_range", "ball_mix is empty"));
+    }
+    range
+        .into_par_iter()
+        .map(|j| {
+            let mut rng = Rng::for_item(seed, j);
+            let ball = ball_mix[(j % ball_mix.len() as u64) as usize];
+            let task = TaskParams::sample(&mut rng, ball);
+            let result = match plan(panda, &task) {
+                Err(_) => Err("plan failed"),
+                Ok(plan) => {
+                    let out = Episode::run_with(panda, &plan.trajectory, ball, options)?;
+                    match out.failure {
+                        None => Ok(out.with_observed_ball(&plan.trajectory)),
+                        Some(f) => Err(f.name()),
+                    }
+                }
+            };
+            bar.inc(u64::from(result.is_ok()));
+            Ok((j, task, result))
+        })
+        .collect()
+}
+
+/// The first batch of attempts a run of `n` trajectories makes: a little more than `n`,
+/// so that at an acceptance above 80 % one batch suffices.
+pub fn first_batch(n: usize) -> u64 {
+    (n + n / 4 + 4) as u64
+}
 
 /// Generates `n` successful expert trajectories in parallel (rayon), drawing task
 /// parameters from `seed`; attempt j tosses `ball_mix[j % len]` with the task drawn from
@@ -545,30 +587,10 @@ pub fn generate(n: usize, ball_mix: &[Ball], seed: u64) -> Result<(Vec<ExpertIte
     while accepted.len() < n {
         // Batches a little larger than what is still missing; results stay in attempt order.
         let missing = n - accepted.len();
-        let batch = (missing + missing / 4 + 4) as u64;
-        let results: Vec<Result<Attempt>> = (next..next + batch)
-            .into_par_iter()
-            .map(|j| {
-                let mut rng = Rng::for_item(seed, j);
-                let ball = ball_mix[(j % ball_mix.len() as u64) as usize];
-                let task = TaskParams::sample(&mut rng, ball);
-                let result = match plan(panda, &task) {
-                    Err(_) => Err("plan failed"),
-                    Ok(plan) => {
-                        let out = Episode::run_with(panda, &plan.trajectory, ball, &options)?;
-                        match out.failure {
-                            None => Ok(out.with_observed_ball(&plan.trajectory)),
-                            Some(f) => Err(f.name()),
-                        }
-                    }
-                };
-                bar.inc(u64::from(result.is_ok()));
-                Ok((j, task, result))
-            })
-            .collect();
+        let batch = first_batch(missing);
+        let results = attempt_range(panda, next..next + batch, ball_mix, seed, &options, &bar);
         next += batch;
-        for r in results {
-            let (index, task, result) = r?;
+        for (index, task, result) in results? {
             if accepted.len() >= n {
                 // Attempts past the n-th acceptance are not counted, as a serial run
                 // would not have made them.

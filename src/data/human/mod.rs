@@ -63,7 +63,17 @@ pub fn sample_task(rng: &mut Rng) -> TaskParams {
 /// Item `i` uses only `Rng::for_item(seed, i)` (task first, then the demonstration), so
 /// the dataset is the same for any number of threads.
 pub fn generate(n: usize, seed: u64, options: &HumanOptions) -> Result<Dataset> {
-    run(n, seed, options, "human demos", |_, rng| {
+    generate_range(0..n, seed, options)
+}
+
+/// Items `range` of [`generate`]'s run of the same seed (a shard of it), each tagged with
+/// its index in the whole run.
+pub fn generate_range(
+    range: std::ops::Range<usize>,
+    seed: u64,
+    options: &HumanOptions,
+) -> Result<Dataset> {
+    run(range, seed, options, "human demos", |_, rng| {
         let task = sample_task(rng);
         (
             task,
@@ -76,7 +86,7 @@ pub fn generate(n: usize, seed: u64, options: &HumanOptions) -> Result<Dataset> 
 /// item `i` draws from `Rng::for_item(seed, i)`.
 pub fn generate_paired(tasks: &[TaskParams], seed: u64, options: &HumanOptions) -> Result<Dataset> {
     run(
-        tasks.len(),
+        0..tasks.len(),
         seed,
         options,
         "paired human demos",
@@ -91,12 +101,13 @@ pub fn generate_paired(tasks: &[TaskParams], seed: u64, options: &HumanOptions) 
 }
 
 fn run(
-    n: usize,
+    range: std::ops::Range<usize>,
     seed: u64,
     options: &HumanOptions,
     what: &str,
     make: impl Fn(usize, &mut Rng) -> (TaskParams, Result<Trajectory>) + Sync,
 ) -> Result<Dataset> {
+    let n = range.len();
     let bar = if options.progress {
         ProgressBar::new(n as u64)
     } else {
@@ -111,7 +122,7 @@ fn run(
     }
     bar.set_message(what.to_string());
     let start = Instant::now();
-    let items: Vec<(Trajectory, ItemInfo)> = (0..n)
+    let items: Vec<(Trajectory, ItemInfo)> = range
         .into_par_iter()
         .map(|i| {
             let mut rng = Rng::for_item(seed, i as u64);
