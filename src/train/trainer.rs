@@ -137,6 +137,51 @@ pub fn checkpoint_path(out_dir: &Path) -> PathBuf {
     out_dir.join("checkpoint.safetensors")
 }
 
+/// Loads the checkpoint at `ck_path` into `params` (and `opt`, for an exact resume) as
+/// `cfg.resume` allows; returns the step to continue from and the fine-tune record to
+/// keep in later checkpoints.
+fn resume_from(
+    ck_path: &Path,
+    task: &dyn TrainTask,
+    opt: &mut dyn Optimizer,
+    params: &[Param],
+    cfg: &TrainConfig,
+) -> Result<(usize, Option<String>)> {
+    let device = task.device().clone();
+    let ck = Checkpoint::load(ck_path)?;
+    let differing = differing_keys(&ck, task)?;
+    let step: usize = ck
+        .meta("train.step")
+        .and_then(|s| s.parse().ok())
+        .ok_or_else(|| Error::format(ck_path, "checkpoint has no train.step"))?;
+    if !differing.is_empty() && cfg.resume != Resume::OrFineTune {
+        return Err(Error::format(
+            ck_path,
+            format!(
+                "resuming would mix two runs: {} differ from this run's (another config, loss weight or training data); start fresh, write to another folder, or fine-tune from these weights deliberately",
+                differing.join(", ")
+            ),
+        ));
+    }
+    ck.load_params(params, &device)
+        .map_err(|e| Error::format(ck_path, e.to_string()))?;
+    if !differing.is_empty() {
+        let from = serde_json::json!({ "step": step, "differing": differing });
+        return Ok((0, Some(from.to_string())));
+    }
+    if step > cfg.steps {
+        return Err(Error::format(
+            ck_path,
+            format!(
+                "the checkpoint is at step {step}, beyond the {} steps asked for; resuming would write a lower step over later weights (ask for at least {step} steps, or start fresh)",
+                cfg.steps
+            ),
+        ));
+    }
+    opt.load_state(&ck, "optim.", params, &device)?;
+    Ok((step, ck.meta(FINE_TUNED_FROM).map(str::to_string)))
+}
+
 /// Trains `task` with `opt` as `cfg` says.
 pub fn train(
     task: &mut dyn TrainTask,
@@ -152,50 +197,16 @@ pub fn train(
     std::fs::create_dir_all(&cfg.out_dir).map_err(|e| Error::io(&cfg.out_dir, e))?;
     let ck_path = checkpoint_path(&cfg.out_dir);
     let params = task.params();
-    let device = task.device().clone();
     let (train_csv, val_csv) = (cfg.out_dir.join("train.csv"), cfg.out_dir.join("val.csv"));
     // A run killed while writing leaves its temporary files; they are never renamed.
     for file in [&ck_path, &train_csv, &val_csv] {
         remove_stale_temps(file)?;
     }
-    let mut start_step = 0;
-    let mut fine_tuned_from = None;
-    if cfg.resume != Resume::Never && ck_path.exists() {
-        let ck = Checkpoint::load(&ck_path)?;
-        let differing = differing_keys(&ck, task)?;
-        let step: usize = ck
-            .meta("train.step")
-            .and_then(|s| s.parse().ok())
-            .ok_or_else(|| Error::format(&ck_path, "checkpoint has no train.step"))?;
-        if !differing.is_empty() && cfg.resume != Resume::OrFineTune {
-            return Err(Error::format(
-                &ck_path,
-                format!(
-                    "resuming would mix two runs: {} differ from this run's (another config, loss weight or training data); start fresh, write to another folder, or fine-tune from these weights deliberately",
-                    differing.join(", ")
-                ),
-            ));
-        }
-        ck.load_params(&params, &device)
-            .map_err(|e| Error::format(&ck_path, e.to_string()))?;
-        if differing.is_empty() {
-            opt.load_state(&ck, "optim.", &params, &device)?;
-            start_step = step;
-            fine_tuned_from = ck.meta(FINE_TUNED_FROM).map(str::to_string);
-        } else {
-            let from = serde_json::json!({ "step": step, "differing": differing });
-            fine_tuned_from = Some(from.to_string());
-        }
-        if start_step > cfg.steps {
-            return Err(Error::format(
-                &ck_path,
-                format!(
-                    "the checkpoint is at step {start_step}, beyond the {} steps asked for; resuming would write a lower step over later weights (ask for at least {start_step} steps, or start fresh)",
-                    cfg.steps
-                ),
-            ));
-        }
-    }
+    let (start_step, fine_tuned_from) = if cfg.resume != Resume::Never && ck_path.exists() {
+        resume_from(&ck_path, task, opt, &params, cfg)?
+    } else {
+        (0, None)
+    };
     let mut names = vec!["total".to_string()];
     names.extend(task.term_names());
     let mut train_cols: Vec<&str> = names.iter().map(String::as_str).collect();
