@@ -4,7 +4,7 @@
 //! (the ball is the episode's, unless --ball is given).
 
 use super::Run;
-use crate::data::mcap::read_dataset;
+use crate::data::mcap::{read_dataset, write_episode_replay};
 use crate::data::{TaskParams, Trajectory};
 use crate::error::{Error, Result};
 use crate::rng::Rng;
@@ -52,6 +52,10 @@ pub struct SimulateArgs {
     /// Picture to write.
     #[arg(long, default_value = "episode.png")]
     pub out: PathBuf,
+    /// Also write the episode as a replay MCAP for Foxglove and `ros2 bag play` + rviz2
+    /// (robot description, TF, joint states, ball, commanded trajectory, outcome).
+    #[arg(long, value_name = "PATH")]
+    pub replay: Option<PathBuf>,
 }
 
 impl SimulateArgs {
@@ -100,6 +104,9 @@ fn episode_of(path: &Path, k: usize, ball: Option<Ball>) -> Result<(Trajectory, 
 
 impl Run for SimulateArgs {
     fn run(self) -> Result<()> {
+        if let (Some(replay), Some(input)) = (&self.replay, &self.mcap) {
+            crate::fsutil::refuse_overwrite(replay, &[input])?;
+        }
         let panda = Panda::shipped()?;
         let (trajectory, ball) = self.trajectory(panda)?;
         let t0 = std::time::Instant::now();
@@ -108,6 +115,10 @@ impl Run for SimulateArgs {
         print_outcome(&outcome, wall);
         render_episode(&self.out, panda, &outcome)?;
         println!("picture: {}", self.out.display());
+        if let Some(path) = &self.replay {
+            write_episode_replay(path, panda, &outcome)?;
+            println!("replay: {}", path.display());
+        }
         Ok(())
     }
 }

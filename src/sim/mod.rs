@@ -2,12 +2,14 @@
 
 pub mod ball;
 pub mod cartesian_limits;
+pub mod display_urdf;
 pub mod dynamics;
 pub mod episode;
 pub mod expert;
 pub mod hand;
 pub mod ik;
 pub mod interpolate;
+pub mod kinematic_tree;
 pub mod limit_projection;
 pub mod limits;
 pub mod panda;

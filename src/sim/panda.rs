@@ -62,7 +62,7 @@ pub struct Panda {
     pub(super) inertials: Vec<Inertial>,
 }
 
-fn urdf_pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
+pub(super) fn urdf_pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
     // URDF rpy are fixed-axis roll, pitch, yaw: R = Rz(yaw) Ry(pitch) Rx(roll).
     let rot = UnitQuaternion::from_euler_angles(p.rpy[0], p.rpy[1], p.rpy[2]);
     Isometry3::from_parts(Translation3::new(p.xyz[0], p.xyz[1], p.xyz[2]), rot)

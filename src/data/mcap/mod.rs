@@ -4,19 +4,23 @@
 //! Write a dataset with [`write_dataset`], read it back bit-exactly with [`read_dataset`].
 //! Read a recording's joint states with [`read_joint_states`] and map them onto the robot
 //! channels with [`robot_joint_track`] (or both at once with [`read_robot_joints`]).
+//! Write an episode for Foxglove and rviz2 with [`write_episode_replay`].
 //! Every error names the file and, where there is one, the topic.
 
 pub mod cdr;
 pub mod dataset_io;
+pub mod episode_replay;
 pub mod human_json;
 pub mod joint_states;
 pub mod ros_msgs;
 pub mod source;
+pub mod viz_msgs;
 
 pub use dataset_io::{
     read_dataset, write_dataset, BALL_TOPIC, DATASET_RECORD, EPISODE_RECORD, FORMAT_VERSION,
     HUMAN_TOPIC, JOINT_TOPIC,
 };
+pub use episode_replay::{outcome_json, write_episode_replay};
 pub use joint_states::{
     read_joint_states, read_robot_joints, robot_joint_names, robot_joint_track, RobotJointTrack,
 };

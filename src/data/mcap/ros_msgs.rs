@@ -16,15 +16,16 @@ pub const ROS2MSG: &str = "ros2msg";
 /// Message encoding of ROS 2 messages.
 pub const CDR: &str = "cdr";
 
-const SEPARATOR: &str =
+pub(super) const SEPARATOR: &str =
     "================================================================================";
 
-const HEADER_MSG: &str = "# Time of the data and the coordinate frame it is expressed in.
+pub(super) const HEADER_MSG: &str =
+    "# Time of the data and the coordinate frame it is expressed in.
 builtin_interfaces/Time stamp
 string frame_id
 ";
 
-const TIME_MSG: &str = "# Seconds and nanoseconds since the epoch.
+pub(super) const TIME_MSG: &str = "# Seconds and nanoseconds since the epoch.
 int32 sec
 uint32 nanosec
 ";
@@ -45,13 +46,14 @@ std_msgs/Header header
 geometry_msgs/Point point
 ";
 
-const POINT_MSG: &str = "# Position in free space, m.
+pub(super) const POINT_MSG: &str = "# Position in free space, m.
 float64 x
 float64 y
 float64 z
 ";
 
-fn with_dependencies(main: &str, deps: &[(&str, &str)]) -> String {
+/// `main` followed by each dependency after a separator line and `MSG: name`.
+pub(super) fn with_dependencies(main: &str, deps: &[(&str, &str)]) -> String {
     let mut s = main.to_string();
     for (name, text) in deps {
         s.push_str(SEPARATOR);
