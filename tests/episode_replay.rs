@@ -320,6 +320,7 @@ fn the_replay_decodes_and_its_tf_tree_is_the_forward_kinematics() {
     assert_eq!(json["catch_time_s"].as_f64(), outcome.catch_time);
 
     let mut worst = (0.0f64, 0.0f64);
+    #[allow(clippy::needless_range_loop)] // k indexes several topics and the trajectories
     for k in 0..frames {
         let tf: TfMessage = decode(&by_topic[TF_TOPIC][k].data, "tf");
         assert_eq!(tf.transforms.len(), 7);

@@ -6,6 +6,7 @@ pub mod completions;
 pub mod device;
 pub mod diagnose;
 pub mod expert_generate;
+pub mod export_lerobot;
 pub mod generate_data;
 pub mod generate_demos;
 pub mod import_human;
@@ -62,6 +63,8 @@ pub enum Command {
     Diagnose(diagnose::DiagnoseArgs),
     /// The scripted robot expert's acceptance rate and speed.
     ExpertGenerate(expert_generate::ExpertGenerateArgs),
+    /// Writes a robot MCAP dataset as a LeRobot v3.0 dataset (Parquet, no video).
+    ExportLerobot(export_lerobot::ExportLeRobotArgs),
     /// Prints a shell completion script for xembody.
     Completions(completions::CompletionsArgs),
 }
@@ -79,6 +82,7 @@ impl Run for Command {
             Command::ImportHuman(a) => a.run(),
             Command::Diagnose(a) => a.run(),
             Command::ExpertGenerate(a) => a.run(),
+            Command::ExportLerobot(a) => a.run(),
             Command::Completions(a) => a.run(),
         }
     }

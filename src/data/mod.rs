@@ -4,6 +4,7 @@ pub mod channels;
 pub mod dataset;
 pub mod human;
 pub mod import;
+pub mod lerobot;
 pub mod mcap;
 pub mod normalize;
 pub mod task;
