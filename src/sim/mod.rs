@@ -1,12 +1,15 @@
 //! Simulation: the Panda arm with a two-synergy hand in rapier, and the toss-and-catch task.
 
 pub mod cartesian_limits;
+pub mod display_urdf;
 pub mod dynamics;
 pub mod episode;
+pub mod episode_replay;
 pub mod expert;
 pub mod hand;
 pub mod ik;
 pub mod interpolate;
+pub mod kinematic_tree;
 pub mod limit_projection;
 pub mod limits;
 pub mod panda;
@@ -21,5 +24,6 @@ pub mod world;
 
 pub use crate::task::Ball;
 pub use episode::{Episode, EpisodeOptions, EpisodeOutcome, Failure};
+pub use episode_replay::{outcome_json, write_episode_replay};
 pub use limits::{LimitKind, LimitReport, LimitViolation};
 pub use panda::{JointLimit, Panda, DOF};

@@ -12,6 +12,7 @@ pub mod human_json;
 pub mod joint_states;
 pub mod ros_msgs;
 pub mod source;
+pub mod viz_msgs;
 
 pub use dataset_io::{
     read_dataset, read_dataset_bytes, read_dataset_of, write_dataset, BALL_TOPIC, DATASET_RECORD,
