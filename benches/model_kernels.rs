@@ -1,8 +1,10 @@
 //! The model kernels on every device present: fused causal attention against the naive
 //! materialised version (time and memory high-water mark) at time 128 and 1024, batched
-//! eigh at n = 8, 32 and 128, Philox sampling throughput, and the fused Adam step.
+//! eigh at n = 8, 32 and 128, Philox sampling throughput, the fused Adam step, and the
+//! element-wise ops (unary maps, dense and broadcast binary ops).
 //!
-//! cargo bench --bench model_kernels   (XEMBODY_BENCH_DEVICES=cpu or gpu for one device)
+//! cargo bench --bench model_kernels   (XEMBODY_BENCH_DEVICES=cpu or gpu for one device;
+//! XEMBODY_BENCH_KERNELS=attention,eigh,sampling,adam,elementwise for some sections)
 //!
 //! CPU memory is measured with a counting global allocator (peak bytes allocated during
 //! the call above what was live before it). For the GPU the figure is computed from the
@@ -274,6 +276,61 @@ fn adam_spec() -> xembody::backend::AdamStepSpec {
     }
 }
 
+/// Element-wise ops at 2^20 values: the unary maps one by one, then binary ops dense and
+/// through the broadcast row paths (a bias row, a per-row scale).
+fn bench_elementwise(dev: &Device, label: &str) -> Result<()> {
+    let (rows, cols) = (2048, 512);
+    let n = rows * cols;
+    let x = Tensor::from_vec(random(n, 60), &[rows, cols], dev)?;
+    let pos = x.abs()?.add_scalar(0.1)?;
+    let y = Tensor::from_vec(random(n, 61), &[rows, cols], dev)?;
+    let bias = Tensor::from_vec(random(cols, 62), &[cols], dev)?;
+    let scale = Tensor::from_vec(random(rows, 63), &[rows, 1], dev)?;
+    let xv = Tensor::var(random(n, 60), &[rows, cols], dev)?;
+    let gpu = matches!(dev, Device::Gpu(_));
+    // The CPU result is complete on return; the GPU's is read back so its work counts.
+    let finish = |t: Tensor| -> Result<()> {
+        if gpu {
+            t.to_vec()?;
+        }
+        Ok(())
+    };
+    type Case<'a> = (&'a str, Box<dyn Fn() -> Result<Tensor> + 'a>);
+    let cases: Vec<Case> = vec![
+        ("exp", Box::new(|| x.exp())),
+        ("log", Box::new(|| pos.log())),
+        ("tanh", Box::new(|| x.tanh())),
+        ("sigmoid", Box::new(|| x.sigmoid())),
+        ("relu", Box::new(|| x.relu())),
+        ("gelu", Box::new(|| x.gelu())),
+        ("powf 2.5", Box::new(|| pos.powf(2.5))),
+        ("mul_scalar", Box::new(|| x.mul_scalar(0.5))),
+        ("add", Box::new(|| x.add(&y))),
+        ("mul", Box::new(|| x.mul(&y))),
+        ("div", Box::new(|| x.div(&pos))),
+        ("maximum", Box::new(|| x.maximum(&y))),
+        ("add bias row", Box::new(|| x.add(&bias))),
+        ("mul row scale", Box::new(|| x.mul(&scale))),
+        // GELU, a sum and the backward (ones, broadcast, the fused GELU derivative).
+        (
+            "gelu fwd+bwd",
+            Box::new(|| {
+                let mut grads = xv.gelu()?.sum_all()?.backward()?;
+                grads
+                    .remove(&xv)
+                    .ok_or_else(|| xembody::Error::invalid("bench", "no gradient"))
+            }),
+        ),
+    ];
+    let mut line = format!("[{label}] element-wise on {n} values, ms:");
+    for (name, f) in &cases {
+        let t = time(15, || finish(f()?))?;
+        line.push_str(&format!(" {name} {:.3};", t * 1e3));
+    }
+    println!("{line}");
+    Ok(())
+}
+
 fn main() -> Result<()> {
     let which = std::env::var("XEMBODY_BENCH_DEVICES").unwrap_or_else(|_| "all".into());
     let mut devices = Vec::new();
@@ -286,12 +343,26 @@ fn main() -> Result<()> {
             Err(e) => println!("no wgpu device: {e}"),
         }
     }
+    let sections = std::env::var("XEMBODY_BENCH_KERNELS")
+        .unwrap_or_else(|_| "attention,eigh,sampling,adam,elementwise".into());
+    let on = |name: &str| sections.split(',').any(|s| s.trim() == name);
     for dev in &devices {
         let label = dev.describe();
-        bench_attention(dev, &label)?;
-        bench_eigh(dev, &label)?;
-        bench_sampling(dev, &label)?;
-        bench_adam(dev, &label)?;
+        if on("attention") {
+            bench_attention(dev, &label)?;
+        }
+        if on("eigh") {
+            bench_eigh(dev, &label)?;
+        }
+        if on("sampling") {
+            bench_sampling(dev, &label)?;
+        }
+        if on("adam") {
+            bench_adam(dev, &label)?;
+        }
+        if on("elementwise") {
+            bench_elementwise(dev, &label)?;
+        }
     }
     Ok(())
 }

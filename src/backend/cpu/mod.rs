@@ -8,6 +8,8 @@ mod adam;
 mod attention;
 mod eigh;
 mod elementwise;
+#[cfg(test)]
+mod elementwise_bits;
 mod fast_math;
 mod layer_norm;
 mod matmul;
