@@ -7,63 +7,64 @@
 
 use crate::error::{Error, Result};
 
-/// A kernel family: one WGSL file under `shaders/`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Shader {
-    /// Unary, broadcast binary and fill kernels.
-    Elementwise,
-    /// Axis reductions.
-    Reduce,
-    /// Row softmax and log-softmax.
-    Softmax,
-    /// Row layer normalisation.
-    LayerNorm,
-    /// Tiled batched matrix products.
-    Matmul,
-    /// Strided gathers and column concatenation.
-    Copy,
-    /// Fused causal attention, forward and backward.
-    Attention,
-    /// Philox normals and the reparameterisation.
-    Sample,
-    /// Batched Jacobi eigen-decomposition.
-    Eigh,
-    /// The fused Adam update.
-    Adam,
+/// Declares [`Shader`] from one row per WGSL file, so each shader is named exactly once:
+/// the variant, its file under `shaders/` (embedded with `include_str!`) and the name used
+/// in error messages all come from that row.
+macro_rules! shader_registry {
+    ($( $(#[doc = $doc:literal])* $variant:ident => $file:literal, )*) => {
+        /// A kernel family: one WGSL file under `shaders/`.
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+        pub enum Shader {
+            $( $(#[doc = $doc])* $variant, )*
+        }
+
+        impl Shader {
+            /// Every shader, in registry order (the registry test walks it).
+            #[cfg(test)]
+            pub const ALL: &'static [Shader] = &[$(Shader::$variant),*];
+
+            /// The WGSL template text of this family.
+            pub fn template(self) -> &'static str {
+                match self {
+                    $( Shader::$variant => include_str!(concat!(
+                        env!("CARGO_MANIFEST_DIR"),
+                        "/shaders/",
+                        $file
+                    )), )*
+                }
+            }
+
+            /// File name, for error messages.
+            pub fn file_name(self) -> &'static str {
+                match self {
+                    $( Shader::$variant => $file, )*
+                }
+            }
+        }
+    };
 }
 
-impl Shader {
-    /// The WGSL template text of this family.
-    pub fn template(self) -> &'static str {
-        match self {
-            Shader::Elementwise => include_str!("../../../shaders/elementwise.wgsl"),
-            Shader::Reduce => include_str!("../../../shaders/reduce.wgsl"),
-            Shader::Softmax => include_str!("../../../shaders/softmax.wgsl"),
-            Shader::LayerNorm => include_str!("../../../shaders/layer_norm.wgsl"),
-            Shader::Matmul => include_str!("../../../shaders/matmul.wgsl"),
-            Shader::Copy => include_str!("../../../shaders/copy.wgsl"),
-            Shader::Attention => include_str!("../../../shaders/attention.wgsl"),
-            Shader::Sample => include_str!("../../../shaders/sample.wgsl"),
-            Shader::Eigh => include_str!("../../../shaders/eigh.wgsl"),
-            Shader::Adam => include_str!("../../../shaders/adam.wgsl"),
-        }
-    }
-
-    /// File name, for error messages.
-    pub fn file_name(self) -> &'static str {
-        match self {
-            Shader::Elementwise => "elementwise.wgsl",
-            Shader::Reduce => "reduce.wgsl",
-            Shader::Softmax => "softmax.wgsl",
-            Shader::LayerNorm => "layer_norm.wgsl",
-            Shader::Matmul => "matmul.wgsl",
-            Shader::Copy => "copy.wgsl",
-            Shader::Attention => "attention.wgsl",
-            Shader::Sample => "sample.wgsl",
-            Shader::Eigh => "eigh.wgsl",
-            Shader::Adam => "adam.wgsl",
-        }
-    }
+shader_registry! {
+    /// Unary, broadcast binary and fill kernels.
+    Elementwise => "elementwise.wgsl",
+    /// Axis reductions.
+    Reduce => "reduce.wgsl",
+    /// Row softmax and log-softmax.
+    Softmax => "softmax.wgsl",
+    /// Row layer normalisation.
+    LayerNorm => "layer_norm.wgsl",
+    /// Tiled batched matrix products.
+    Matmul => "matmul.wgsl",
+    /// Strided gathers and column concatenation.
+    Copy => "copy.wgsl",
+    /// Fused causal attention, forward and backward.
+    Attention => "attention.wgsl",
+    /// Philox normals and the reparameterisation.
+    Sample => "sample.wgsl",
+    /// Batched Jacobi eigen-decomposition.
+    Eigh => "eigh.wgsl",
+    /// The fused Adam update.
+    Adam => "adam.wgsl",
 }
 
 /// Compile-time parameters of one kernel variant: `u32` constants and boolean flags.
@@ -141,4 +142,29 @@ pub fn specialise(shader: Shader, spec: &Specialisation) -> Result<String> {
         )));
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Shader;
+
+    #[test]
+    fn every_wgsl_file_is_registered_once() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/shaders");
+        let mut on_disk: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.ends_with(".wgsl"))
+            .collect();
+        on_disk.sort();
+        let mut registered: Vec<String> = Shader::ALL
+            .iter()
+            .map(|s| s.file_name().to_owned())
+            .collect();
+        registered.sort();
+        assert_eq!(registered, on_disk);
+        for s in Shader::ALL {
+            assert!(s.template().contains("@compute"), "{s:?}: no entry point");
+        }
+    }
 }
