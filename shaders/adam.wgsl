@@ -6,12 +6,13 @@
 
 const WG: u32 = 256u;
 
-struct Params {
+// Mirrored by AdamParams in src/backend/gpu/params.rs; its test compares the layouts.
+struct AdamParams {
     len: u32, decoupled: u32, pad0: u32, pad1: u32,
     lr: f32, beta1: f32, beta2: f32, eps: f32,
     weight_decay: f32, bias_correction1: f32, bias_correction2: f32, pad2: f32,
 }
-@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(0) var<uniform> p: AdamParams;
 @group(0) @binding(1) var<storage, read> param: array<f32>;
 @group(0) @binding(2) var<storage, read> grad: array<f32>;
 @group(0) @binding(3) var<storage, read> m_in: array<f32>;

@@ -10,8 +10,9 @@
 // flat = wg.y * num_workgroups.x + wg.x, head = flat / blocks, block = flat % blocks.
 // Specialised by D (head_dim), BR, BC, and one of the flags FORWARD, DELTA, DQ, DKV.
 
-struct Params { bh: u32, q_len: u32, kv_len: u32, offset: u32, scale: f32, rows: u32, pad0: u32, pad1: u32 }
-@group(0) @binding(0) var<uniform> p: Params;
+// Mirrored by AttentionParams in src/backend/gpu/params.rs; its test compares the layouts.
+struct AttentionParams { bh: u32, q_len: u32, kv_len: u32, offset: u32, scale: f32, rows: u32, pad0: u32, pad1: u32 }
+@group(0) @binding(0) var<uniform> p: AttentionParams;
 
 // A start value below every score that still gives exp(start - s) = 0 without infinities.
 const NEG_BIG: f32 = -1e30;

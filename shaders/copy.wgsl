@@ -9,6 +9,7 @@ fn flat_index(wg: vec3<u32>, nwg: vec3<u32>, lid: u32) -> u32 {
 
 //#if GATHER
 // Up to 16 axes (merged by the launcher); source element strides, 0 = broadcast.
+// Mirrored by GatherParams in src/backend/gpu/params.rs; its test compares the layouts.
 struct GatherParams {
     len: u32, rank: u32, offset: u32, pad: u32,
     shape: array<vec4<u32>, 4>,
@@ -38,6 +39,7 @@ fn gather(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: ve
 
 //#if CAT
 // Writes a [rows, cols] block at column col_offset of a [rows, total] output.
+// Mirrored by CatParams in src/backend/gpu/params.rs; its test compares the layouts.
 struct CatParams { rows: u32, cols: u32, total: u32, col_offset: u32 }
 @group(0) @binding(0) var<uniform> cp: CatParams;
 @group(0) @binding(1) var<storage, read> cx: array<f32>;

@@ -23,8 +23,9 @@
 const WG: u32 = 256u;
 const MAX_PAIRS: u32 = 128u;
 
-struct Params { batch: u32, n: u32, sweeps: u32, pad0: u32, tol: f32, pad1: f32, pad2: f32, pad3: f32 }
-@group(0) @binding(0) var<uniform> p: Params;
+// Mirrored by EighParams in src/backend/gpu/params.rs; its test compares the layouts.
+struct EighParams { batch: u32, n: u32, sweeps: u32, pad0: u32, tol: f32, pad1: f32, pad2: f32, pad3: f32 }
+@group(0) @binding(0) var<uniform> p: EighParams;
 
 fn stride_of(n: u32) -> u32 {
     return 2u * n * n + 2u;

@@ -117,6 +117,7 @@ fn flat_index(wg: vec3<u32>, nwg: vec3<u32>, lid: u32) -> u32 {
 }
 
 //#if UNARY
+// Mirrored by UnaryParams in src/backend/gpu/params.rs; its test compares the layouts.
 struct UnaryParams { len: u32, op: u32, c: f32, pad: u32 }
 @group(0) @binding(0) var<uniform> up: UnaryParams;
 @group(0) @binding(1) var<storage, read> ux: array<f32>;
@@ -132,6 +133,7 @@ fn unary_op(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: 
 //#endif
 
 //#if BINARY_DENSE
+// Mirrored by DenseParams in src/backend/gpu/params.rs; its test compares the layouts.
 struct DenseParams { len: u32, op: u32, pad0: u32, pad1: u32 }
 @group(0) @binding(0) var<uniform> dp: DenseParams;
 @group(0) @binding(1) var<storage, read> da: array<f32>;
@@ -149,6 +151,7 @@ fn binary_dense(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
 
 //#if BINARY_BCAST
 // Up to 16 axes (the launcher merges axes first); element strides, 0 = broadcast.
+// Mirrored by BcastParams in src/backend/gpu/params.rs; its test compares the layouts.
 struct BcastParams {
     len: u32, op: u32, rank: u32, pad: u32,
     shape: array<vec4<u32>, 4>,
@@ -182,6 +185,7 @@ fn binary_bcast(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
 //#endif
 
 //#if FILL
+// Mirrored by FillParams in src/backend/gpu/params.rs; its test compares the layouts.
 struct FillParams { len: u32, value: f32, pad0: u32, pad1: u32 }
 @group(0) @binding(0) var<uniform> fp: FillParams;
 @group(0) @binding(1) var<storage, read_write> fout: array<f32>;

@@ -5,8 +5,9 @@
 const WG: u32 = 256u;
 var<workgroup> partial: array<f32, WG>;
 
-struct Params { rows: u32, cols: u32, eps: f32, pad: u32 }
-@group(0) @binding(0) var<uniform> p: Params;
+// Mirrored by LayerNormParams in src/backend/gpu/params.rs; its test compares the layouts.
+struct LayerNormParams { rows: u32, cols: u32, eps: f32, pad: u32 }
+@group(0) @binding(0) var<uniform> p: LayerNormParams;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read> w: array<f32>;
 @group(0) @binding(3) var<storage, read> b: array<f32>;

@@ -16,11 +16,12 @@ const NTX: u32 = BN / TN;
 const NTY: u32 = BM / TM;
 const NT: u32 = NTX * NTY;
 
-struct Params {
+// Mirrored by MatmulParams in src/backend/gpu/params.rs; its test compares the layouts.
+struct MatmulParams {
     m: u32, n: u32, k: u32, batch_base: u32,
     a_stride: u32, b_stride: u32, pad0: u32, pad1: u32,
 }
-@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(0) var<uniform> p: MatmulParams;
 //#if VEC_A
 @group(0) @binding(1) var<storage, read> a: array<vec4<f32>>;
 //#else

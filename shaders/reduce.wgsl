@@ -28,8 +28,9 @@ fn combine(op: u32, acc: f32, x: f32) -> f32 {
     }
 }
 
-struct Params { outer: u32, len: u32, inner: u32, op: u32, seg_len: u32, segs: u32, pad0: u32, pad1: u32 }
-@group(0) @binding(0) var<uniform> p: Params;
+// Mirrored by ReduceParams in src/backend/gpu/params.rs; its test compares the layouts.
+struct ReduceParams { outer: u32, len: u32, inner: u32, op: u32, seg_len: u32, segs: u32, pad0: u32, pad1: u32 }
+@group(0) @binding(0) var<uniform> p: ReduceParams;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
 

@@ -15,8 +15,9 @@
 
 const WG: u32 = 256u;
 
-struct Params { len: u32, seed_lo: u32, seed_hi: u32, off_lo: u32, off_hi: u32, zero: u32, pad1: u32, pad2: u32 }
-@group(0) @binding(0) var<uniform> p: Params;
+// Mirrored by SampleParams in src/backend/gpu/params.rs; its test compares the layouts.
+struct SampleParams { len: u32, seed_lo: u32, seed_hi: u32, off_lo: u32, off_hi: u32, zero: u32, pad1: u32, pad2: u32 }
+@group(0) @binding(0) var<uniform> p: SampleParams;
 //#if REPARAM
 @group(0) @binding(1) var<storage, read> mu: array<f32>;
 @group(0) @binding(2) var<storage, read> logvar: array<f32>;

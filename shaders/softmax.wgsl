@@ -5,8 +5,9 @@
 const WG: u32 = 256u;
 var<workgroup> partial: array<f32, WG>;
 
-struct Params { rows: u32, cols: u32, pad0: u32, pad1: u32 }
-@group(0) @binding(0) var<uniform> p: Params;
+// Mirrored by SoftmaxParams in src/backend/gpu/params.rs; its test compares the layouts.
+struct SoftmaxParams { rows: u32, cols: u32, pad0: u32, pad1: u32 }
+@group(0) @binding(0) var<uniform> p: SoftmaxParams;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
 

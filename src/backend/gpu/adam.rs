@@ -1,9 +1,10 @@
 //! Launcher of shaders/adam.wgsl: one fused Adam/AdamW update per parameter tensor.
 
 use super::context::grid_2d;
+use super::params::{word, AdamParams};
 use super::pipelines::KernelKey;
 use super::shader_source::{Shader, Specialisation};
-use super::storage::{GpuStorage, Params};
+use super::storage::GpuStorage;
 use crate::backend::fused::AdamStepSpec;
 use crate::error::{Error, Result};
 
@@ -36,18 +37,18 @@ impl GpuStorage {
             GpuStorage::uninit(ctx, len)?,
         ];
         if len > 0 {
-            let params = Params::new()
-                .u32("len", len)?
-                .u32("decoupled", spec.decoupled as usize)?
-                .align(4)
-                .f32(spec.lr)
-                .f32(spec.beta1)
-                .f32(spec.beta2)
-                .f32(spec.eps)
-                .f32(spec.weight_decay)
-                .f32(spec.bias_correction1)
-                .f32(spec.bias_correction2)
-                .bytes();
+            let params = AdamParams {
+                len: word("len", len)?,
+                decoupled: u32::from(spec.decoupled),
+                lr: spec.lr,
+                beta1: spec.beta1,
+                beta2: spec.beta2,
+                eps: spec.eps,
+                weight_decay: spec.weight_decay,
+                bias_correction1: spec.bias_correction1,
+                bias_correction2: spec.bias_correction2,
+                ..Default::default()
+            };
             let key = KernelKey {
                 shader: Shader::Adam,
                 entry: "adam_step",

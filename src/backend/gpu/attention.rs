@@ -2,9 +2,10 @@
 //! log-sum-exp) and its backward (row corrections, dq, then dk and dv).
 
 use super::context::grid_2d;
+use super::params::{word, AttentionParams};
 use super::pipelines::KernelKey;
 use super::shader_source::{Shader, Specialisation};
-use super::storage::{GpuStorage, Params};
+use super::storage::GpuStorage;
 use crate::backend::cpu::CpuStorage;
 use crate::backend::fused::AttentionSpec;
 use crate::error::{Error, Result};
@@ -36,15 +37,16 @@ fn key(entry: &'static str, flag: &'static str, spec: &AttentionSpec) -> KernelK
     }
 }
 
-fn params(spec: &AttentionSpec) -> Result<Vec<u8>> {
-    Ok(Params::new()
-        .u32("batch_heads", spec.batch_heads)?
-        .u32("q_len", spec.q_len)?
-        .u32("kv_len", spec.kv_len)?
-        .u32("query_offset", spec.query_offset)?
-        .f32(spec.scale)
-        .u32("rows", spec.batch_heads * spec.q_len)?
-        .bytes())
+fn params(spec: &AttentionSpec) -> Result<AttentionParams> {
+    Ok(AttentionParams {
+        bh: word("batch_heads", spec.batch_heads)?,
+        q_len: word("q_len", spec.q_len)?,
+        kv_len: word("kv_len", spec.kv_len)?,
+        offset: word("query_offset", spec.query_offset)?,
+        scale: spec.scale,
+        rows: word("rows", spec.batch_heads * spec.q_len)?,
+        ..Default::default()
+    })
 }
 
 fn check(spec: &AttentionSpec, q: &GpuStorage, k: &GpuStorage, v: &GpuStorage) -> Result<()> {

@@ -5,6 +5,7 @@
 //! pending command encoder; the encoder is submitted when [`MAX_BATCH`] dispatches are
 //! pending or a value is read back. The host blocks only in [`GpuContext::read`].
 
+use super::params::Uniform;
 use super::pipelines::{KernelKey, PipelineCache};
 use super::pool::{size_class, BufferKind, BufferPool, FirstWrite};
 use crate::error::{Error, Result};
@@ -262,18 +263,29 @@ impl GpuContext {
         Ok(buffer)
     }
 
-    /// Records one kernel launch: `params` (a `#[repr(C)]` uniform struct, bound at 0),
+    /// Records one kernel launch: `params` (the kernel's [`Uniform`] block, bound at 0),
     /// `buffers` bound at 1, 2, ... in order, and a grid of `groups` workgroups.
-    pub(crate) fn dispatch(
+    pub(crate) fn dispatch<P: Uniform>(
         &self,
         key: &KernelKey,
-        params: &[u8],
+        params: &P,
         buffers: &[&wgpu::Buffer],
         groups: [u32; 3],
     ) -> Result<()> {
         if groups.contains(&0) {
             return Ok(());
         }
+        // A block of another shader would be read through the wrong struct.
+        if P::SHADER != key.shader {
+            return Err(Error::Gpu(format!(
+                "{} {}: parameter block {} belongs to {}",
+                key.shader.file_name(),
+                key.entry,
+                P::NAME,
+                P::SHADER.file_name()
+            )));
+        }
+        let params = bytemuck::bytes_of(params);
         let max_dim = self.limits.max_compute_workgroups_per_dimension;
         if groups.iter().any(|&g| g > max_dim) {
             return Err(Error::Gpu(format!(

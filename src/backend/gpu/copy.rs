@@ -1,9 +1,10 @@
 //! Launchers of shaders/copy.wgsl: strided gathers and column concatenation.
 
 use super::context::grid_2d;
+use super::params::{axes, word, CatParams, GatherParams, MAX_KERNEL_RANK};
 use super::pipelines::KernelKey;
 use super::shader_source::{Shader, Specialisation};
-use super::storage::{max_index, merge_axes, push_axes, GpuStorage, Params, MAX_KERNEL_RANK};
+use super::storage::{max_index, merge_axes, GpuStorage};
 use crate::backend::ops::StridedLayout;
 use crate::error::{Error, Result};
 use std::sync::Arc;
@@ -75,16 +76,17 @@ impl GpuStorage {
                 ),
             ));
         }
-        let mut params = Params::new()
-            .u32("len", len)?
-            .u32("rank", shape.len())?
-            .u32("offset", layout.offset)?
-            .align(4);
-        params = push_axes(params, "shape", &shape)?;
-        params = push_axes(params, "stride", &strides[0])?;
+        let params = GatherParams {
+            len: word("len", len)?,
+            rank: word("rank", shape.len())?,
+            offset: word("offset", layout.offset)?,
+            shape: axes("shape", &shape)?,
+            strides: axes("stride", &strides[0])?,
+            ..Default::default()
+        };
         self.context().dispatch(
             &key("gather", true),
-            &params.bytes(),
+            &params,
             &[self.buffer(), out.buffer()],
             grid_2d(len.div_ceil(WG))?,
         )?;
@@ -117,12 +119,12 @@ impl GpuStorage {
                 // Each block is one contiguous run of the output.
                 ctx.copy(part.buffer(), 0, out.buffer(), col_offset, rows * cols)?;
             } else if rows * cols > 0 {
-                let params = Params::new()
-                    .u32("rows", rows)?
-                    .u32("cols", *cols)?
-                    .u32("total cols", total)?
-                    .u32("column offset", col_offset)?
-                    .bytes();
+                let params = CatParams {
+                    rows: word("rows", rows)?,
+                    cols: word("cols", *cols)?,
+                    total: word("total cols", total)?,
+                    col_offset: word("column offset", col_offset)?,
+                };
                 ctx.dispatch(
                     &key("cat_block", false),
                     &params,

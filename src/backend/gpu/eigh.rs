@@ -1,9 +1,10 @@
 //! Launcher of shaders/eigh.wgsl: batched parallel-order Jacobi, one workgroup per matrix.
 
 use super::context::grid_2d;
+use super::params::{word, EighParams};
 use super::pipelines::KernelKey;
 use super::shader_source::{Shader, Specialisation};
-use super::storage::{GpuStorage, Params};
+use super::storage::GpuStorage;
 use crate::backend::fused::EighSpec;
 use crate::error::{Error, Result};
 
@@ -70,13 +71,13 @@ impl GpuStorage {
         let scratch = GpuStorage::uninit(ctx, batch * (2 * n * n + 2))?;
         let shared = n <= SHARED_MAX_N;
         let per = sweeps_per_dispatch(n);
-        let params = Params::new()
-            .u32("batch", batch)?
-            .u32("n", n)?
-            .u32("sweeps", per)?
-            .align(4)
-            .f32(GPU_JACOBI_REL_TOL)
-            .bytes();
+        let params = EighParams {
+            batch: word("batch", batch)?,
+            n: word("n", n)?,
+            sweeps: word("sweeps", per)?,
+            tol: GPU_JACOBI_REL_TOL,
+            ..Default::default()
+        };
         let groups = grid_2d(batch)?;
         ctx.dispatch(
             &key("eigh_init", "INIT", false),

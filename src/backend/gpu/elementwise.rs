@@ -1,9 +1,12 @@
 //! Launchers of shaders/elementwise.wgsl: unary ops, broadcast binary ops and fill.
 
 use super::context::grid_2d;
+use super::params::{
+    axes, word, BcastParams, DenseParams, FillParams, UnaryParams, MAX_KERNEL_RANK,
+};
 use super::pipelines::KernelKey;
 use super::shader_source::{Shader, Specialisation};
-use super::storage::{max_index, merge_axes, push_axes, GpuStorage, Params, MAX_KERNEL_RANK};
+use super::storage::{max_index, merge_axes, GpuStorage};
 use crate::backend::ops::{BinaryOp, BroadcastLayout, UnaryOp};
 use crate::error::{Error, Result};
 
@@ -65,11 +68,12 @@ impl GpuStorage {
     pub fn unary(&self, op: UnaryOp) -> Result<GpuStorage> {
         let out = GpuStorage::uninit(self.context(), self.len())?;
         let (code, c) = unary_code(op);
-        let params = Params::new()
-            .u32("len", self.len())?
-            .u32("op", code as usize)?
-            .f32(c)
-            .bytes();
+        let params = UnaryParams {
+            len: word("len", self.len())?,
+            op: code,
+            c,
+            ..Default::default()
+        };
         self.context().dispatch(
             &key("unary_op", "UNARY"),
             &params,
@@ -123,11 +127,15 @@ impl GpuStorage {
             &layout.out_shape,
             &[&layout.lhs_strides, &layout.rhs_strides],
         );
-        let code = binary_code(op) as usize;
+        let code = binary_code(op);
         let grid = grid_2d(len.div_ceil(WG))?;
         let dense = |s: &[usize]| shape.len() <= 1 && s.first().is_none_or(|&x| x == 1);
         if dense(&strides[0]) && dense(&strides[1]) && self.len() == len && rhs.len() == len {
-            let params = Params::new().u32("len", len)?.u32("op", code)?.bytes();
+            let params = DenseParams {
+                len: word("len", len)?,
+                op: code,
+                ..Default::default()
+            };
             self.context().dispatch(
                 &key("binary_dense", "BINARY_DENSE"),
                 &params,
@@ -146,17 +154,18 @@ impl GpuStorage {
                 ),
             ));
         }
-        let mut params = Params::new()
-            .u32("len", len)?
-            .u32("op", code)?
-            .u32("rank", shape.len())?
-            .align(4);
-        params = push_axes(params, "shape", &shape)?;
-        params = push_axes(params, "lhs stride", &strides[0])?;
-        params = push_axes(params, "rhs stride", &strides[1])?;
+        let params = BcastParams {
+            len: word("len", len)?,
+            op: code,
+            rank: word("rank", shape.len())?,
+            shape: axes("shape", &shape)?,
+            sa: axes("lhs stride", &strides[0])?,
+            sb: axes("rhs stride", &strides[1])?,
+            ..Default::default()
+        };
         self.context().dispatch(
             &key("binary_bcast", "BINARY_BCAST"),
-            &params.bytes(),
+            &params,
             &[self.buffer(), rhs.buffer(), out.buffer()],
             grid,
         )?;
@@ -165,7 +174,11 @@ impl GpuStorage {
 
     /// Overwrites every element with `value`.
     pub(crate) fn fill(&self, value: f32) -> Result<()> {
-        let params = Params::new().u32("len", self.len())?.f32(value).bytes();
+        let params = FillParams {
+            len: word("len", self.len())?,
+            value,
+            ..Default::default()
+        };
         self.context().dispatch(
             &key("fill", "FILL"),
             &params,

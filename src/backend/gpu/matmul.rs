@@ -2,9 +2,10 @@
 //! tile configuration chosen by shape.
 
 use super::context::MAX_GROUPS_PER_DIM;
+use super::params::{word, MatmulParams};
 use super::pipelines::KernelKey;
 use super::shader_source::{Shader, Specialisation};
-use super::storage::{GpuStorage, Params};
+use super::storage::GpuStorage;
 use crate::backend::ops::MatmulSpec;
 use crate::error::{Error, Result};
 
@@ -157,14 +158,15 @@ impl GpuStorage {
         let mut base = 0;
         while base < batch {
             let count = (batch - base).min(max);
-            let params = Params::new()
-                .u32("m", m)?
-                .u32("n", n)?
-                .u32("k", k)?
-                .u32("batch base", base)?
-                .u32("lhs batch stride", spec.lhs_batch_stride)?
-                .u32("rhs batch stride", spec.rhs_batch_stride)?
-                .bytes();
+            let params = MatmulParams {
+                m: word("m", m)?,
+                n: word("n", n)?,
+                k: word("k", k)?,
+                batch_base: word("batch base", base)?,
+                a_stride: word("lhs batch stride", spec.lhs_batch_stride)?,
+                b_stride: word("rhs batch stride", spec.rhs_batch_stride)?,
+                ..Default::default()
+            };
             self.context().dispatch(
                 &key,
                 &params,

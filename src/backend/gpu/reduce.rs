@@ -1,9 +1,10 @@
 //! Launcher of shaders/reduce.wgsl: reductions of the middle axis of `[outer, len, inner]`.
 
 use super::context::grid_2d;
+use super::params::{word, ReduceParams};
 use super::pipelines::KernelKey;
 use super::shader_source::{Shader, Specialisation};
-use super::storage::{GpuStorage, Params};
+use super::storage::GpuStorage;
 use crate::backend::ops::{ReduceDims, ReduceOp};
 use crate::error::{Error, Result};
 
@@ -48,14 +49,15 @@ impl GpuStorage {
             1
         };
         let seg_len = len.div_ceil(segs).max(1);
-        let params = Params::new()
-            .u32("outer", outer)?
-            .u32("len", len)?
-            .u32("inner", inner)?
-            .u32("op", code)?
-            .u32("segment length", seg_len)?
-            .u32("segments", segs)?
-            .bytes();
+        let params = ReduceParams {
+            outer: word("outer", outer)?,
+            len: word("len", len)?,
+            inner: word("inner", inner)?,
+            op: code,
+            seg_len: word("segment length", seg_len)?,
+            segs: word("segments", segs)?,
+            ..Default::default()
+        };
         // With segments the first pass writes [outer, segs] partials, reduced again below.
         let out = GpuStorage::uninit(self.context(), outer * inner * segs)?;
         let (entry, groups) = if rows {

@@ -1,9 +1,10 @@
 //! Launchers of the row kernels: shaders/softmax.wgsl and shaders/layer_norm.wgsl.
 
 use super::context::grid_2d;
+use super::params::{word, LayerNormParams, SoftmaxParams};
 use super::pipelines::KernelKey;
 use super::shader_source::{Shader, Specialisation};
-use super::storage::{GpuStorage, Params};
+use super::storage::GpuStorage;
 use crate::error::{Error, Result};
 
 fn check_rows(op: &str, held: usize, rows: usize, cols: usize) -> Result<()> {
@@ -24,7 +25,11 @@ impl GpuStorage {
         if rows * cols == 0 {
             return Ok(out);
         }
-        let params = Params::new().u32("rows", rows)?.u32("cols", cols)?.bytes();
+        let params = SoftmaxParams {
+            rows: word("rows", rows)?,
+            cols: word("cols", cols)?,
+            ..Default::default()
+        };
         let key = KernelKey {
             shader: Shader::Softmax,
             entry: "softmax_rows",
@@ -66,11 +71,12 @@ impl GpuStorage {
         if rows * cols == 0 {
             return Ok(out);
         }
-        let params = Params::new()
-            .u32("rows", rows)?
-            .u32("cols", cols)?
-            .f32(eps)
-            .bytes();
+        let params = LayerNormParams {
+            rows: word("rows", rows)?,
+            cols: word("cols", cols)?,
+            eps,
+            ..Default::default()
+        };
         let key = KernelKey {
             shader: Shader::LayerNorm,
             entry: "layer_norm_rows",

@@ -1,9 +1,10 @@
 //! Launchers of shaders/sample.wgsl: Philox normals and the fused reparameterisation.
 
 use super::context::{grid_2d, GpuContext};
+use super::params::{word, SampleParams};
 use super::pipelines::KernelKey;
 use super::shader_source::{Shader, Specialisation};
-use super::storage::{GpuStorage, Params};
+use super::storage::GpuStorage;
 use crate::backend::fused::SampleSpec;
 use crate::error::{Error, Result};
 use std::sync::Arc;
@@ -21,13 +22,17 @@ fn launch(
     if len == 0 {
         return Ok(out);
     }
-    let params = Params::new()
-        .u32("len", len)?
-        .u32("seed", (sample.seed & 0xffff_ffff) as usize)?
-        .u32("seed", (sample.seed >> 32) as usize)?
-        .u32("offset", (sample.offset & 0xffff_ffff) as usize)?
-        .u32("offset", (sample.offset >> 32) as usize)?
-        .bytes();
+    // The 64-bit seed and offset in 32-bit halves (the truncations are the split).
+    let params = SampleParams {
+        len: word("len", len)?,
+        seed_lo: sample.seed as u32,
+        seed_hi: (sample.seed >> 32) as u32,
+        off_lo: sample.offset as u32,
+        off_hi: (sample.offset >> 32) as u32,
+        // Must stay 0: the shader's fma barrier (see SampleParams).
+        zero: 0,
+        ..Default::default()
+    };
     let key = KernelKey {
         shader: Shader::Sample,
         entry: "normals",

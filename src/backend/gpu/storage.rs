@@ -102,50 +102,6 @@ impl GpuStorage {
     }
 }
 
-/// A kernel's uniform parameter block: u32/f32 words padded to 16 bytes.
-#[derive(Default)]
-pub(crate) struct Params {
-    words: Vec<u32>,
-}
-
-impl Params {
-    /// An empty block.
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    /// Appends a u32, failing if `value` does not fit (buffers are limited to 2^32 floats).
-    pub fn u32(mut self, what: &str, value: usize) -> Result<Self> {
-        let v = u32::try_from(value)
-            .map_err(|_| Error::Gpu(format!("{what} = {value} does not fit the kernel's u32")))?;
-        self.words.push(v);
-        Ok(self)
-    }
-
-    /// Appends an f32.
-    pub fn f32(mut self, value: f32) -> Self {
-        self.words.push(value.to_bits());
-        self
-    }
-
-    /// Pads to a multiple of `words` words with zeros (e.g. to start a vec4 array).
-    pub fn align(mut self, words: usize) -> Self {
-        while self.words.len() % words != 0 {
-            self.words.push(0);
-        }
-        self
-    }
-
-    /// The bytes, padded to 16.
-    pub fn bytes(self) -> Vec<u8> {
-        let padded = self.align(4);
-        bytemuck::cast_slice(&padded.words).to_vec()
-    }
-}
-
-/// Axes the N-d kernels accept after merging (four vec4 words of the parameter block).
-pub(crate) const MAX_KERNEL_RANK: usize = 16;
-
 /// Drops unit axes and merges neighbours that are contiguous in every operand, so the
 /// kernels' index decomposition does as few divisions as possible.
 pub(crate) fn merge_axes(shape: &[usize], strides: &[&[usize]]) -> (Vec<usize>, Vec<Vec<usize>>) {
@@ -189,12 +145,4 @@ pub(crate) fn max_index(shape: &[usize], strides: &[usize], offset: usize) -> Op
                 .map(|(&d, &s)| (d - 1) * s)
                 .sum::<usize>(),
     )
-}
-
-/// Appends `values` (at most [`MAX_KERNEL_RANK`]) as four vec4<u32> words.
-pub(crate) fn push_axes(mut p: Params, what: &str, values: &[usize]) -> Result<Params> {
-    for i in 0..MAX_KERNEL_RANK {
-        p = p.u32(what, values.get(i).copied().unwrap_or(1))?;
-    }
-    Ok(p)
 }
