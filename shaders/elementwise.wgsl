@@ -3,7 +3,9 @@
 // The launcher selects one kernel with a flag (UNARY, BINARY_DENSE, BINARY_BCAST, FILL);
 // binding 0 is the parameter block. The grid is 2-D: the flat workgroup id is
 // wg.y * num_workgroups.x + wg.x, and ids past the end return at once.
-// Op codes match the order of UnaryOp / BinaryOp in src/backend/ops.rs (see elementwise.rs).
+// The launcher prepends the op functions and the switches `unary(op, x, c)` and
+// `binary(op, a, b)`, generated from src/backend/op_table.rs (backend/gpu/op_wgsl.rs), with
+// GELU_A and GELU_B; the helpers below are what the ops' snippets may call.
 
 const WG: u32 = 256u;
 
@@ -17,9 +19,6 @@ fn tanh_safe(x: f32) -> f32 {
     if (is_nan(x)) { return x; }
     return tanh(clamp(x, -10.0, 10.0));
 }
-
-const GELU_A: f32 = 0.7978846;   // sqrt(2 / pi)
-const GELU_B: f32 = 0.044715;
 
 // x^p with f32::powf's rules (IEEE pow); WGSL pow is undefined for x < 0 and for x = 0
 // with p <= 0, so signs, zeros and infinities are handled here and only |x|^p is computed.
@@ -44,72 +43,6 @@ fn powf(x: f32, p: f32) -> f32 {
     // (-x)^p = -(x^p) for odd integer p, including the signed zeros and infinities.
     if (sign_bit && is_odd) { return -r; }
     return r;
-}
-
-fn unary(op: u32, x: f32, c: f32) -> f32 {
-    switch op {
-        case 0u: { return -x; }
-        case 1u: { return exp(x); }
-        case 2u: {
-            if (x < 0.0) { return nan_f32(); }
-            if (x == 0.0) { return -inf_f32(); }
-            return log(x);
-        }
-        case 3u: {
-            if (x < 0.0) { return nan_f32(); }
-            return sqrt(x);
-        }
-        case 4u: { return tanh_safe(x); }
-        case 5u: {
-            if (x >= 0.0) { return 1.0 / (1.0 + exp(-x)); }
-            let e = exp(x);
-            return e / (1.0 + e);
-        }
-        case 6u: { return select(0.0, x, x > 0.0); }
-        case 7u: {
-            let inner = GELU_A * (x + GELU_B * x * x * x);
-            return 0.5 * x * (1.0 + tanh_safe(inner));
-        }
-        case 8u: {
-            let inner = GELU_A * (x + GELU_B * x * x * x);
-            let t = tanh_safe(inner);
-            let d_inner = GELU_A * (1.0 + 3.0 * GELU_B * x * x);
-            return 0.5 * (1.0 + t) + 0.5 * x * (1.0 - t * t) * d_inner;
-        }
-        case 9u: { return select(0.0, 1.0, x > 0.0); }
-        case 10u: { return 1.0 / x; }
-        case 11u: { return x * x; }
-        case 12u: { return abs(x); }
-        case 13u: { return select(select(0.0, -1.0, x < 0.0), 1.0, x > 0.0); }
-        case 14u: { return powf(x, c); }
-        case 15u: { return x + c; }
-        case 16u: { return x * c; }
-        default: { return nan_f32(); }
-    }
-}
-
-fn binary(op: u32, a: f32, b: f32) -> f32 {
-    switch op {
-        case 0u: { return a + b; }
-        case 1u: { return a - b; }
-        case 2u: { return a * b; }
-        case 3u: { return a / b; }
-        // f32::max / f32::min: a NaN operand yields the other one.
-        case 4u: {
-            if (is_nan(a)) { return b; }
-            if (is_nan(b)) { return a; }
-            return max(a, b);
-        }
-        case 5u: {
-            if (is_nan(a)) { return b; }
-            if (is_nan(b)) { return a; }
-            return min(a, b);
-        }
-        case 6u: { return select(0.0, 1.0, a == b); }
-        // a * gelu'(b), the same expression as unary op 8.
-        case 7u: { return a * unary(8u, b, 0.0); }
-        default: { return nan_f32(); }
-    }
 }
 
 fn flat_index(wg: vec3<u32>, nwg: vec3<u32>, lid: u32) -> u32 {

@@ -9,6 +9,7 @@
 pub mod cpu;
 pub mod fused;
 pub mod gpu;
+pub(crate) mod op_table;
 pub mod ops;
 pub mod philox;
 
@@ -16,7 +17,8 @@ use crate::error::{Error, Result};
 use crate::tensor::Device;
 pub use fused::{AdamStepSpec, AttentionSpec, EighSpec, SampleSpec};
 pub use ops::{
-    BinaryOp, BroadcastLayout, MatmulSpec, ReduceDims, ReduceOp, StridedLayout, UnaryOp,
+    BinaryOp, BroadcastLayout, Derivative, MatmulSpec, ReduceDims, ReduceOp, StridedLayout,
+    UnaryOp, WithBinaryFn, WithUnaryFn,
 };
 
 /// Dense f32 values on one device.

@@ -3,67 +3,255 @@
 //! Tensors are always contiguous row-major in storage (transpose, narrow and broadcast
 //! materialise through [`StridedLayout`] copies), so kernels see plain dense arrays plus
 //! the small descriptors below. Composite ops (mse, layer-norm backward, KL, ...) are built
-//! from these in the tensor layer.
+//! from these in the tensor layer. The element-wise ops and their lookups are generated
+//! from the op table (`op_table.rs`).
 
-/// Element-wise ops of one operand.
+use std::ops::Range;
+
+/// Where an op's backward rule holds, for the finite-difference tests.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub enum UnaryOp {
-    /// -x
-    Neg,
-    /// e^x
-    Exp,
-    /// ln x
-    Log,
-    /// sqrt x
-    Sqrt,
-    /// tanh x
-    Tanh,
-    /// 1 / (1 + e^-x)
-    Sigmoid,
-    /// max(x, 0)
-    Relu,
-    /// GELU, tanh form: 0.5 x (1 + tanh(sqrt(2/pi) (x + 0.044715 x^3)))
-    Gelu,
-    /// d GELU(x) / dx of the tanh form (for backward)
-    GeluGrad,
-    /// 1 if x > 0 else 0 (derivative of relu)
-    Step,
-    /// 1 / x
-    Recip,
-    /// x * x
-    Square,
-    /// |x|
-    Abs,
-    /// sign(x): -1, 0 or 1
-    Sign,
-    /// x^p
-    Powf(f32),
-    /// x + c
-    AddScalar(f32),
-    /// x * c
-    MulScalar(f32),
+pub enum Derivative {
+    /// Everywhere in the op's domain.
+    Smooth,
+    /// Everywhere except at this input (a kink or a jump), where the rule takes one side.
+    Except(f32),
+    /// Everywhere except where the two operands are equal (a binary op's ties).
+    ExceptTies,
+    /// Nowhere: the op has no backward rule, and backward through it is an error (ops
+    /// that only appear inside backward passes, which record no graph).
+    Unavailable,
 }
 
-/// Element-wise ops of two operands (with broadcasting).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum BinaryOp {
-    /// a + b
-    Add,
-    /// a - b
-    Sub,
-    /// a * b
-    Mul,
-    /// a / b
-    Div,
-    /// max(a, b)
-    Maximum,
-    /// min(a, b)
-    Minimum,
-    /// 1 if a == b else 0 (masks for max backward)
-    Eq,
-    /// a * gelu'(b): GELU's backward, upstream gradient `a` at pre-activation `b`, in one
-    /// pass instead of a GeluGrad pass and a multiply
-    GeluBackward,
+/// A computation run with one unary op's scalar definition as a concrete closure.
+///
+/// [`UnaryOp::with_fn`] matches the op once and hands its definition to `run`, so the
+/// computation is compiled once per op with the arithmetic inlined: the CPU loops
+/// vectorise each op instead of matching the op per element.
+pub trait WithUnaryFn {
+    /// What the computation returns.
+    type Output;
+    /// Runs the computation with `f`, the op's definition.
+    fn run<F: Fn(f32) -> f32 + Copy + Send + Sync>(self, f: F) -> Self::Output;
+}
+
+/// [`WithUnaryFn`] for binary ops.
+pub trait WithBinaryFn {
+    /// What the computation returns.
+    type Output;
+    /// Runs the computation with `f`, the op's definition.
+    fn run<F: Fn(f32, f32) -> f32 + Copy + Send + Sync>(self, f: F) -> Self::Output;
+}
+
+/// The value of a parameterised op's parameter, or 0.
+macro_rules! param_or_zero {
+    () => {
+        0.0
+    };
+    ($p:ident) => {
+        $p
+    };
+}
+
+/// Generates [`UnaryOp`] and its table lookups from `op_table::unary_op_table`.
+macro_rules! declare_unary_ops {
+    ($(
+        $(#[doc = $doc:literal])*
+        $op:ident $(($p:ident: $pty:ty = $example:literal))? => $name:ident {
+            scalar: |$x:ident| $scalar:expr,
+            wgsl: $wgsl:literal,
+            backward: |$g:ident, $bx:ident, $by:ident| $backward:expr,
+            derivative: $deriv:ident $(($at:literal))?,
+            domain: $domain:expr,
+            gpu_tolerance: $tol:expr,
+        }
+    )*) => {
+        /// Element-wise ops of one operand, declared in [`op_table`](super::op_table).
+        #[derive(Clone, Copy, Debug, PartialEq)]
+        pub enum UnaryOp {
+            $( $(#[doc = $doc])* $op $(($pty))?, )*
+        }
+
+        /// Op codes: table positions, the case labels of the generated WGSL switch.
+        #[derive(Clone, Copy)]
+        enum UnaryCode {
+            $( $op, )*
+        }
+
+        impl UnaryOp {
+            /// Every op once, in op-code order (parameters at their table values): the
+            /// list every op test walks.
+            pub const ALL: &'static [UnaryOp] = &[$( UnaryOp::$op $(($example))? ),*];
+
+            /// The op's name: its tensor method and WGSL function suffix.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $( UnaryOp::$op { .. } => stringify!($name), )*
+                }
+            }
+
+            /// The op's code in the WGSL switch.
+            pub fn code(self) -> u32 {
+                match self {
+                    $( UnaryOp::$op { .. } => UnaryCode::$op as u32, )*
+                }
+            }
+
+            /// The op's parameter (0 without one), the WGSL function's `c`.
+            pub fn param(self) -> f32 {
+                match self {
+                    $( UnaryOp::$op $(($p))? => param_or_zero!($($p)?), )*
+                }
+            }
+
+            /// The body of the op's WGSL function `unary_<name>(x, c)`.
+            pub fn wgsl(self) -> &'static str {
+                match self {
+                    $( UnaryOp::$op { .. } => $wgsl, )*
+                }
+            }
+
+            /// Where the op's backward rule holds.
+            pub fn derivative(self) -> Derivative {
+                match self {
+                    $( UnaryOp::$op { .. } => Derivative::$deriv $(($at))?, )*
+                }
+            }
+
+            /// Inputs where the op is finite and well conditioned (the tests sample it).
+            pub fn domain(self) -> Range<f32> {
+                match self {
+                    $( UnaryOp::$op { .. } => $domain, )*
+                }
+            }
+
+            /// (abs, rel) that the WGSL kernel may differ from the CPU by.
+            pub fn gpu_tolerance(self) -> (f32, f32) {
+                match self {
+                    $( UnaryOp::$op { .. } => $tol, )*
+                }
+            }
+
+            /// Runs `work` with the op's scalar definition (see [`WithUnaryFn`]).
+            #[inline]
+            pub fn with_fn<W: WithUnaryFn>(self, work: W) -> W::Output {
+                match self {
+                    $( UnaryOp::$op $(($p))? => work.run(move |$x: f32| -> f32 { $scalar }), )*
+                }
+            }
+        }
+    };
+}
+
+/// Generates [`BinaryOp`] and its table lookups from `op_table::binary_op_table`.
+macro_rules! declare_binary_ops {
+    ($(
+        $(#[doc = $doc:literal])*
+        $op:ident => $name:ident {
+            scalar: |$a:ident, $b:ident| $scalar:expr,
+            wgsl: $wgsl:literal,
+            backward: |$g:ident, $ba:ident, $bb:ident, $by:ident, $need:ident| $backward:expr,
+            derivative: $deriv:ident,
+            domain: $domain:expr,
+            gpu_tolerance: $tol:expr,
+        }
+    )*) => {
+        /// Element-wise ops of two operands (with broadcasting), declared in
+        /// [`op_table`](super::op_table).
+        #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+        pub enum BinaryOp {
+            $( $(#[doc = $doc])* $op, )*
+        }
+
+        impl BinaryOp {
+            /// Every op, in op-code order: the list every op test walks.
+            pub const ALL: &'static [BinaryOp] = &[$( BinaryOp::$op ),*];
+
+            /// The op's name: its tensor method and WGSL function suffix.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $( BinaryOp::$op => stringify!($name), )*
+                }
+            }
+
+            /// The op's code in the WGSL switch.
+            pub fn code(self) -> u32 {
+                self as u32
+            }
+
+            /// The body of the op's WGSL function `binary_<name>(a, b)`.
+            pub fn wgsl(self) -> &'static str {
+                match self {
+                    $( BinaryOp::$op => $wgsl, )*
+                }
+            }
+
+            /// Where the op's backward rule holds.
+            pub fn derivative(self) -> Derivative {
+                match self {
+                    $( BinaryOp::$op => Derivative::$deriv, )*
+                }
+            }
+
+            /// Inputs (of `a`, of `b`) where the op is finite and well conditioned.
+            pub fn domain(self) -> (Range<f32>, Range<f32>) {
+                match self {
+                    $( BinaryOp::$op => $domain, )*
+                }
+            }
+
+            /// (abs, rel) that the WGSL kernel may differ from the CPU by.
+            pub fn gpu_tolerance(self) -> (f32, f32) {
+                match self {
+                    $( BinaryOp::$op => $tol, )*
+                }
+            }
+
+            /// Runs `work` with the op's scalar definition (see [`WithBinaryFn`]).
+            #[inline]
+            pub fn with_fn<W: WithBinaryFn>(self, work: W) -> W::Output {
+                match self {
+                    $( BinaryOp::$op => work.run(move |$a: f32, $b: f32| -> f32 { $scalar }), )*
+                }
+            }
+        }
+    };
+}
+
+super::op_table::unary_op_table!(declare_unary_ops);
+super::op_table::binary_op_table!(declare_binary_ops);
+
+/// [`WithUnaryFn`] that evaluates the definition at one point.
+struct At(f32);
+
+impl WithUnaryFn for At {
+    type Output = f32;
+    fn run<F: Fn(f32) -> f32 + Copy + Send + Sync>(self, f: F) -> f32 {
+        f(self.0)
+    }
+}
+
+/// [`WithBinaryFn`] that evaluates the definition at one point.
+struct At2(f32, f32);
+
+impl WithBinaryFn for At2 {
+    type Output = f32;
+    fn run<F: Fn(f32, f32) -> f32 + Copy + Send + Sync>(self, f: F) -> f32 {
+        f(self.0, self.1)
+    }
+}
+
+impl UnaryOp {
+    /// The op's scalar definition at `x` (what every CPU path computes per element).
+    pub fn eval(self, x: f32) -> f32 {
+        self.with_fn(At(x))
+    }
+}
+
+impl BinaryOp {
+    /// The op's scalar definition at `(a, b)`.
+    pub fn eval(self, a: f32, b: f32) -> f32 {
+        self.with_fn(At2(a, b))
+    }
 }
 
 /// Reductions over one axis.
@@ -156,91 +344,7 @@ impl MatmulSpec {
     }
 }
 
-/// Scalar reference of a unary op: the definition every backend must match.
-#[inline]
-pub fn unary_scalar(op: UnaryOp, x: f32) -> f32 {
-    match op {
-        UnaryOp::Neg => -x,
-        UnaryOp::Exp => x.exp(),
-        UnaryOp::Log => x.ln(),
-        UnaryOp::Sqrt => x.sqrt(),
-        UnaryOp::Tanh => x.tanh(),
-        UnaryOp::Sigmoid => sigmoid(x),
-        UnaryOp::Relu => x.max(0.0),
-        UnaryOp::Gelu => gelu(x),
-        UnaryOp::GeluGrad => gelu_grad(x),
-        UnaryOp::Step => {
-            if x > 0.0 {
-                1.0
-            } else {
-                0.0
-            }
-        }
-        UnaryOp::Recip => 1.0 / x,
-        UnaryOp::Square => x * x,
-        UnaryOp::Abs => x.abs(),
-        UnaryOp::Sign => {
-            if x > 0.0 {
-                1.0
-            } else if x < 0.0 {
-                -1.0
-            } else {
-                0.0
-            }
-        }
-        UnaryOp::Powf(p) => x.powf(p),
-        UnaryOp::AddScalar(c) => x + c,
-        UnaryOp::MulScalar(c) => x * c,
-    }
-}
-
-/// Scalar reference of a binary op.
-#[inline]
-pub fn binary_scalar(op: BinaryOp, a: f32, b: f32) -> f32 {
-    match op {
-        BinaryOp::Add => a + b,
-        BinaryOp::Sub => a - b,
-        BinaryOp::Mul => a * b,
-        BinaryOp::Div => a / b,
-        BinaryOp::Maximum => a.max(b),
-        BinaryOp::Minimum => a.min(b),
-        BinaryOp::GeluBackward => a * gelu_grad(b),
-        BinaryOp::Eq => {
-            if a == b {
-                1.0
-            } else {
-                0.0
-            }
-        }
-    }
-}
-
 /// sqrt(2 / pi), the GELU tanh-form constant (Hendrycks & Gimpel 2016).
 pub const GELU_SQRT_2_OVER_PI: f32 = 0.797_884_6;
 /// The cubic coefficient of the GELU tanh form.
 pub const GELU_CUBIC: f32 = 0.044_715;
-
-#[inline]
-fn sigmoid(x: f32) -> f32 {
-    // Branch so that exp never overflows: both halves are exact rewrites.
-    if x >= 0.0 {
-        1.0 / (1.0 + (-x).exp())
-    } else {
-        let e = x.exp();
-        e / (1.0 + e)
-    }
-}
-
-#[inline]
-fn gelu(x: f32) -> f32 {
-    let inner = GELU_SQRT_2_OVER_PI * (x + GELU_CUBIC * x * x * x);
-    0.5 * x * (1.0 + inner.tanh())
-}
-
-#[inline]
-fn gelu_grad(x: f32) -> f32 {
-    let inner = GELU_SQRT_2_OVER_PI * (x + GELU_CUBIC * x * x * x);
-    let t = inner.tanh();
-    let d_inner = GELU_SQRT_2_OVER_PI * (1.0 + 3.0 * GELU_CUBIC * x * x);
-    0.5 * (1.0 + t) + 0.5 * x * (1.0 - t * t) * d_inner
-}

@@ -1,4 +1,5 @@
-//! Reverse-mode autograd: the recorded ops and every backward rule, in one place.
+//! Reverse-mode autograd: the recorded ops and their backward rules. The element-wise
+//! rules are declared in the op table (`backend/op_table.rs`) and expanded here.
 //!
 //! Backward rules are written in tensor ops, so they run on the device of the forward
 //! pass. They run under [`no_grad`]: gradients are values, not graphs.
@@ -232,67 +233,19 @@ fn input_grads(
     pending: &mut HashMap<TensorId, Tensor>,
 ) -> Result<Vec<(Tensor, Tensor)>> {
     Ok(match op {
-        Op::Unary(x, u) => {
-            let dx = match *u {
-                UnaryOp::Neg => g.neg()?,
-                UnaryOp::Exp => g.mul(node)?,
-                UnaryOp::Log => g.div(x)?,
-                UnaryOp::Sqrt => g.div(node)?.mul_scalar(0.5)?,
-                UnaryOp::Tanh => g.mul(&node.square()?.neg()?.add_scalar(1.0)?)?,
-                UnaryOp::Sigmoid => g.mul(&node.mul(&node.neg()?.add_scalar(1.0)?)?)?,
-                UnaryOp::Relu => g.mul(&x.unary_op(UnaryOp::Step)?)?,
-                UnaryOp::Gelu => g.binary_op(x, BinaryOp::GeluBackward, "gelu_backward")?,
-                UnaryOp::Recip => g.mul(&node.square()?)?.neg()?,
-                UnaryOp::Square => g.mul(x)?.mul_scalar(2.0)?,
-                UnaryOp::Abs => g.mul(&x.sign()?)?,
-                UnaryOp::Powf(p) => g.mul(&x.powf(p - 1.0)?)?.mul_scalar(p)?,
-                UnaryOp::AddScalar(_) => g.clone(),
-                UnaryOp::MulScalar(c) => g.mul_scalar(c)?,
-                // Piecewise-constant ops: zero gradient almost everywhere.
-                UnaryOp::Step | UnaryOp::Sign | UnaryOp::GeluGrad => g.zeros_like()?,
-            };
-            vec![(x.clone(), dx)]
-        }
+        Op::Unary(x, u) => vec![(x.clone(), unary_grad(*u, g, x, node)?)],
         Op::Binary(a, b, bop) => {
-            let (need_a, need_b) = (a.tracks_grad(), b.tracks_grad());
-            let (da, db): (Option<Tensor>, Option<Tensor>) = match bop {
-                BinaryOp::Add => (need_a.then(|| g.clone()), need_b.then(|| g.clone())),
-                BinaryOp::Sub => (
-                    need_a.then(|| g.clone()),
-                    if need_b { Some(g.neg()?) } else { None },
-                ),
-                BinaryOp::Mul => (
-                    if need_a { Some(g.mul(b)?) } else { None },
-                    if need_b { Some(g.mul(a)?) } else { None },
-                ),
-                BinaryOp::Div => {
-                    let g_over_b = g.div(b)?;
-                    let db = if need_b {
-                        Some(g_over_b.mul(node)?.neg()?)
-                    } else {
-                        None
-                    };
-                    (need_a.then_some(g_over_b), db)
-                }
-                BinaryOp::Maximum | BinaryOp::Minimum => {
-                    // Ties go to `a`: mask_a = (out == a), mask_b = 1 - mask_a.
-                    let mask_a = node.eq_mask(a)?;
-                    let mask_b = mask_a.neg()?.add_scalar(1.0)?;
-                    (Some(g.mul(&mask_a)?), Some(g.mul(&mask_b)?))
-                }
-                BinaryOp::Eq => (Some(g.mul_scalar(0.0)?), Some(g.mul_scalar(0.0)?)),
-                // Recorded only by GELU's own backward, which runs without a graph; a
-                // second derivative through it would need gelu''.
-                BinaryOp::GeluBackward => {
-                    return Err(Error::invalid("backward", "GELU has no second derivative"))
-                }
+            let need = Need {
+                lhs: a.tracks_grad(),
+                rhs: b.tracks_grad(),
             };
-            // Only inputs that track a gradient get one (skipping the work for the rest).
+            let (da, db) = binary_grad(*bop, g, a, b, node, need)?;
+            // Only inputs that track a gradient get one (the rules skip the rest).
             let mut out = Vec::with_capacity(2);
-            if let (true, Some(da)) = (need_a, da) {
+            if let (true, Some(da)) = (need.lhs, da) {
                 out.push((a.clone(), da.sum_to_shape(a.shape())?));
             }
-            if let (true, Some(db)) = (need_b, db) {
+            if let (true, Some(db)) = (need.rhs, db) {
                 out.push((b.clone(), db.sum_to_shape(b.shape())?));
             }
             out
@@ -483,3 +436,93 @@ fn input_grads(
         }
     })
 }
+
+/// Which operands of a binary op need a gradient; a rule computes only those.
+#[derive(Clone, Copy)]
+struct Need {
+    lhs: bool,
+    rhs: bool,
+}
+
+impl Need {
+    /// `f()` if the left operand needs a gradient.
+    fn lhs(self, f: impl FnOnce() -> Result<Tensor>) -> Result<Option<Tensor>> {
+        if self.lhs {
+            f().map(Some)
+        } else {
+            Ok(None)
+        }
+    }
+
+    /// `f()` if the right operand needs a gradient.
+    fn rhs(self, f: impl FnOnce() -> Result<Tensor>) -> Result<Option<Tensor>> {
+        if self.rhs {
+            f().map(Some)
+        } else {
+            Ok(None)
+        }
+    }
+}
+
+/// `unary_grad`: the backward rules of the unary op table.
+macro_rules! unary_backward {
+    ($(
+        $(#[doc = $doc:literal])*
+        $op:ident $(($p:ident: $pty:ty = $example:literal))? => $name:ident {
+            scalar: |$x:ident| $scalar:expr,
+            wgsl: $wgsl:literal,
+            backward: |$g:ident, $bx:ident, $by:ident| $backward:expr,
+            derivative: $deriv:ident $(($at:literal))?,
+            domain: $domain:expr,
+            gpu_tolerance: $tol:expr,
+        }
+    )*) => {
+        /// d loss / dx of `y = op(x)`, given `g` = d loss / dy.
+        fn unary_grad(op: UnaryOp, g: &Tensor, x: &Tensor, y: &Tensor) -> Result<Tensor> {
+            match op {
+                $( UnaryOp::$op $(($p))? => {
+                    // Rules that ignore the parameter still bind it.
+                    $( let _ = $p; )?
+                    let ($g, $bx, $by) = (g, x, y);
+                    $backward
+                } )*
+            }
+        }
+    };
+}
+
+/// `binary_grad`: the backward rules of the binary op table.
+macro_rules! binary_backward {
+    ($(
+        $(#[doc = $doc:literal])*
+        $op:ident => $name:ident {
+            scalar: |$a:ident, $b:ident| $scalar:expr,
+            wgsl: $wgsl:literal,
+            backward: |$g:ident, $ba:ident, $bb:ident, $by:ident, $need:ident| $backward:expr,
+            derivative: $deriv:ident,
+            domain: $domain:expr,
+            gpu_tolerance: $tol:expr,
+        }
+    )*) => {
+        /// (d loss / da, d loss / db) of `y = op(a, b)` in `y`'s shape, given `g`; `None`
+        /// for an operand that `need` leaves out.
+        fn binary_grad(
+            op: BinaryOp,
+            g: &Tensor,
+            a: &Tensor,
+            b: &Tensor,
+            y: &Tensor,
+            need: Need,
+        ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+            match op {
+                $( BinaryOp::$op => {
+                    let ($g, $ba, $bb, $by, $need) = (g, a, b, y, need);
+                    $backward
+                } )*
+            }
+        }
+    };
+}
+
+crate::backend::op_table::unary_op_table!(unary_backward);
+crate::backend::op_table::binary_op_table!(binary_backward);

@@ -1,4 +1,7 @@
 //! Element-wise ops: unary maps, broadcast binary arithmetic, scalar forms.
+//!
+//! One method per op of the op table (`backend/op_table.rs`), generated with the op's
+//! doc comment, plus the scalar conveniences written by hand.
 
 use super::backprop::Op;
 use super::shape::broadcast_layout;
@@ -7,8 +10,62 @@ use crate::backend::ops::{BinaryOp, UnaryOp};
 use crate::backend::Storage;
 use crate::error::Result;
 
+/// A tensor method per unary op of the table.
+macro_rules! unary_methods {
+    ($(
+        $(#[doc = $doc:literal])*
+        $op:ident $(($p:ident: $pty:ty = $example:literal))? => $name:ident {
+            scalar: |$x:ident| $scalar:expr,
+            wgsl: $wgsl:literal,
+            backward: |$g:ident, $bx:ident, $by:ident| $backward:expr,
+            derivative: $deriv:ident $(($at:literal))?,
+            domain: $domain:expr,
+            gpu_tolerance: $tol:expr,
+        }
+    )*) => {
+        impl Tensor {
+            $(
+                $(#[doc = $doc])*
+                pub fn $name(&self $(, $p: $pty)?) -> Result<Tensor> {
+                    self.unary(UnaryOp::$op $(($p))?)
+                }
+            )*
+        }
+    };
+}
+
+/// A tensor method per binary op of the table.
+macro_rules! binary_methods {
+    ($(
+        $(#[doc = $doc:literal])*
+        $op:ident => $name:ident {
+            scalar: |$a:ident, $b:ident| $scalar:expr,
+            wgsl: $wgsl:literal,
+            backward: |$g:ident, $ba:ident, $bb:ident, $by:ident, $need:ident| $backward:expr,
+            derivative: $deriv:ident,
+            domain: $domain:expr,
+            gpu_tolerance: $tol:expr,
+        }
+    )*) => {
+        impl Tensor {
+            $(
+                $(#[doc = $doc])*
+                ///
+                /// Element-wise with broadcasting: `self` is `a`, `rhs` is `b`.
+                pub fn $name(&self, rhs: &Tensor) -> Result<Tensor> {
+                    self.binary(rhs, BinaryOp::$op)
+                }
+            )*
+        }
+    };
+}
+
+crate::backend::op_table::unary_op_table!(unary_methods);
+crate::backend::op_table::binary_op_table!(binary_methods);
+
 impl Tensor {
-    pub(crate) fn unary_op(&self, op: UnaryOp) -> Result<Tensor> {
+    /// `op` applied to every element (the named methods call this).
+    pub fn unary(&self, op: UnaryOp) -> Result<Tensor> {
         let storage = self.storage().unary(op)?;
         Ok(Tensor::derived(
             storage,
@@ -19,12 +76,9 @@ impl Tensor {
         ))
     }
 
-    pub(crate) fn binary_op(
-        &self,
-        rhs: &Tensor,
-        op: BinaryOp,
-        name: &'static str,
-    ) -> Result<Tensor> {
+    /// `op` applied to `self` and `rhs` broadcast together (the named methods call this).
+    pub fn binary(&self, rhs: &Tensor, op: BinaryOp) -> Result<Tensor> {
+        let name = op.name();
         self.same_device(name, rhs)?;
         let layout = broadcast_layout(name, self.shape(), rhs.shape())?;
         let storage = self.storage().binary(rhs.storage(), op, &layout)?;
@@ -54,123 +108,13 @@ impl Tensor {
         self.add(rhs)
     }
 
-    /// `self + rhs`, broadcast.
-    pub fn add(&self, rhs: &Tensor) -> Result<Tensor> {
-        self.binary_op(rhs, BinaryOp::Add, "add")
-    }
-
-    /// `self - rhs`, broadcast.
-    pub fn sub(&self, rhs: &Tensor) -> Result<Tensor> {
-        self.binary_op(rhs, BinaryOp::Sub, "sub")
-    }
-
-    /// `self * rhs`, broadcast.
-    pub fn mul(&self, rhs: &Tensor) -> Result<Tensor> {
-        self.binary_op(rhs, BinaryOp::Mul, "mul")
-    }
-
-    /// `self / rhs`, broadcast.
-    pub fn div(&self, rhs: &Tensor) -> Result<Tensor> {
-        self.binary_op(rhs, BinaryOp::Div, "div")
-    }
-
-    /// Element-wise maximum, broadcast (ties send the gradient to `self`).
-    pub fn maximum(&self, rhs: &Tensor) -> Result<Tensor> {
-        self.binary_op(rhs, BinaryOp::Maximum, "maximum")
-    }
-
-    /// Element-wise minimum, broadcast (ties send the gradient to `self`).
-    pub fn minimum(&self, rhs: &Tensor) -> Result<Tensor> {
-        self.binary_op(rhs, BinaryOp::Minimum, "minimum")
-    }
-
-    /// 1 where `self == rhs`, else 0 (no gradient).
-    pub fn eq_mask(&self, rhs: &Tensor) -> Result<Tensor> {
-        self.binary_op(rhs, BinaryOp::Eq, "eq_mask")
-    }
-
-    /// `self + c`.
-    pub fn add_scalar(&self, c: f32) -> Result<Tensor> {
-        self.unary_op(UnaryOp::AddScalar(c))
-    }
-
     /// `self - c`.
     pub fn sub_scalar(&self, c: f32) -> Result<Tensor> {
-        self.unary_op(UnaryOp::AddScalar(-c))
-    }
-
-    /// `self * c`.
-    pub fn mul_scalar(&self, c: f32) -> Result<Tensor> {
-        self.unary_op(UnaryOp::MulScalar(c))
+        self.add_scalar(-c)
     }
 
     /// `self / c`.
     pub fn div_scalar(&self, c: f32) -> Result<Tensor> {
-        self.unary_op(UnaryOp::MulScalar(1.0 / c))
-    }
-
-    /// `-self`.
-    pub fn neg(&self) -> Result<Tensor> {
-        self.unary_op(UnaryOp::Neg)
-    }
-
-    /// `e^self`.
-    pub fn exp(&self) -> Result<Tensor> {
-        self.unary_op(UnaryOp::Exp)
-    }
-
-    /// Natural logarithm.
-    pub fn log(&self) -> Result<Tensor> {
-        self.unary_op(UnaryOp::Log)
-    }
-
-    /// Square root.
-    pub fn sqrt(&self) -> Result<Tensor> {
-        self.unary_op(UnaryOp::Sqrt)
-    }
-
-    /// Hyperbolic tangent.
-    pub fn tanh(&self) -> Result<Tensor> {
-        self.unary_op(UnaryOp::Tanh)
-    }
-
-    /// Logistic sigmoid.
-    pub fn sigmoid(&self) -> Result<Tensor> {
-        self.unary_op(UnaryOp::Sigmoid)
-    }
-
-    /// `max(self, 0)`.
-    pub fn relu(&self) -> Result<Tensor> {
-        self.unary_op(UnaryOp::Relu)
-    }
-
-    /// GELU, tanh approximation.
-    pub fn gelu(&self) -> Result<Tensor> {
-        self.unary_op(UnaryOp::Gelu)
-    }
-
-    /// `self^p`.
-    pub fn powf(&self, p: f32) -> Result<Tensor> {
-        self.unary_op(UnaryOp::Powf(p))
-    }
-
-    /// `self * self`.
-    pub fn square(&self) -> Result<Tensor> {
-        self.unary_op(UnaryOp::Square)
-    }
-
-    /// `1 / self`.
-    pub fn recip(&self) -> Result<Tensor> {
-        self.unary_op(UnaryOp::Recip)
-    }
-
-    /// `|self|`.
-    pub fn abs(&self) -> Result<Tensor> {
-        self.unary_op(UnaryOp::Abs)
-    }
-
-    /// Sign: -1, 0 or 1 (no gradient).
-    pub fn sign(&self) -> Result<Tensor> {
-        self.unary_op(UnaryOp::Sign)
+        self.mul_scalar(1.0 / c)
     }
 }

@@ -145,6 +145,12 @@ fn current() -> Vec<(String, u64)> {
 }
 
 /// The hashes recorded before the op table replaced the hand-written kernels.
+///
+/// One intended change since: gelu_backward off the dense and row paths (a column
+/// broadcast or a strided operand) evaluated gelu' in the libm tanh form of the old
+/// scalar reference, while its dense paths used the vectorised form; every path now
+/// evaluates the table's one definition (the vectorised form). GELU's backward always
+/// has same-shaped operands, so models never took those paths.
 const PINNED: &[(&str, u64)] = &[
     ("neg [37]", 0x470e68a90ef663ed),
     ("exp [37]", 0xce8a75d72f0c9801),
@@ -205,7 +211,8 @@ const PINNED: &[(&str, u64)] = &[
     ("maximum rhs column [7, 13]", 0x047466830df14a49),
     ("minimum rhs column [7, 13]", 0x60f5bbc0dd1881d5),
     ("eq rhs column [7, 13]", 0xb9fc3320b6a032c5),
-    ("gelu_backward rhs column [7, 13]", 0x0f5b697a84460c96),
+    // Changed by the op table: was the libm tanh form (see PINNED).
+    ("gelu_backward rhs column [7, 13]", 0x367868f7cbed0da0),
     ("add lhs column [7, 13]", 0xdd075606f9aadf1c),
     ("sub lhs column [7, 13]", 0xf0d1eec146728cf4),
     ("mul lhs column [7, 13]", 0x4a04c2742a5dc162),
@@ -213,7 +220,8 @@ const PINNED: &[(&str, u64)] = &[
     ("maximum lhs column [7, 13]", 0xc603053f15c48171),
     ("minimum lhs column [7, 13]", 0xe9df54d110115cc3),
     ("eq lhs column [7, 13]", 0xb9fc3320b6a032c5),
-    ("gelu_backward lhs column [7, 13]", 0x7f476a20dd689c32),
+    // Changed by the op table: was the libm tanh form (see PINNED).
+    ("gelu_backward lhs column [7, 13]", 0x2acda55de6a4bdcc),
     ("add strided [7, 13]", 0x7e3188620f26303e),
     ("sub strided [7, 13]", 0x74b2140cb713e488),
     ("mul strided [7, 13]", 0xa0dcf930067301ec),
@@ -221,7 +229,8 @@ const PINNED: &[(&str, u64)] = &[
     ("maximum strided [7, 13]", 0x975598eabef49458),
     ("minimum strided [7, 13]", 0x14bbb2aa314eab3f),
     ("eq strided [7, 13]", 0x892a27d5f4b5fc08),
-    ("gelu_backward strided [7, 13]", 0x29625c44ad57f7da),
+    // Changed by the op table: was the libm tanh form (see PINNED).
+    ("gelu_backward strided [7, 13]", 0xed4df4885186d268),
     ("add dense [64, 1031]", 0xbb682babd01e9fdf),
     ("sub dense [64, 1031]", 0xd1ce1cc4e6a0f0b4),
     ("mul dense [64, 1031]", 0xa7362c1029a59381),
@@ -245,7 +254,8 @@ const PINNED: &[(&str, u64)] = &[
     ("maximum rhs column [64, 1031]", 0x9c1ac72218eddc97),
     ("minimum rhs column [64, 1031]", 0x784e285ba12986fa),
     ("eq rhs column [64, 1031]", 0xa5a7e6bd927c98d5),
-    ("gelu_backward rhs column [64, 1031]", 0x43c9fe7ba8ab0d19),
+    // Changed by the op table: was the libm tanh form (see PINNED).
+    ("gelu_backward rhs column [64, 1031]", 0x0bd9a458c07ceb67),
     ("add lhs column [64, 1031]", 0x79f69160a2b57575),
     ("sub lhs column [64, 1031]", 0x7ce535e5687b86d5),
     ("mul lhs column [64, 1031]", 0x45a5d64b06097bee),
@@ -253,7 +263,8 @@ const PINNED: &[(&str, u64)] = &[
     ("maximum lhs column [64, 1031]", 0xa32405fbb5bf3754),
     ("minimum lhs column [64, 1031]", 0x06e54dcb963de294),
     ("eq lhs column [64, 1031]", 0xa5a7e6bd927c98d5),
-    ("gelu_backward lhs column [64, 1031]", 0xea3d30a40572328e),
+    // Changed by the op table: was the libm tanh form (see PINNED).
+    ("gelu_backward lhs column [64, 1031]", 0x2d2f251ef0402295),
     ("add strided [64, 1031]", 0x0ff859558a9a93ae),
     ("sub strided [64, 1031]", 0x225d24a380efdf13),
     ("mul strided [64, 1031]", 0x9ed0f69b362088d7),
@@ -261,8 +272,54 @@ const PINNED: &[(&str, u64)] = &[
     ("maximum strided [64, 1031]", 0xa1302621a6e5f6f1),
     ("minimum strided [64, 1031]", 0x7602e14437bdfc6f),
     ("eq strided [64, 1031]", 0x2c8e6ab79f960218),
-    ("gelu_backward strided [64, 1031]", 0x59bf550285f6f487),
+    // Changed by the op table: was the libm tanh form (see PINNED).
+    ("gelu_backward strided [64, 1031]", 0x46aa56c5664d7dc4),
 ];
+
+/// Every unary kernel gives, element for element, the bits of the op's scalar definition.
+#[test]
+fn every_unary_kernel_computes_the_scalar_definition() {
+    let x = inputs(70_001, 6);
+    let cx = CpuStorage::from_vec(x.clone());
+    for &op in UnaryOp::ALL {
+        let got = cx.unary(op);
+        for (i, (g, &xi)) in got.as_slice().iter().zip(&x).enumerate() {
+            let want = op.eval(xi);
+            assert!(
+                g.to_bits() == want.to_bits() || (g.is_nan() && want.is_nan()),
+                "{op:?} element {i} (x = {xi}): {g} vs {want}"
+            );
+        }
+    }
+}
+
+/// Every binary layout path gives, element for element, the bits of the op's scalar
+/// definition at the broadcast operands.
+#[test]
+fn every_binary_path_computes_the_scalar_definition() {
+    for (k, m) in [(7usize, 13usize), (64, 1031)] {
+        for (path, layout, na, nb) in binary_layouts(k, m) {
+            let (a, b) = (inputs(na, 4), inputs(nb, 5));
+            let (ca, cb) = (
+                CpuStorage::from_vec(a.clone()),
+                CpuStorage::from_vec(b.clone()),
+            );
+            for &op in BinaryOp::ALL {
+                let got = ca.binary(&cb, op, &layout);
+                for (i, g) in got.as_slice().iter().enumerate() {
+                    let (r, c) = (i / m, i % m);
+                    let ia = r * layout.lhs_strides[0] + c * layout.lhs_strides[1];
+                    let ib = r * layout.rhs_strides[0] + c * layout.rhs_strides[1];
+                    let want = op.eval(a[ia], b[ib]);
+                    assert!(
+                        g.to_bits() == want.to_bits() || (g.is_nan() && want.is_nan()),
+                        "{op:?} {path} [{k}, {m}] element {i}: {g} vs {want}"
+                    );
+                }
+            }
+        }
+    }
+}
 
 #[test]
 fn cpu_elementwise_results_keep_their_bits() {

@@ -1,4 +1,5 @@
-//! Branch-free f32 exp, expm1, tanh, sigmoid and GELU that the compiler vectorises.
+//! Branch-free f32 exp, expm1, tanh, sigmoid and GELU that the compiler vectorises: the
+//! op table's definitions of those ops (`backend/op_table.rs`) and the attention kernel's exp.
 //!
 //! The C library's `expf`/`tanhf` are scalar calls (a GELU over a hidden layer spent most
 //! of its time in `__expm1f`). These are written with selects instead of branches and

@@ -10,7 +10,7 @@ mod eigh;
 mod elementwise;
 #[cfg(test)]
 mod elementwise_bits;
-mod fast_math;
+pub(crate) mod fast_math;
 mod layer_norm;
 mod matmul;
 pub(crate) mod pool;

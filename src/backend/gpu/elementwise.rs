@@ -1,4 +1,5 @@
-//! Launchers of shaders/elementwise.wgsl: unary ops, broadcast binary ops and fill.
+//! Launchers of shaders/elementwise.wgsl: unary ops, broadcast binary ops and fill. The
+//! op code and parameter come from the op table, like the shader's switch cases.
 
 use super::context::grid_2d;
 use super::params::{
@@ -26,52 +27,14 @@ fn key(entry: &'static str, flag: &'static str) -> KernelKey {
     }
 }
 
-/// Op code of `op` in the shader's `unary` switch, and its scalar argument.
-fn unary_code(op: UnaryOp) -> (u32, f32) {
-    match op {
-        UnaryOp::Neg => (0, 0.0),
-        UnaryOp::Exp => (1, 0.0),
-        UnaryOp::Log => (2, 0.0),
-        UnaryOp::Sqrt => (3, 0.0),
-        UnaryOp::Tanh => (4, 0.0),
-        UnaryOp::Sigmoid => (5, 0.0),
-        UnaryOp::Relu => (6, 0.0),
-        UnaryOp::Gelu => (7, 0.0),
-        UnaryOp::GeluGrad => (8, 0.0),
-        UnaryOp::Step => (9, 0.0),
-        UnaryOp::Recip => (10, 0.0),
-        UnaryOp::Square => (11, 0.0),
-        UnaryOp::Abs => (12, 0.0),
-        UnaryOp::Sign => (13, 0.0),
-        UnaryOp::Powf(p) => (14, p),
-        UnaryOp::AddScalar(c) => (15, c),
-        UnaryOp::MulScalar(c) => (16, c),
-    }
-}
-
-/// Op code of `op` in the shader's `binary` switch.
-fn binary_code(op: BinaryOp) -> u32 {
-    match op {
-        BinaryOp::Add => 0,
-        BinaryOp::Sub => 1,
-        BinaryOp::Mul => 2,
-        BinaryOp::Div => 3,
-        BinaryOp::Maximum => 4,
-        BinaryOp::Minimum => 5,
-        BinaryOp::Eq => 6,
-        BinaryOp::GeluBackward => 7,
-    }
-}
-
 impl GpuStorage {
     /// Applies `op` to every element.
     pub fn unary(&self, op: UnaryOp) -> Result<GpuStorage> {
         let out = GpuStorage::uninit(self.context(), self.len())?;
-        let (code, c) = unary_code(op);
         let params = UnaryParams {
             len: word("len", self.len())?,
-            op: code,
-            c,
+            op: op.code(),
+            c: op.param(),
             ..Default::default()
         };
         self.context().dispatch(
@@ -127,7 +90,7 @@ impl GpuStorage {
             &layout.out_shape,
             &[&layout.lhs_strides, &layout.rhs_strides],
         );
-        let code = binary_code(op);
+        let code = op.code();
         let grid = grid_2d(len.div_ceil(WG))?;
         let dense = |s: &[usize]| shape.len() <= 1 && s.first().is_none_or(|&x| x == 1);
         if dense(&strides[0]) && dense(&strides[1]) && self.len() == len && rhs.len() == len {

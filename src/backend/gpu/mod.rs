@@ -11,6 +11,7 @@ mod copy;
 mod eigh;
 mod elementwise;
 mod matmul;
+mod op_wgsl;
 mod params;
 mod pipelines;
 mod pool;

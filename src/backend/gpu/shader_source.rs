@@ -8,10 +8,11 @@
 use crate::error::{Error, Result};
 
 /// Declares [`Shader`] from one row per WGSL file, so each shader is named exactly once:
-/// the variant, its file under `shaders/` (embedded with `include_str!`) and the name used
-/// in error messages all come from that row.
+/// the variant, its file under `shaders/` (embedded with `include_str!`), the name used
+/// in error messages and the generated WGSL prepended to it (`with` a function) all come
+/// from that row.
 macro_rules! shader_registry {
-    ($( $(#[doc = $doc:literal])* $variant:ident => $file:literal, )*) => {
+    ($( $(#[doc = $doc:literal])* $variant:ident => $file:literal $(with $prelude:path)?, )*) => {
         /// A kernel family: one WGSL file under `shaders/`.
         #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
         pub enum Shader {
@@ -40,13 +41,31 @@ macro_rules! shader_registry {
                     $( Shader::$variant => $file, )*
                 }
             }
+
+            /// WGSL generated on the Rust side and prepended to the template.
+            pub fn prelude(self) -> String {
+                match self {
+                    $( Shader::$variant => prelude_of!($($prelude)?), )*
+                }
+            }
         }
     };
 }
 
+/// The generated text of a registry row: its function's, or none.
+macro_rules! prelude_of {
+    () => {
+        String::new()
+    };
+    ($prelude:path) => {
+        $prelude()
+    };
+}
+
 shader_registry! {
-    /// Unary, broadcast binary and fill kernels.
-    Elementwise => "elementwise.wgsl",
+    /// Unary, broadcast binary and fill kernels (the op functions and switches are
+    /// generated from the op table).
+    Elementwise => "elementwise.wgsl" with super::op_wgsl::elementwise_prelude,
     /// Axis reductions.
     Reduce => "reduce.wgsl",
     /// Row softmax and log-softmax.
@@ -106,6 +125,7 @@ pub fn specialise(shader: Shader, spec: &Specialisation) -> Result<String> {
     for (name, value) in &spec.flags {
         out.push_str(&format!("const {name}: bool = {value};\n"));
     }
+    out.push_str(&shader.prelude());
     // Stack of (this block is taken, the enclosing blocks are all taken).
     let mut stack: Vec<(bool, bool)> = Vec::new();
     let active = |stack: &[(bool, bool)]| stack.last().is_none_or(|&(taken, outer)| taken && outer);
