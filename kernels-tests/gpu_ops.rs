@@ -2,6 +2,7 @@
 //! random data and shapes that are not multiples of the tile sizes (1, primes, ragged).
 
 use crate::common::{compare_on_gpu, gpu_or_skip, random_vec, GpuCase};
+use xembody::backend::{BinaryOp, Derivative, UnaryOp};
 use xembody::{Result, Tensor};
 
 fn inp(shape: &[usize], lo: f32, hi: f32, seed: u64) -> (Vec<f32>, Vec<usize>) {
@@ -28,47 +29,29 @@ fn case(
 
 const EW: (f32, f32) = (1e-5, 1e-5);
 
+/// Every op of the op table's `ALL` lists at its declared domain (and powf at a negative
+/// exponent); gradients too where the op has a backward rule.
 fn elementwise_cases(out: &mut Vec<GpuCase>) {
-    type U = fn(&Tensor) -> Result<Tensor>;
-    let unary: [(&str, f32, f32, U); 16] = [
-        ("neg", -3.0, 3.0, |x| x.neg()),
-        ("exp", -3.0, 3.0, |x| x.exp()),
-        ("log", 0.1, 4.0, |x| x.log()),
-        ("sqrt", 0.1, 4.0, |x| x.sqrt()),
-        ("tanh", -3.0, 3.0, |x| x.tanh()),
-        ("sigmoid", -8.0, 8.0, |x| x.sigmoid()),
-        ("relu", -3.0, 3.0, |x| x.relu()),
-        ("gelu", -4.0, 4.0, |x| x.gelu()),
-        ("powf 2.5", 0.1, 3.0, |x| x.powf(2.5)),
-        ("powf -1.5", 0.1, 3.0, |x| x.powf(-1.5)),
-        ("square", -3.0, 3.0, |x| x.square()),
-        ("recip", 0.2, 3.0, |x| x.recip()),
-        ("abs", -3.0, 3.0, |x| x.abs()),
-        ("add_scalar", -3.0, 3.0, |x| x.add_scalar(0.7)),
-        ("mul_scalar", -3.0, 3.0, |x| x.mul_scalar(-1.3)),
-        ("sign", -3.0, 3.0, |x| x.sign()),
-    ];
-    for (name, lo, hi, f) in unary {
+    let extra = [UnaryOp::Powf(-1.5)];
+    for &op in UnaryOp::ALL.iter().chain(&extra) {
+        let d = op.domain();
+        // Transcendentals differ by a few ulps between backends; gradients pass through
+        // several kernels, hence the floor under the op's own tolerance.
+        let (abs, rel) = op.gpu_tolerance();
         for shape in [vec![1], vec![7, 13], vec![257, 3]] {
-            // Transcendentals differ by a few ulps between backends.
-            out.push(case(
-                format!("{name} {shape:?}"),
-                vec![inp(&shape, lo, hi, 1)],
-                (2e-5, 2e-5),
-                move |t| f(&t[0]),
-            ));
+            let mut c = case(
+                format!("{op:?} {shape:?}"),
+                vec![inp(&shape, d.start, d.end, 1)],
+                (abs.max(2e-5), rel.max(2e-5)),
+                move |t| t[0].unary(op),
+            );
+            c.grads = op.derivative() != Derivative::Unavailable;
+            out.push(c);
         }
     }
-    type B = fn(&Tensor, &Tensor) -> Result<Tensor>;
-    let binary: [(&str, B); 6] = [
-        ("add", |a, b| a.add(b)),
-        ("sub", |a, b| a.sub(b)),
-        ("mul", |a, b| a.mul(b)),
-        ("div", |a, b| a.div(b)),
-        ("maximum", |a, b| a.maximum(b)),
-        ("minimum", |a, b| a.minimum(b)),
-    ];
-    for (name, f) in binary {
+    for &op in BinaryOp::ALL {
+        let (da, db) = op.domain();
+        let (abs, rel) = op.gpu_tolerance();
         for (sa, sb) in [
             (vec![7, 13], vec![7, 13]),
             (vec![5, 1, 13], vec![3, 1]),
@@ -76,12 +59,14 @@ fn elementwise_cases(out: &mut Vec<GpuCase>) {
             (vec![2, 3, 5, 7], vec![5, 1]),
             (vec![100_003], vec![100_003]),
         ] {
-            out.push(case(
-                format!("{name} {sa:?} {sb:?}"),
-                vec![inp(&sa, -2.0, 2.0, 2), inp(&sb, 0.5, 2.0, 3)],
-                EW,
-                move |t| f(&t[0], &t[1]),
-            ));
+            let mut c = case(
+                format!("{op:?} {sa:?} {sb:?}"),
+                vec![inp(&sa, da.start, da.end, 2), inp(&sb, db.start, db.end, 3)],
+                (abs.max(EW.0), rel.max(EW.1)),
+                move |t| t[0].binary(&t[1], op),
+            );
+            c.grads = op.derivative() != Derivative::Unavailable;
+            out.push(c);
         }
     }
 }

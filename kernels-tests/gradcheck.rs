@@ -1,9 +1,11 @@
-//! Autograd against central finite differences, on the CPU backend, for every op.
+//! Autograd against central finite differences, on the CPU backend, for every op (the
+//! element-wise ones walked from the op table's `ALL` lists, at their declared domains).
 
 use crate::common::{check_gradients, random_vec};
+use std::ops::Range;
+use xembody::backend::{BinaryOp, Derivative, UnaryOp};
 use xembody::{Device, Result, Tensor};
 
-type BinaryFn = fn(&Tensor, &Tensor) -> Result<Tensor>;
 type UnaryFn = fn(&Tensor) -> Result<Tensor>;
 
 const H: f32 = 1e-2;
@@ -26,67 +28,110 @@ fn distinct(n: usize, seed: u64) -> Vec<f32> {
     v
 }
 
+/// `n` samples of `domain`, none within [`APART`] of `except` (where the derivative
+/// jumps, so a finite difference across it is meaningless).
+fn sample(domain: Range<f32>, n: usize, seed: u64, except: Option<f32>) -> Vec<f32> {
+    let mut v = random_vec(n, domain.start, domain.end, seed);
+    if let Some(at) = except {
+        for x in &mut v {
+            if (*x - at).abs() < APART {
+                *x = at + if *x < at { -APART } else { APART };
+            }
+        }
+    }
+    v
+}
+
+/// Distance kept from where a derivative jumps: several finite-difference steps.
+const APART: f32 = 0.05;
+
+/// `values` moved onto a grid of spacing 2 APART, shifted by APART for the right
+/// operand, so a left and a right value are never within APART of each other (no ties
+/// within a finite-difference step).
+fn on_grid(values: Vec<f32>, right: bool) -> Vec<f32> {
+    let shift = if right { APART } else { 0.0 };
+    values
+        .into_iter()
+        .map(|x| (x / (2.0 * APART)).round() * 2.0 * APART + shift)
+        .collect()
+}
+
 #[test]
 fn grad_binary_ops_with_broadcasting() {
-    let cases: [(&str, BinaryFn); 4] = [
-        ("add", |a, b| a.add(b)),
-        ("sub", |a, b| a.sub(b)),
-        ("mul", |a, b| a.mul(b)),
-        ("div", |a, b| a.div(b)),
-    ];
-    for (name, op) in cases {
-        for (sa, sb) in [
+    for &op in BinaryOp::ALL {
+        if op.derivative() == Derivative::Unavailable {
+            continue;
+        }
+        let (da, db) = op.domain();
+        for (i, (sa, sb)) in [
             (vec![3, 4], vec![3, 4]),
             (vec![2, 3, 4], vec![4]),
             (vec![3, 1], vec![1, 5]),
             (vec![], vec![2, 3]),
-        ] {
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let na: usize = sa.iter().product();
+            let nb: usize = sb.iter().product();
+            let (mut a, mut b) = (
+                random_vec(na, da.start, da.end, 1 + i as u64),
+                random_vec(nb, db.start, db.end, 2 + i as u64),
+            );
+            if op.derivative() == Derivative::ExceptTies {
+                a = on_grid(a, false);
+                b = on_grid(b, true);
+            }
             check_gradients(
-                &format!("{name} {sa:?} {sb:?}"),
-                &[input(&sa, -1.0, 1.0, 1), input(&sb, 0.5, 2.0, 2)],
-                |x| op(&x[0], &x[1]),
+                &format!("{} {sa:?} {sb:?}", op.name()),
+                &[(a, sa.clone()), (b, sb.clone())],
+                |x| x[0].binary(&x[1], op),
                 H,
                 TOL,
             );
         }
     }
-    // Values well apart so the finite difference never crosses a tie.
-    let a = (vec![0.0, 1.0, -2.0, 3.0, 0.5, -1.0], vec![2, 3]);
-    let b = (vec![0.5, -0.5, 1.0], vec![3]);
-    check_gradients(
-        "maximum",
-        &[a.clone(), b.clone()],
-        |x| x[0].maximum(&x[1]),
-        H,
-        TOL,
-    );
-    check_gradients("minimum", &[a, b], |x| x[0].minimum(&x[1]), H, TOL);
 }
 
 #[test]
 fn grad_unary_ops() {
-    let cases: [(&str, f32, f32, UnaryFn); 13] = [
-        ("neg", -2.0, 2.0, |x| x.neg()),
-        ("exp", -2.0, 2.0, |x| x.exp()),
-        ("log", 0.5, 3.0, |x| x.log()),
-        ("sqrt", 0.5, 3.0, |x| x.sqrt()),
-        ("tanh", -2.0, 2.0, |x| x.tanh()),
-        ("sigmoid", -4.0, 4.0, |x| x.sigmoid()),
-        ("gelu", -3.0, 3.0, |x| x.gelu()),
-        ("powf", 0.5, 2.0, |x| x.powf(2.5)),
-        ("square", -2.0, 2.0, |x| x.square()),
-        ("recip", 0.5, 2.0, |x| x.recip()),
-        ("add_scalar", -1.0, 1.0, |x| x.add_scalar(3.0)),
-        ("mul_scalar", -1.0, 1.0, |x| x.mul_scalar(-1.5)),
-        ("div_scalar", -1.0, 1.0, |x| x.div_scalar(4.0)),
-    ];
-    for (name, lo, hi, op) in cases {
-        check_gradients(name, &[input(&[2, 7], lo, hi, 3)], |x| op(&x[0]), H, TOL);
+    for &op in UnaryOp::ALL {
+        let except = match op.derivative() {
+            Derivative::Unavailable => continue,
+            Derivative::Except(at) => Some(at),
+            Derivative::Smooth | Derivative::ExceptTies => None,
+        };
+        let x = sample(op.domain(), 14, 3, except);
+        check_gradients(op.name(), &[(x, vec![2, 7])], |x| x[0].unary(op), H, TOL);
     }
-    // relu and abs: inputs kept away from the kink at 0.
-    let away = (vec![-1.5, -0.5, 0.3, 0.8, 2.0, -0.2], vec![6]);
-    check_gradients("relu", std::slice::from_ref(&away), |x| x[0].relu(), H, TOL);
-    check_gradients("abs", &[away], |x| x[0].abs(), H, TOL);
+    // The hand-written scalar forms, and powf at a negative exponent.
+    let cases: [(&str, UnaryFn); 3] = [
+        ("sub_scalar", |x| x.sub_scalar(3.0)),
+        ("div_scalar", |x| x.div_scalar(4.0)),
+        ("powf -1.5", |x| x.powf(-1.5)),
+    ];
+    for (name, op) in cases {
+        let x = input(&[2, 7], 0.5, 2.0, 3);
+        check_gradients(name, &[x], |x| op(&x[0]), H, TOL);
+    }
+}
+
+#[test]
+fn ops_without_a_rule_refuse_backward() {
+    let dev = Device::cpu();
+    let x = Tensor::var(vec![0.5, -1.0], &[2], &dev).unwrap();
+    for &op in UnaryOp::ALL {
+        if op.derivative() == Derivative::Unavailable {
+            let y = x.unary(op).unwrap().sum_all().unwrap();
+            assert!(y.backward().is_err(), "{op:?}: backward should fail");
+        }
+    }
+    for &op in BinaryOp::ALL {
+        if op.derivative() == Derivative::Unavailable {
+            let y = x.binary(&x, op).unwrap().sum_all().unwrap();
+            assert!(y.backward().is_err(), "{op:?}: backward should fail");
+        }
+    }
 }
 
 #[test]

@@ -1,4 +1,5 @@
-//! Every GPU kernel against the CPU reference on random data and ragged shapes.
+//! Every GPU kernel against the CPU reference on random data and ragged shapes (every
+//! element-wise op of the op table's `ALL` lists, at its declared tolerance).
 //!
 //! The cases run on whatever adapter `Device::gpu_soft()` opens (lavapipe included). With
 //! none, one line says they were skipped, unless `XEMBODY_REQUIRE_GPU=1`, which fails.
@@ -103,46 +104,6 @@ fn broadcast(a: &[usize], b: &[usize]) -> BroadcastLayout {
     }
 }
 
-const ALL_UNARY: [UnaryOp; 17] = [
-    UnaryOp::Neg,
-    UnaryOp::Exp,
-    UnaryOp::Log,
-    UnaryOp::Sqrt,
-    UnaryOp::Tanh,
-    UnaryOp::Sigmoid,
-    UnaryOp::Relu,
-    UnaryOp::Gelu,
-    UnaryOp::GeluGrad,
-    UnaryOp::Step,
-    UnaryOp::Recip,
-    UnaryOp::Square,
-    UnaryOp::Abs,
-    UnaryOp::Sign,
-    UnaryOp::Powf(2.5),
-    UnaryOp::AddScalar(1.75),
-    UnaryOp::MulScalar(-0.5),
-];
-
-/// (abs, rel) tolerance of a unary op on the GPU.
-fn unary_tolerance(op: UnaryOp) -> (f32, f32) {
-    match op {
-        UnaryOp::Neg
-        | UnaryOp::Relu
-        | UnaryOp::Step
-        | UnaryOp::Square
-        | UnaryOp::Abs
-        | UnaryOp::Sign
-        | UnaryOp::AddScalar(_)
-        | UnaryOp::MulScalar(_) => (0.0, 0.0),
-        // Vulkan allows 2.5 ulp for division and roughly 3 ulp + for exp/log.
-        UnaryOp::Recip | UnaryOp::Sqrt => (0.0, 1e-6),
-        // tanh is good to a few 1e-7 absolute; GELU's derivative multiplies that by up to
-        // |x| (1 + 3 * 0.0447 x^2) where its two terms cancel.
-        UnaryOp::Tanh | UnaryOp::Gelu | UnaryOp::GeluGrad => (5e-6, 2e-5),
-        _ => (1e-6, 2e-5),
-    }
-}
-
 #[test]
 fn unary_ops_match_cpu_on_ragged_lengths() {
     let Some(ctx) = ctx() else { return };
@@ -156,10 +117,10 @@ fn unary_ops_match_cpu_on_ragged_lengths() {
         }
         let gx = up(&ctx, &x);
         let cx = CpuStorage::from_vec(x.clone());
-        for op in ALL_UNARY {
+        for &op in UnaryOp::ALL {
             let got = gx.unary(op).unwrap().to_vec().unwrap();
             let want = cx.unary(op).into_vec();
-            let (abs, rel) = unary_tolerance(op);
+            let (abs, rel) = op.gpu_tolerance();
             assert_close(&format!("{op:?} len {len}"), &got, &want, abs, rel);
         }
     }
@@ -215,24 +176,10 @@ fn binary_ops_match_cpu_with_broadcasting() {
         }
         let (ga, gb) = (up(&ctx, &a), up(&ctx, &b));
         let (ca, cb) = (CpuStorage::from_vec(a), CpuStorage::from_vec(b));
-        for op in [
-            BinaryOp::Add,
-            BinaryOp::Sub,
-            BinaryOp::Mul,
-            BinaryOp::Div,
-            BinaryOp::Maximum,
-            BinaryOp::Minimum,
-            BinaryOp::Eq,
-            BinaryOp::GeluBackward,
-        ] {
+        for &op in BinaryOp::ALL {
             let got = ga.binary(&gb, op, &layout).unwrap().to_vec().unwrap();
             let want = ca.binary(&cb, op, &layout).into_vec();
-            let (abs, rel) = match op {
-                BinaryOp::Div => (0.0, 1e-6),
-                // Shader tanh vs the CPU's vectorised form, as for the unary GELU ops.
-                BinaryOp::GeluBackward => (1.5e-5, 2e-5),
-                _ => (0.0, 0.0),
-            };
+            let (abs, rel) = op.gpu_tolerance();
             assert_close(&format!("{op:?} {sa:?} with {sb:?}"), &got, &want, abs, rel);
         }
     }
