@@ -347,3 +347,95 @@ macro_rules! binary_op_table {
     };
 }
 pub(crate) use binary_op_table;
+
+#[cfg(test)]
+mod tests {
+    //! Each definition against the op's mathematics in f64, written independently of the
+    //! table. The matches are exhaustive, so a new op does not compile here until its
+    //! reference is given.
+
+    use crate::backend::ops::{BinaryOp, UnaryOp, GELU_CUBIC, GELU_SQRT_2_OVER_PI};
+
+    fn unary_reference(op: UnaryOp, x: f64) -> f64 {
+        let (a, b) = (GELU_SQRT_2_OVER_PI as f64, GELU_CUBIC as f64);
+        let step = |x: f64| if x > 0.0 { 1.0 } else { 0.0 };
+        match op {
+            UnaryOp::Neg => -x,
+            UnaryOp::Exp => x.exp(),
+            UnaryOp::Log => x.ln(),
+            UnaryOp::Sqrt => x.sqrt(),
+            UnaryOp::Tanh => x.tanh(),
+            UnaryOp::Sigmoid => 1.0 / (1.0 + (-x).exp()),
+            UnaryOp::Relu => x.max(0.0),
+            UnaryOp::Gelu => 0.5 * x * (1.0 + (a * (x + b * x * x * x)).tanh()),
+            UnaryOp::GeluGrad => {
+                let t = (a * (x + b * x * x * x)).tanh();
+                0.5 * (1.0 + t) + 0.5 * x * (1.0 - t * t) * a * (1.0 + 3.0 * b * x * x)
+            }
+            UnaryOp::Step => step(x),
+            UnaryOp::Recip => 1.0 / x,
+            UnaryOp::Square => x * x,
+            UnaryOp::Abs => x.abs(),
+            UnaryOp::Sign => step(x) - step(-x),
+            UnaryOp::Powf(p) => x.powf(p as f64),
+            UnaryOp::AddScalar(c) => x + c as f64,
+            UnaryOp::MulScalar(c) => x * c as f64,
+        }
+    }
+
+    fn binary_reference(op: BinaryOp, x: f64, y: f64) -> f64 {
+        match op {
+            BinaryOp::Add => x + y,
+            BinaryOp::Sub => x - y,
+            BinaryOp::Mul => x * y,
+            BinaryOp::Div => x / y,
+            BinaryOp::Maximum => x.max(y),
+            BinaryOp::Minimum => x.min(y),
+            BinaryOp::Eq => (x == y) as u8 as f64,
+            BinaryOp::GeluBackward => x * unary_reference(UnaryOp::GeluGrad, y),
+        }
+    }
+
+    /// Within a few f32 ulps of the reference, relative to max(1, |reference|) (GELU
+    /// and its derivative cross zero, where a relative measure means nothing), or NaN
+    /// where the reference is (0 / 0 on a tie).
+    fn close(got: f32, want: f64) -> bool {
+        if want.is_nan() {
+            return got.is_nan();
+        }
+        (got as f64 - want).abs() <= 2e-6 * want.abs().max(1.0)
+    }
+
+    /// 201 points spanning `domain`, its ends included.
+    fn grid(domain: std::ops::Range<f32>) -> Vec<f32> {
+        (0..=200)
+            .map(|i| domain.start + (domain.end - domain.start) * i as f32 / 200.0)
+            .collect()
+    }
+
+    #[test]
+    fn definitions_match_f64_references_over_their_domains() {
+        for &op in UnaryOp::ALL {
+            // Twice the declared domain where the op is defined everywhere.
+            let d = op.domain();
+            let wide = if d.start < 0.0 {
+                2.0 * d.start..2.0 * d.end
+            } else {
+                d
+            };
+            for x in grid(wide) {
+                let (got, want) = (op.eval(x), unary_reference(op, x as f64));
+                assert!(close(got, want), "{op:?}({x}) = {got}, f64 {want}");
+            }
+        }
+        for &op in BinaryOp::ALL {
+            let (xs, ys) = (grid(op.domain().0), grid(op.domain().1));
+            // Across both domains, and on ties.
+            let pairs = xs.iter().zip(ys.iter().rev()).chain(xs.iter().zip(&xs));
+            for (&x, &y) in pairs {
+                let (got, want) = (op.eval(x, y), binary_reference(op, x as f64, y as f64));
+                assert!(close(got, want), "{op:?}({x}, {y}) = {got}, f64 {want}");
+            }
+        }
+    }
+}
