@@ -65,7 +65,7 @@ macro_rules! declare_unary_ops {
             gpu_tolerance: $tol:expr,
         }
     )*) => {
-        /// Element-wise ops of one operand, declared in [`op_table`](super::op_table).
+        /// Element-wise ops of one operand, declared in the op table (`backend/op_table.rs`).
         #[derive(Clone, Copy, Debug, PartialEq)]
         pub enum UnaryOp {
             $( $(#[doc = $doc])* $op $(($pty))?, )*
@@ -155,8 +155,8 @@ macro_rules! declare_binary_ops {
             gpu_tolerance: $tol:expr,
         }
     )*) => {
-        /// Element-wise ops of two operands (with broadcasting), declared in
-        /// [`op_table`](super::op_table).
+        /// Element-wise ops of two operands (with broadcasting), declared in the op table
+        /// (`backend/op_table.rs`).
         #[derive(Clone, Copy, Debug, PartialEq, Eq)]
         pub enum BinaryOp {
             $( $(#[doc = $doc])* $op, )*
