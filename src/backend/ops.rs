@@ -135,7 +135,13 @@ macro_rules! declare_unary_ops {
             #[inline]
             pub fn with_fn<W: WithUnaryFn>(self, work: W) -> W::Output {
                 match self {
-                    $( UnaryOp::$op $(($p))? => work.run(move |$x: f32| -> f32 { $scalar }), )*
+                    // Always inlined: left to the heuristics, a large definition (tanh's
+                    // polynomial) can stay a call per element, which does not vectorise;
+                    // whether it did changed with unrelated table entries.
+                    $( UnaryOp::$op $(($p))? => work.run(
+                        #[inline(always)]
+                        move |$x: f32| -> f32 { $scalar },
+                    ), )*
                 }
             }
         }
@@ -210,7 +216,11 @@ macro_rules! declare_binary_ops {
             #[inline]
             pub fn with_fn<W: WithBinaryFn>(self, work: W) -> W::Output {
                 match self {
-                    $( BinaryOp::$op => work.run(move |$a: f32, $b: f32| -> f32 { $scalar }), )*
+                    // Always inlined, as for unary ops.
+                    $( BinaryOp::$op => work.run(
+                        #[inline(always)]
+                        move |$a: f32, $b: f32| -> f32 { $scalar },
+                    ), )*
                 }
             }
         }

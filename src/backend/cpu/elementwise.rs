@@ -87,11 +87,21 @@ fn binary_with<F: Fn(f32, f32) -> f32 + Copy + Send + Sync>(
             (1, 1) => map2_serial(dst, &a[oa..oa + n], &b[ob..ob + n], f),
             (1, 0) => {
                 let y = b[ob];
-                map1_serial(dst, &a[oa..oa + n], move |x| f(x, y));
+                map1_serial(
+                    dst,
+                    &a[oa..oa + n],
+                    #[inline(always)]
+                    move |x| f(x, y),
+                );
             }
             (0, 1) => {
                 let x = a[oa];
-                map1_serial(dst, &b[ob..ob + n], move |y| f(x, y));
+                map1_serial(
+                    dst,
+                    &b[ob..ob + n],
+                    #[inline(always)]
+                    move |y| f(x, y),
+                );
             }
             _ => {
                 for (j, d) in dst.iter_mut().enumerate() {

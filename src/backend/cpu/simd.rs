@@ -131,22 +131,30 @@ pub(crate) fn update1_serial(acc: &mut [f32], a: &[f32], f: impl Fn(f32, f32) ->
 }
 
 /// `dst[i] = f(a[i])`, in parallel chunks when large.
-pub(crate) fn map1(dst: &mut [f32], a: &[f32], f: impl Fn(f32) -> f32 + Sync) {
+///
+/// Each chunk gets a copy of `f` rather than `&f`: through a reference the loop calls
+/// `<&F as Fn>::call`, a shim the inliner may leave out of line (one call per element).
+pub(crate) fn map1(dst: &mut [f32], a: &[f32], f: impl Fn(f32) -> f32 + Sync + Copy) {
     if dst.len() >= PARALLEL_THRESHOLD {
         dst.par_chunks_mut(CHUNK)
             .zip(a.par_chunks(CHUNK))
-            .for_each(|(d, x)| map1_serial(d, x, &f));
+            .for_each(|(d, x)| map1_serial(d, x, f));
     } else {
         map1_serial(dst, a, f);
     }
 }
 
-/// `dst[i] = f(a[i], b[i])`, in parallel chunks when large.
-pub(crate) fn map2(dst: &mut [f32], a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32 + Sync) {
+/// `dst[i] = f(a[i], b[i])`, in parallel chunks when large (`f` copied, as in [`map1`]).
+pub(crate) fn map2(
+    dst: &mut [f32],
+    a: &[f32],
+    b: &[f32],
+    f: impl Fn(f32, f32) -> f32 + Sync + Copy,
+) {
     if dst.len() >= PARALLEL_THRESHOLD {
         dst.par_chunks_mut(CHUNK)
             .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
-            .for_each(|(d, (x, y))| map2_serial(d, x, y, &f));
+            .for_each(|(d, (x, y))| map2_serial(d, x, y, f));
     } else {
         map2_serial(dst, a, b, f);
     }
