@@ -216,6 +216,24 @@ macro_rules! unary_op_table {
                 domain: -1.0..1.0,
                 gpu_tolerance: (0.0, 0.0),
             }
+            /// Softplus `ln(1 + e^x)`, a smooth relu (derivative: the sigmoid).
+            Softplus => softplus {
+                // max(x, 0) + ln(1 + e^-|x|): e^-|x| <= 1 never overflows, and ln_1p keeps
+                // the digits of a small e^-|x| (x far below 0).
+                scalar: |x| x.max(0.0) + (-x.abs()).exp().ln_1p(),
+                // WGSL has no log1p: Goldberg's form, log(u) e / (u - 1) with u = 1 + e,
+                // is log1p(e) to a few ulps, and e itself where 1 + e rounds to 1.
+                wgsl: "
+                    let e = exp(-abs(x));
+                    let u = 1.0 + e;
+                    var l = e;
+                    if (u != 1.0) { l = log(u) * e / (u - 1.0); }
+                    return max(x, 0.0) + l;",
+                backward: |g, x, _y| g.mul(&x.sigmoid()?),
+                derivative: Smooth,
+                domain: -4.0..4.0,
+                gpu_tolerance: (1e-6, 2e-5),
+            }
         }
     };
 }
@@ -380,6 +398,7 @@ mod tests {
             UnaryOp::Powf(p) => x.powf(p as f64),
             UnaryOp::AddScalar(c) => x + c as f64,
             UnaryOp::MulScalar(c) => x * c as f64,
+            UnaryOp::Softplus => x.exp().ln_1p(),
         }
     }
 
