@@ -8,7 +8,9 @@ mod adam;
 mod attention;
 mod eigh;
 mod elementwise;
-mod fast_math;
+#[cfg(test)]
+mod elementwise_bits;
+pub(crate) mod fast_math;
 mod layer_norm;
 mod matmul;
 pub(crate) mod pool;
