@@ -136,13 +136,7 @@ impl Run for TrainBehaviorArgs {
         .with_input_noise(self.input_noise)?;
         let mut adam = Adam::new(AdamConfig::adam(self.lr))?;
         let cfg = TrainConfig {
-            resume: if self.fresh {
-                crate::train::Resume::Never
-            } else if self.fine_tune {
-                crate::train::Resume::OrFineTune
-            } else {
-                crate::train::Resume::Exact
-            },
+            resume: crate::train::Resume::from_flags(self.fresh, self.fine_tune),
             ..TrainConfig::warmup_cosine(self.steps, self.lr, 1.0, self.out.clone())
         };
         let report = train(&mut task, &mut adam, &cfg)?;

@@ -146,13 +146,7 @@ impl Run for TrainCycleVaeArgs {
             lr: self.lr,
         };
         let train_cfg = TrainConfig {
-            resume: if self.fresh {
-                crate::train::Resume::Never
-            } else if self.fine_tune {
-                crate::train::Resume::OrFineTune
-            } else {
-                crate::train::Resume::Exact
-            },
+            resume: crate::train::Resume::from_flags(self.fresh, self.fine_tune),
             ..TrainConfig::warmup_cosine(self.steps, self.lr, 5.0, self.out.clone())
         };
         let (_, report) = train_cyclevae(

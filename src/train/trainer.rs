@@ -71,6 +71,17 @@ pub enum Resume {
     OrFineTune,
 }
 
+impl Resume {
+    /// The mode a command's `--fresh` and `--fine-tune` flags ask for.
+    pub fn from_flags(fresh: bool, fine_tune: bool) -> Resume {
+        match (fresh, fine_tune) {
+            (true, _) => Resume::Never,
+            (false, true) => Resume::OrFineTune,
+            (false, false) => Resume::Exact,
+        }
+    }
+}
+
 /// How long and how to train.
 #[derive(Clone, Debug)]
 pub struct TrainConfig {
