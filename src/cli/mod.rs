@@ -103,18 +103,13 @@ pub fn main_of<A: Parser + Run>(name: &'static str) -> ExitCode {
 }
 
 /// The exit status of a program named `name` that ended in `result`: an error is printed
-/// as one readable line (what, where, why) followed by its causes, and with
-/// `RUST_BACKTRACE` set, by its full debug form.
+/// as one readable line (what, where, why; every variant's message already includes its
+/// cause), and with `RUST_BACKTRACE` set, also in its full debug form.
 pub fn finish(name: &str, result: Result<()>) -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("{name} failed: {e}");
-            let mut cause = std::error::Error::source(&e);
-            while let Some(c) = cause {
-                eprintln!("  caused by: {c}");
-                cause = c.source();
-            }
             if std::env::var_os("RUST_BACKTRACE").is_some_and(|v| v != "0") {
                 eprintln!("detail: {e:?}");
             }
