@@ -30,8 +30,7 @@ pub struct AttentionSpec {
     /// Absolute position of query row 0.
     pub query_offset: usize,
     /// Rows allotted to each head in the k and v buffers (`>= kv_len`): `kv_len` for
-    /// dense tensors, more for a KV cache with spare capacity (CPU only; the GPU kernels
-    /// take dense buffers).
+    /// dense tensors, more for a KV cache with spare capacity.
     pub kv_stride: usize,
 }
 
@@ -40,6 +39,95 @@ impl AttentionSpec {
     #[inline]
     pub fn keys_for(&self, i: usize) -> usize {
         (self.query_offset + i + 1).min(self.kv_len)
+    }
+}
+
+/// Where each head's rows sit in a buffer: row `r` of head `bh` (of `batch * heads`)
+/// starts at `(bh / heads) * batch_stride + (bh % heads) * head_stride + offset +
+/// r * row_stride` and holds `head_dim` consecutive values. Distinct (head, row) pairs
+/// address disjoint spans in every layout built here.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct HeadRows {
+    /// Heads per batch entry (1 for dense `[batch * heads, rows, d]`).
+    pub(crate) heads: usize,
+    /// Distance between batch entries.
+    pub(crate) batch_stride: usize,
+    /// Distance between the heads of one batch entry.
+    pub(crate) head_stride: usize,
+    /// Distance between rows of one head.
+    pub(crate) row_stride: usize,
+    /// Index of row 0 of head 0.
+    pub(crate) offset: usize,
+}
+
+impl HeadRows {
+    /// Dense `[batch_heads, rows_per_head, d]`.
+    pub(crate) fn dense(rows_per_head: usize, d: usize) -> Self {
+        HeadRows {
+            heads: 1,
+            batch_stride: rows_per_head * d,
+            head_stride: 0,
+            row_stride: d,
+            offset: 0,
+        }
+    }
+
+    /// Block `part` of `parts` in `[batch, time, parts * heads * d]`: each time step holds
+    /// `parts` blocks of `heads * d` values, heads side by side in each.
+    pub(crate) fn packed(parts: usize, part: usize, heads: usize, time: usize, d: usize) -> Self {
+        let width = heads * d;
+        HeadRows {
+            heads,
+            batch_stride: time * parts * width,
+            head_stride: d,
+            row_stride: parts * width,
+            offset: part * width,
+        }
+    }
+
+    /// Index of row `r` of head `bh`.
+    pub(crate) fn at(&self, bh: usize, r: usize) -> usize {
+        (bh / self.heads) * self.batch_stride
+            + (bh % self.heads) * self.head_stride
+            + self.offset
+            + r * self.row_stride
+    }
+}
+
+/// Layouts of one attention call's operands.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct AttentionLayout {
+    pub(crate) q: HeadRows,
+    pub(crate) k: HeadRows,
+    pub(crate) v: HeadRows,
+    /// The output, and the output gradient in backward.
+    pub(crate) out: HeadRows,
+}
+
+impl AttentionLayout {
+    /// Dense q and output `[bh, q_len, d]`, k and v `[bh, kv_stride, d]`.
+    pub(crate) fn dense(spec: &AttentionSpec) -> Self {
+        let d = spec.head_dim;
+        let q = HeadRows::dense(spec.q_len, d);
+        let kv = HeadRows::dense(spec.kv_stride, d);
+        AttentionLayout {
+            q,
+            k: kv,
+            v: kv,
+            out: q,
+        }
+    }
+
+    /// q, k, v read from one packed `[batch, time, 3 * heads * d]` projection; output
+    /// `[batch, time, heads * d]`.
+    pub(crate) fn packed(heads: usize, spec: &AttentionSpec) -> Self {
+        let (t, d) = (spec.q_len, spec.head_dim);
+        AttentionLayout {
+            q: HeadRows::packed(3, 0, heads, t, d),
+            k: HeadRows::packed(3, 1, heads, t, d),
+            v: HeadRows::packed(3, 2, heads, t, d),
+            out: HeadRows::packed(1, 0, heads, t, d),
+        }
     }
 }
 
@@ -105,27 +193,29 @@ impl Storage {
         }
     }
 
-    /// Causal self-attention over a packed projection `[batch, time, 3 * heads * d]` on
-    /// the CPU: the output `[batch, time, heads * d]` and the log-sum-exp
-    /// `[batch * heads, time]`; `None` on devices without the packed kernel (the caller
-    /// composes it from [`Storage::attention_forward`] and layout ops).
+    /// Causal self-attention over a packed projection `[batch, time, 3 * heads * d]`, read
+    /// in place: the output `[batch, time, heads * d]` and the log-sum-exp
+    /// `[batch * heads, time]`.
     pub fn attention_packed_forward(
         qkv: &Storage,
         heads: usize,
         spec: &AttentionSpec,
-    ) -> Option<(Storage, Storage)> {
+    ) -> Result<(Storage, Storage)> {
         match qkv {
             Storage::Cpu(x) => {
                 let (o, lse) = super::cpu::CpuStorage::attention_packed_forward(x, heads, spec);
-                Some((Storage::Cpu(o), Storage::Cpu(lse)))
+                Ok((Storage::Cpu(o), Storage::Cpu(lse)))
             }
-            Storage::Gpu(_) => None,
+            Storage::Gpu(x) => {
+                let (o, lse) = super::gpu::GpuStorage::attention_packed_forward(x, heads, spec)?;
+                Ok((Storage::Gpu(o), Storage::Gpu(lse)))
+            }
         }
     }
 
     /// The packed projection's gradient `[batch, time, 3 * heads * d]` for
     /// [`Storage::attention_packed_forward`], from its output, log-sum-exp and output
-    /// gradient (CPU only, as the forward).
+    /// gradient.
     pub fn attention_packed_backward(
         qkv: &Storage,
         out: &Storage,
@@ -138,6 +228,11 @@ impl Storage {
             (Storage::Cpu(x), Storage::Cpu(o), Storage::Cpu(lse), Storage::Cpu(g)) => {
                 Ok(Storage::Cpu(
                     super::cpu::CpuStorage::attention_packed_backward(x, o, lse, g, heads, spec),
+                ))
+            }
+            (Storage::Gpu(x), Storage::Gpu(o), Storage::Gpu(lse), Storage::Gpu(g)) => {
+                Ok(Storage::Gpu(
+                    super::gpu::GpuStorage::attention_packed_backward(x, o, lse, g, heads, spec)?,
                 ))
             }
             (x, o, lse, g) => Err(first_mismatch(

@@ -32,9 +32,8 @@ impl Tensor {
     /// the result is `[batch, time, heads * head_dim]`, heads side by side (what the
     /// output projection takes). Equal to splitting the three, moving heads to
     /// `[batch, heads, time, head_dim]`, [`Tensor::causal_attention`] and merging back.
-    /// On the CPU one kernel reads the projection in place and writes its gradient in the
-    /// same layout, so none of those per-head copies is made; elsewhere it is that
-    /// composition.
+    /// One kernel reads the projection in place and writes its gradient in the same
+    /// layout, so none of those per-head copies is made.
     pub fn causal_attention_packed(&self, heads: usize, scale: f32) -> Result<Tensor> {
         const OP: &str = "causal_attention_packed";
         let s = self.shape();
@@ -58,16 +57,7 @@ impl Tensor {
             query_offset: 0,
             kv_stride: t,
         };
-        let Some((out, lse)) = Storage::attention_packed_forward(self.storage(), heads, &spec)
-        else {
-            let part = |i: usize| -> Result<Tensor> {
-                self.narrow(2, i * width, width)?
-                    .reshape(&[b, t, heads, d])?
-                    .transpose(1, 2)
-            };
-            let y = part(0)?.causal_attention(&part(1)?, &part(2)?, scale)?;
-            return y.transpose(1, 2)?.reshape(&[b, t, width]);
-        };
+        let (out, lse) = Storage::attention_packed_forward(self.storage(), heads, &spec)?;
         let lse = Tensor::from_storage(lse, vec![b * heads, t], self.device().clone(), None);
         Ok(Tensor::derived(
             out,
@@ -138,8 +128,7 @@ impl Tensor {
     /// [`Tensor::attention_with_cache`] against cache buffers with spare rows:
     /// `k_buf`, `v_buf` are `[batch, heads, capacity, head_dim]` of which the first
     /// `kv_len` rows of each head are the cached keys and values (the rest is ignored).
-    /// This lets a cache grow in place instead of being copied per step; CPU only (the
-    /// GPU kernels take dense caches).
+    /// This lets a cache grow in place instead of being copied per step.
     pub fn attention_with_cache_rows(
         &self,
         k_buf: &Tensor,

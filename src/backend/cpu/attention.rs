@@ -19,7 +19,7 @@
 use super::rows::sum_contiguous;
 use super::simd::apply_serial;
 use super::{fast_math, pool, CpuStorage};
-use crate::backend::fused::AttentionSpec;
+use crate::backend::fused::{AttentionLayout, AttentionSpec, HeadRows};
 use gemm::Parallelism;
 use rayon::prelude::*;
 
@@ -143,52 +143,8 @@ fn row_max(xs: &[f32]) -> f32 {
         .fold(f32::NEG_INFINITY, |a, &x| a.max(x))
 }
 
-/// Where each head's rows sit in a buffer: row `r` of head `bh` (of `batch * heads`)
-/// starts at `(bh / heads) * batch_stride + (bh % heads) * head_stride + offset +
-/// r * row_stride` and holds `head_dim` consecutive values. Distinct (head, row) pairs
-/// address disjoint spans in every layout built here.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct HeadRows {
-    heads: usize,
-    batch_stride: usize,
-    head_stride: usize,
-    row_stride: usize,
-    offset: usize,
-}
-
+/// The CPU's views of a [`HeadRows`] layout as `gemm` operands.
 impl HeadRows {
-    /// Dense `[batch_heads, rows_per_head, d]`.
-    pub(crate) fn dense(rows_per_head: usize, d: usize) -> Self {
-        HeadRows {
-            heads: 1,
-            batch_stride: rows_per_head * d,
-            head_stride: 0,
-            row_stride: d,
-            offset: 0,
-        }
-    }
-
-    /// Block `part` of `parts` in `[batch, time, parts * heads * d]`: each time step holds
-    /// `parts` blocks of `heads * d` values, heads side by side in each.
-    pub(crate) fn packed(parts: usize, part: usize, heads: usize, time: usize, d: usize) -> Self {
-        let width = heads * d;
-        HeadRows {
-            heads,
-            batch_stride: time * parts * width,
-            head_stride: d,
-            row_stride: parts * width,
-            offset: part * width,
-        }
-    }
-
-    /// Index of row `r` of head `bh`.
-    fn at(&self, bh: usize, r: usize) -> usize {
-        (bh / self.heads) * self.batch_stride
-            + (bh % self.heads) * self.head_stride
-            + self.offset
-            + r * self.row_stride
-    }
-
     /// Rows `r0..` of head `bh` as a row-major operand.
     fn rows<'a>(&self, data: &'a [f32], bh: usize, r0: usize) -> Mat<'a> {
         Mat {
@@ -210,43 +166,6 @@ impl HeadRows {
     /// Row `r` of head `bh`.
     fn row<'a>(&self, data: &'a [f32], bh: usize, r: usize, d: usize) -> &'a [f32] {
         &data[self.at(bh, r)..][..d]
-    }
-}
-
-/// Layouts of one attention call's operands.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct AttentionLayout {
-    pub(crate) q: HeadRows,
-    pub(crate) k: HeadRows,
-    pub(crate) v: HeadRows,
-    /// The output, and the output gradient in backward.
-    pub(crate) out: HeadRows,
-}
-
-impl AttentionLayout {
-    /// Dense q and output `[bh, q_len, d]`, k and v `[bh, kv_stride, d]`.
-    pub(crate) fn dense(spec: &AttentionSpec) -> Self {
-        let d = spec.head_dim;
-        let q = HeadRows::dense(spec.q_len, d);
-        let kv = HeadRows::dense(spec.kv_stride, d);
-        AttentionLayout {
-            q,
-            k: kv,
-            v: kv,
-            out: q,
-        }
-    }
-
-    /// q, k, v read from one packed `[batch, time, 3 * heads * d]` projection; output
-    /// `[batch, time, heads * d]`.
-    pub(crate) fn packed(heads: usize, spec: &AttentionSpec) -> Self {
-        let (t, d) = (spec.q_len, spec.head_dim);
-        AttentionLayout {
-            q: HeadRows::packed(3, 0, heads, t, d),
-            k: HeadRows::packed(3, 1, heads, t, d),
-            v: HeadRows::packed(3, 2, heads, t, d),
-            out: HeadRows::packed(1, 0, heads, t, d),
-        }
     }
 }
 

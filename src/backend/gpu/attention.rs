@@ -1,5 +1,7 @@
 //! Launchers of shaders/attention.wgsl: the fused causal attention forward (saving the
-//! log-sum-exp) and its backward (row corrections, dq, then dk and dv).
+//! log-sum-exp) and its backward (row corrections, dq, then dk and dv), over dense
+//! tensors, KV caches with spare rows, and packed QKV projections read in place (each an
+//! [`AttentionLayout`], the same the CPU kernels take).
 
 use super::context::grid_2d;
 use super::params::{word, AttentionParams};
@@ -7,7 +9,7 @@ use super::pipelines::KernelKey;
 use super::shader_source::{Shader, Specialisation};
 use super::storage::GpuStorage;
 use crate::backend::cpu::CpuStorage;
-use crate::backend::fused::AttentionSpec;
+use crate::backend::fused::{AttentionLayout, AttentionSpec, HeadRows};
 use crate::error::{Error, Result};
 
 /// Threads (query or key rows) per workgroup.
@@ -37,7 +39,20 @@ fn key(entry: &'static str, flag: &'static str, spec: &AttentionSpec) -> KernelK
     }
 }
 
-fn params(spec: &AttentionSpec) -> Result<AttentionParams> {
+fn params(spec: &AttentionSpec, layout: &AttentionLayout) -> Result<AttentionParams> {
+    let rows = |r: &HeadRows, what: &str| -> Result<[u32; 5]> {
+        Ok([
+            word(what, r.heads)?,
+            word(what, r.batch_stride)?,
+            word(what, r.head_stride)?,
+            word(what, r.row_stride)?,
+            word(what, r.offset)?,
+        ])
+    };
+    let [q_heads, q_batch, q_head, q_row, q_off] = rows(&layout.q, "q layout")?;
+    let [k_heads, k_batch, k_head, k_row, k_off] = rows(&layout.k, "k layout")?;
+    let [v_heads, v_batch, v_head, v_row, v_off] = rows(&layout.v, "v layout")?;
+    let [o_heads, o_batch, o_head, o_row, o_off] = rows(&layout.out, "output layout")?;
     Ok(AttentionParams {
         bh: word("batch_heads", spec.batch_heads)?,
         q_len: word("q_len", spec.q_len)?,
@@ -45,41 +60,80 @@ fn params(spec: &AttentionSpec) -> Result<AttentionParams> {
         offset: word("query_offset", spec.query_offset)?,
         scale: spec.scale,
         rows: word("rows", spec.batch_heads * spec.q_len)?,
+        q_heads,
+        q_batch,
+        q_head,
+        q_row,
+        q_off,
+        k_heads,
+        k_batch,
+        k_head,
+        k_row,
+        k_off,
+        v_heads,
+        v_batch,
+        v_head,
+        v_row,
+        v_off,
+        o_heads,
+        o_batch,
+        o_head,
+        o_row,
+        o_off,
         ..Default::default()
     })
 }
 
-fn check(spec: &AttentionSpec, q: &GpuStorage, k: &GpuStorage, v: &GpuStorage) -> Result<()> {
+/// One past the last value `rows` rows of every head of `layout` reach (0 when empty).
+fn extent(layout: &HeadRows, spec: &AttentionSpec, rows: usize) -> usize {
+    if spec.batch_heads == 0 || rows == 0 || spec.head_dim == 0 {
+        0
+    } else {
+        // Strides are non-negative, so the last row of the last head is the furthest.
+        layout.at(spec.batch_heads - 1, rows - 1) + spec.head_dim
+    }
+}
+
+/// Fails unless the kernel can run `spec` and every buffer holds what `layout` addresses.
+fn check(
+    op: &'static str,
+    spec: &AttentionSpec,
+    layout: &AttentionLayout,
+    [q, k, v]: [&GpuStorage; 3],
+) -> Result<()> {
     if spec.head_dim > MAX_GPU_HEAD_DIM {
         return Err(Error::invalid(
-            "causal_attention",
+            op,
             format!(
                 "head_dim {} exceeds {MAX_GPU_HEAD_DIM}, the largest the GPU kernel supports",
                 spec.head_dim
             ),
         ));
     }
-    if spec.kv_stride != spec.kv_len {
+    if spec.kv_len > spec.kv_stride {
         return Err(Error::invalid(
-            "causal_attention",
+            op,
             format!(
-                "the GPU kernel needs dense keys and values, got {} rows per head for {} keys",
-                spec.kv_stride, spec.kv_len
+                "{} keys do not fit {} rows per head",
+                spec.kv_len, spec.kv_stride
             ),
         ));
     }
-    let q_need = spec.batch_heads * spec.q_len * spec.head_dim;
-    let kv_need = spec.batch_heads * spec.kv_len * spec.head_dim;
-    if q.len() != q_need || k.len() != kv_need || v.len() != kv_need {
-        return Err(Error::invalid(
-            "causal_attention",
-            format!(
-                "{spec:?} does not match buffers of {}, {}, {} floats",
-                q.len(),
-                k.len(),
-                v.len()
-            ),
-        ));
+    for (name, buf, rows, lay) in [
+        ("q", q, spec.q_len, &layout.q),
+        ("k", k, spec.kv_len, &layout.k),
+        ("v", v, spec.kv_len, &layout.v),
+    ] {
+        let need = extent(lay, spec, rows);
+        if need > buf.len() {
+            return Err(Error::invalid(
+                op,
+                format!(
+                    "{spec:?} reads {need} values of {name}, which holds {}",
+                    buf.len()
+                ),
+            ));
+        }
     }
     Ok(())
 }
@@ -95,31 +149,67 @@ fn degenerate(spec: &AttentionSpec) -> bool {
 }
 
 impl GpuStorage {
-    /// Output `[bh, q_len, d]` and log-sum-exp `[bh, q_len]` of causal attention.
+    /// Output `[bh, q_len, d]` and log-sum-exp `[bh, q_len]` of causal attention over
+    /// dense q and k, v `[bh, kv_stride, d]` (of which the first `kv_len` rows per head
+    /// are read).
     pub fn attention_forward(
         q: &GpuStorage,
         k: &GpuStorage,
         v: &GpuStorage,
         spec: &AttentionSpec,
     ) -> Result<(GpuStorage, GpuStorage)> {
-        q.same_context(k, "causal_attention")?;
-        q.same_context(v, "causal_attention")?;
-        check(spec, q, k, v)?;
-        let ctx = q.context();
+        const OP: &str = "causal_attention";
+        q.same_context(k, OP)?;
+        q.same_context(v, OP)?;
+        let layout = AttentionLayout::dense(spec);
+        check(OP, spec, &layout, [q, k, v])?;
+        let out_len = spec.batch_heads * spec.q_len * spec.head_dim;
         if degenerate(spec) {
-            let empty = CpuStorage::from_vec(Vec::new());
-            let kv = CpuStorage::from_vec(vec![0.0; k.len()]);
-            let (o, l) = CpuStorage::attention_forward(&empty, &kv, &kv, spec);
-            return Ok((
-                GpuStorage::from_slice(ctx, o.as_slice())?,
-                GpuStorage::from_slice(ctx, l.as_slice())?,
-            ));
+            let (o, l) = CpuStorage::attention_forward(
+                &CpuStorage::from_vec(q.to_vec()?),
+                &CpuStorage::from_vec(k.to_vec()?),
+                &CpuStorage::from_vec(v.to_vec()?),
+                spec,
+            );
+            return upload_pair(q.context(), o, l);
         }
-        let out = GpuStorage::uninit(ctx, q.len())?;
+        Self::forward_at([q, k, v], spec, &layout, out_len)
+    }
+
+    /// Output `[batch, time, heads * d]` and log-sum-exp `[batch * heads, time]` of causal
+    /// self-attention over a packed projection `[batch, time, 3 * heads * d]`, read in place.
+    pub fn attention_packed_forward(
+        qkv: &GpuStorage,
+        heads: usize,
+        spec: &AttentionSpec,
+    ) -> Result<(GpuStorage, GpuStorage)> {
+        const OP: &str = "causal_attention_packed";
+        let layout = AttentionLayout::packed(heads, spec);
+        check(OP, spec, &layout, [qkv, qkv, qkv])?;
+        if degenerate(spec) {
+            let (o, l) = CpuStorage::attention_packed_forward(
+                &CpuStorage::from_vec(qkv.to_vec()?),
+                heads,
+                spec,
+            );
+            return upload_pair(qkv.context(), o, l);
+        }
+        let out_len = spec.batch_heads * spec.q_len * spec.head_dim;
+        Self::forward_at([qkv, qkv, qkv], spec, &layout, out_len)
+    }
+
+    fn forward_at(
+        [q, k, v]: [&GpuStorage; 3],
+        spec: &AttentionSpec,
+        layout: &AttentionLayout,
+        out_len: usize,
+    ) -> Result<(GpuStorage, GpuStorage)> {
+        let ctx = q.context();
+        let out = GpuStorage::uninit(ctx, out_len)?;
         let lse = GpuStorage::uninit(ctx, spec.batch_heads * spec.q_len)?;
         ctx.dispatch(
             &key("attention_forward", "FORWARD", spec),
-            &params(spec)?,
+            &params(spec, layout)?,
             &[
                 q.buffer(),
                 k.buffer(),
@@ -132,7 +222,8 @@ impl GpuStorage {
         Ok((out, lse))
     }
 
-    /// (dq, dk, dv) of causal attention from the saved output and log-sum-exp.
+    /// (dq, dk, dv) of causal attention from the saved output and log-sum-exp, in the
+    /// layouts of q, k and v.
     #[allow(clippy::too_many_arguments)]
     pub fn attention_backward(
         q: &GpuStorage,
@@ -143,17 +234,69 @@ impl GpuStorage {
         d_out: &GpuStorage,
         spec: &AttentionSpec,
     ) -> Result<(GpuStorage, GpuStorage, GpuStorage)> {
+        const OP: &str = "causal_attention backward";
         for other in [k, v, out, lse, d_out] {
-            q.same_context(other, "causal_attention backward")?;
+            q.same_context(other, OP)?;
         }
-        check(spec, q, k, v)?;
+        let layout = AttentionLayout::dense(spec);
+        check(OP, spec, &layout, [q, k, v])?;
         let ctx = q.context();
-        if degenerate(spec) {
-            let zeros = |n: usize| GpuStorage::full(ctx, n, 0.0);
-            return Ok((zeros(q.len())?, zeros(k.len())?, zeros(v.len())?));
+        // Every row the layouts address is written; spare cache rows (kv_stride > kv_len)
+        // and degenerate calls get zeros.
+        let dense = spec.kv_stride == spec.kv_len && !degenerate(spec);
+        let buffer = |n: usize| {
+            if dense {
+                GpuStorage::uninit(ctx, n)
+            } else {
+                GpuStorage::full(ctx, n, 0.0)
+            }
+        };
+        let (dq, dk, dv) = (buffer(q.len())?, buffer(k.len())?, buffer(v.len())?);
+        if !degenerate(spec) {
+            Self::backward_at([q, k, v, out, lse, d_out], [&dq, &dk, &dv], spec, &layout)?;
         }
+        Ok((dq, dk, dv))
+    }
+
+    /// The packed projection's gradient `[batch, time, 3 * heads * d]` for
+    /// [`GpuStorage::attention_packed_forward`]: dq, dk and dv written in place into one
+    /// buffer in the projection's layout.
+    pub fn attention_packed_backward(
+        qkv: &GpuStorage,
+        out: &GpuStorage,
+        lse: &GpuStorage,
+        d_out: &GpuStorage,
+        heads: usize,
+        spec: &AttentionSpec,
+    ) -> Result<GpuStorage> {
+        const OP: &str = "causal_attention_packed backward";
+        for other in [out, lse, d_out] {
+            qkv.same_context(other, OP)?;
+        }
+        let layout = AttentionLayout::packed(heads, spec);
+        check(OP, spec, &layout, [qkv, qkv, qkv])?;
+        // Zeroed: columns no layout addresses (none for a well-formed projection) stay 0.
+        let d_qkv = GpuStorage::full(qkv.context(), qkv.len(), 0.0)?;
+        if !degenerate(spec) {
+            Self::backward_at(
+                [qkv, qkv, qkv, out, lse, d_out],
+                [&d_qkv, &d_qkv, &d_qkv],
+                spec,
+                &layout,
+            )?;
+        }
+        Ok(d_qkv)
+    }
+
+    fn backward_at(
+        [q, k, v, out, lse, d_out]: [&GpuStorage; 6],
+        [dq, dk, dv]: [&GpuStorage; 3],
+        spec: &AttentionSpec,
+        layout: &AttentionLayout,
+    ) -> Result<()> {
+        let ctx = q.context();
         let rows = spec.batch_heads * spec.q_len;
-        let p = params(spec)?;
+        let p = params(spec, layout)?;
         let delta = GpuStorage::uninit(ctx, rows)?;
         ctx.dispatch(
             &key("attention_delta", "DELTA", spec),
@@ -161,7 +304,6 @@ impl GpuStorage {
             &[out.buffer(), d_out.buffer(), delta.buffer()],
             grid_2d(rows.div_ceil(ROWS_PER_GROUP))?,
         )?;
-        let dq = GpuStorage::uninit(ctx, q.len())?;
         ctx.dispatch(
             &key("attention_dq", "DQ", spec),
             &p,
@@ -176,8 +318,6 @@ impl GpuStorage {
             ],
             groups(spec, spec.q_len)?,
         )?;
-        let dk = GpuStorage::uninit(ctx, k.len())?;
-        let dv = GpuStorage::uninit(ctx, v.len())?;
         ctx.dispatch(
             &key("attention_dkv", "DKV", spec),
             &p,
@@ -193,6 +333,18 @@ impl GpuStorage {
             ],
             groups(spec, spec.kv_len)?,
         )?;
-        Ok((dq, dk, dv))
+        Ok(())
     }
+}
+
+/// A CPU result pair uploaded to `ctx`.
+fn upload_pair(
+    ctx: &std::sync::Arc<super::context::GpuContext>,
+    a: CpuStorage,
+    b: CpuStorage,
+) -> Result<(GpuStorage, GpuStorage)> {
+    Ok((
+        GpuStorage::from_slice(ctx, a.as_slice())?,
+        GpuStorage::from_slice(ctx, b.as_slice())?,
+    ))
 }

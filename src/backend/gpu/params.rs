@@ -158,10 +158,15 @@ uniforms! {
     /// `cat_block`: a `[rows, cols]` block at column `col_offset` of `[rows, total]`.
     CatParams in Copy { rows: u32, cols: u32, total: u32, col_offset: u32 }
     /// Every attention kernel: `bh` heads of `q_len` queries over `kv_len` keys, the
-    /// first query at position `offset`; `rows` = bh * q_len.
+    /// first query at position `offset`; `rows` = bh * q_len; then the
+    /// [`HeadRows`](crate::backend::fused::HeadRows) of q, k, v and the output.
     AttentionParams in Attention {
         bh: u32, q_len: u32, kv_len: u32, offset: u32,
         scale: f32, rows: u32, pad0: u32, pad1: u32,
+        q_heads: u32, q_batch: u32, q_head: u32, q_row: u32, q_off: u32,
+        k_heads: u32, k_batch: u32, k_head: u32, k_row: u32, k_off: u32,
+        v_heads: u32, v_batch: u32, v_head: u32, v_row: u32, v_off: u32,
+        o_heads: u32, o_batch: u32, o_head: u32, o_row: u32, o_off: u32,
     }
     /// `normals`: `len` values of the Philox stream (seed, offset) in 32-bit halves;
     /// `zero` must be 0 (the shader xors products with it to stop fma contraction).
