@@ -5,6 +5,7 @@ mod adam;
 mod attention;
 mod common;
 mod eigh;
+mod fused_ops;
 mod gpu_kernels;
 mod gpu_ops;
 mod gradcheck;

@@ -1,5 +1,5 @@
-// Copies: a strided gather into a contiguous buffer (GATHER), and one block of a column
-// concatenation (CAT). Binding 0 is the parameter block; 2-D grid as in elementwise.wgsl.
+// Copies: a strided gather into a contiguous buffer (GATHER), and a block of rows written
+// or added into a buffer in place (BLOCK: concatenation, KV-cache appends, running sums). Binding 0 is the parameter block; 2-D grid as in elementwise.wgsl.
 
 const WG: u32 = 256u;
 
@@ -37,21 +37,31 @@ fn gather(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: ve
 }
 //#endif
 
-//#if CAT
-// Writes a [rows, cols] block at column col_offset of a [rows, total] output.
-// Mirrored by CatParams in src/backend/gpu/params.rs; its test compares the layouts.
-struct CatParams { rows: u32, cols: u32, total: u32, col_offset: u32 }
-@group(0) @binding(0) var<uniform> cp: CatParams;
-@group(0) @binding(1) var<storage, read> cx: array<f32>;
-@group(0) @binding(2) var<storage, read_write> cout: array<f32>;
+//#if BLOCK
+// A [rows, cols] block from src (row stride src_stride from src_offset) written into dst
+// (row stride dst_stride from dst_offset), replacing (or, with ADD, added onto) dst.
+// Mirrored by BlockParams in src/backend/gpu/params.rs; its test compares the layouts.
+struct BlockParams {
+    rows: u32, cols: u32, src_offset: u32, src_stride: u32,
+    dst_offset: u32, dst_stride: u32, pad0: u32, pad1: u32,
+}
+@group(0) @binding(0) var<uniform> bp: BlockParams;
+@group(0) @binding(1) var<storage, read> bsrc: array<f32>;
+@group(0) @binding(2) var<storage, read_write> bdst: array<f32>;
 
 @compute @workgroup_size(WG)
-fn cat_block(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-             @builtin(local_invocation_index) lid: u32) {
+fn copy_block(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+              @builtin(local_invocation_index) lid: u32) {
     let i = flat_index(wg, nwg, lid);
-    if (i >= cp.rows * cp.cols) { return; }
-    let r = i / cp.cols;
-    let c = i % cp.cols;
-    cout[r * cp.total + cp.col_offset + c] = cx[i];
+    if (i >= bp.rows * bp.cols) { return; }
+    let r = i / bp.cols;
+    let c = i % bp.cols;
+    let at = bp.dst_offset + r * bp.dst_stride + c;
+    let value = bsrc[bp.src_offset + r * bp.src_stride + c];
+//#if ADD
+    bdst[at] = bdst[at] + value;
+//#else
+    bdst[at] = value;
+//#endif
 }
 //#endif

@@ -6,7 +6,9 @@
 //   TM, TN       outputs per thread (rows, columns), so the workgroup is (BN/TN, BM/TM);
 //   TRANS_A      a is stored [k, m] (else [m, k]); TRANS_B: b is stored [n, k] (else [k, n]);
 //   VEC_A/VEC_B  the operand is bound as vec4 (its contiguous extent and batch stride are
-//                multiples of 4, so a vec4 is either wholly inside or wholly outside).
+//                multiples of 4, so a vec4 is either wholly inside or wholly outside);
+//   BIAS         adds bias[col] to each product (a linear layer, `matmul_bias`);
+//   ACCUMULATE   adds the product onto what c already holds (a gradient sum, `c += a^T b`).
 // A thread owns rows lid.y + i * (BM / TM) and columns lid.x + j * (BN / TN): reads of the
 // b tile are consecutive across a warp (no bank conflicts), reads of the a tile broadcast,
 // and the final stores are coalesced. Out-of-range tile elements load as 0, so ragged
@@ -33,6 +35,9 @@ struct MatmulParams {
 @group(0) @binding(2) var<storage, read> b: array<f32>;
 //#endif
 @group(0) @binding(3) var<storage, read_write> c: array<f32>;
+//#if BIAS
+@group(0) @binding(4) var<storage, read> bias: array<f32>;
+//#endif
 
 // a tile k-major: a_tile[kk * BM + row]; b tile: b_tile[kk * BN + col].
 var<workgroup> a_tile: array<f32, BK * BM>;
@@ -189,7 +194,15 @@ fn matmul(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) li
         for (var j = 0u; j < TN; j++) {
             let col = col0 + lid.x + j * NTX;
             if (col < p.n) {
-                c[c_base + row * p.n + col] = acc[i * TN + j];
+                let at = c_base + row * p.n + col;
+                var value = acc[i * TN + j];
+//#if BIAS
+                value = value + bias[col];
+//#endif
+//#if ACCUMULATE
+                value = c[at] + value;
+//#endif
+                c[at] = value;
             }
         }
     }

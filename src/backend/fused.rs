@@ -347,7 +347,7 @@ impl Storage {
 }
 
 /// The mismatch error for the first operand on another device than the first one.
-fn first_mismatch(op: &'static str, operands: &[&Storage]) -> crate::error::Error {
+pub(super) fn first_mismatch(op: &'static str, operands: &[&Storage]) -> crate::error::Error {
     let Some(&first) = operands.first() else {
         return crate::error::Error::invalid(op, "no operands");
     };

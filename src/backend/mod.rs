@@ -1,10 +1,14 @@
 //! Storage per device and the one dispatch point from tensor ops to kernels.
 //!
-//! [`Storage`] is the storage trait of the design notes, written as an enum so the tensor
-//! layer matches once per op: every variant implements the same primitive set from
-//! [`ops`]. The CPU backend is the reference; the GPU backend must agree with it within
-//! each op's tolerance (see kernels-tests). Operands on different devices give
-//! [`Error::DeviceMismatch`].
+//! [`Storage`] is the backend contract: the storage trait of the design notes, written as
+//! an enum so that every op matches every variant once, and a backend that lacks an op
+//! does not compile. Every method is implemented by every backend, the fused ones
+//! included (layer norm forward and backward, packed attention, matmul with a bias,
+//! products and block copies accumulated in place), and returns a `Result`, never an
+//! `Option` asking the caller to compose a fallback: the tensor and model layers never
+//! ask which device they are on (a test below holds them to it). The CPU backend is the
+//! reference; the GPU backend must agree with it within each op's tolerance (see
+//! kernels-tests). Operands on different devices give [`Error::DeviceMismatch`].
 
 pub mod cpu;
 pub mod fused;
@@ -17,8 +21,8 @@ use crate::error::{Error, Result};
 use crate::tensor::Device;
 pub use fused::{AdamStepSpec, AttentionSpec, EighSpec, SampleSpec};
 pub use ops::{
-    BinaryOp, BroadcastLayout, Derivative, MatmulSpec, ReduceDims, ReduceOp, StridedLayout,
-    UnaryOp, WithBinaryFn, WithUnaryFn,
+    BinaryOp, BlockCopy, BroadcastLayout, Derivative, MatmulSpec, ReduceDims, ReduceOp,
+    StridedLayout, UnaryOp, WithBinaryFn, WithUnaryFn,
 };
 
 /// Dense f32 values on one device.
@@ -135,33 +139,84 @@ impl Storage {
         }
     }
 
-    /// `self @ rhs + bias` (rows) for plain 2-D operands on the CPU; `None` on devices
-    /// without the fused form (the caller adds the bias after the product).
-    pub fn matmul_bias(&self, rhs: &Storage, bias: &Storage, spec: &MatmulSpec) -> Option<Storage> {
+    /// `self @ rhs + bias` (bias `[n]` added to every row) for one untransposed 2-D
+    /// product, the bias added as the product is stored.
+    pub fn matmul_bias(&self, rhs: &Storage, bias: &Storage, spec: &MatmulSpec) -> Result<Storage> {
+        if spec.batch != 1 || spec.lhs_transposed || spec.rhs_transposed || bias.len() != spec.n {
+            return Err(Error::invalid(
+                "matmul_bias",
+                format!(
+                    "needs one untransposed 2-D product and a bias per column, got {spec:?} and {} bias values",
+                    bias.len()
+                ),
+            ));
+        }
         match (self, rhs, bias) {
             (Storage::Cpu(a), Storage::Cpu(b), Storage::Cpu(c)) => {
-                Some(Storage::Cpu(a.matmul_bias(b, c, spec)))
+                Ok(Storage::Cpu(a.matmul_bias(b, c, spec)))
             }
-            _ => None,
+            (Storage::Gpu(a), Storage::Gpu(b), Storage::Gpu(c)) => {
+                Ok(Storage::Gpu(a.matmul_bias(b, c, spec)?))
+            }
+            (a, b, c) => Err(fused::first_mismatch("matmul_bias", &[a, b, c])),
         }
     }
 
     /// `self += lhs^T @ rhs` in place for 2-D operands (`lhs` `[k, m]`, `rhs` `[k, n]`,
-    /// `self` `[m, n]`) on the CPU; false, leaving `self` as it was, on devices without
-    /// the in-place form (the caller adds the product itself).
+    /// `self` `[m, n]`): the product is added as it is computed, with no product-sized
+    /// temporary.
     pub fn add_transposed_product(
         &mut self,
         lhs: &Storage,
         rhs: &Storage,
-        dims: (usize, usize, usize),
-    ) -> bool {
-        match (self, lhs, rhs) {
-            (Storage::Cpu(acc), Storage::Cpu(a), Storage::Cpu(b)) => {
-                acc.add_transposed_product(a, b, dims);
-                true
-            }
-            _ => false,
+        (m, n, k): (usize, usize, usize),
+    ) -> Result<()> {
+        const OP: &str = "add_transposed_product";
+        if self.len() != m * n || lhs.len() < k * m || rhs.len() < k * n {
+            return Err(Error::invalid(
+                OP,
+                format!(
+                    "[{k}, {m}]^T @ [{k}, {n}] onto [{m}, {n}] from buffers of {}, {} and {} values",
+                    lhs.len(),
+                    rhs.len(),
+                    self.len()
+                ),
+            ));
         }
+        match (&mut *self, lhs, rhs) {
+            (Storage::Cpu(acc), Storage::Cpu(a), Storage::Cpu(b)) => {
+                acc.add_transposed_product(a, b, (m, n, k));
+                Ok(())
+            }
+            (Storage::Gpu(acc), Storage::Gpu(a), Storage::Gpu(b)) => {
+                acc.add_transposed_product(a, b, (m, n, k))
+            }
+            (acc, a, b) => Err(fused::first_mismatch(OP, &[&*acc, a, b])),
+        }
+    }
+
+    /// Writes (or adds) the block `block` of `src` into this buffer in place.
+    pub fn copy_block_into(&mut self, src: &Storage, block: &BlockCopy) -> Result<()> {
+        block.check(src.len(), self.len())?;
+        match (&mut *self, src) {
+            (Storage::Cpu(dst), Storage::Cpu(src)) => {
+                dst.copy_block_into(src, block);
+                Ok(())
+            }
+            (Storage::Gpu(dst), Storage::Gpu(src)) => dst.copy_block_into(src, block),
+            (dst, src) => Err(mismatch("block copy", dst, src)),
+        }
+    }
+
+    /// `self += rhs` element by element, in place (equal lengths).
+    pub fn add_assign(&mut self, rhs: &Storage) -> Result<()> {
+        if self.len() != rhs.len() {
+            return Err(Error::invalid(
+                "add_assign",
+                format!("{} values += {} values", self.len(), rhs.len()),
+            ));
+        }
+        self.copy_block_into(rhs, &BlockCopy::whole(rhs.len(), true))
     }
 
     /// Gathers a strided view into a new contiguous buffer.
@@ -232,5 +287,85 @@ impl Storage {
                 Err(mismatch("layer_norm", x, odd))
             }
         }
+    }
+
+    /// The gradients (d input, d weight, d bias) of [`Storage::layer_norm`] for the
+    /// output gradient `g`, in one fused pass per backend.
+    pub fn layer_norm_backward(
+        &self,
+        weight: &Storage,
+        g: &Storage,
+        rows: usize,
+        cols: usize,
+        eps: f32,
+    ) -> Result<(Storage, Storage, Storage)> {
+        const OP: &str = "layer_norm backward";
+        if self.len() != rows * cols || g.len() != rows * cols || weight.len() != cols {
+            return Err(Error::invalid(
+                OP,
+                format!(
+                    "[{rows}, {cols}] input and gradient with a weight per column, got {}, {} and {} values",
+                    self.len(),
+                    g.len(),
+                    weight.len()
+                ),
+            ));
+        }
+        match (self, weight, g) {
+            (Storage::Cpu(x), Storage::Cpu(w), Storage::Cpu(g)) => {
+                let (dx, dw, db) = x.layer_norm_backward(w, g, rows, cols, eps);
+                Ok((Storage::Cpu(dx), Storage::Cpu(dw), Storage::Cpu(db)))
+            }
+            (Storage::Gpu(x), Storage::Gpu(w), Storage::Gpu(g)) => {
+                let (dx, dw, db) = x.layer_norm_backward(w, g, rows, cols, eps)?;
+                Ok((Storage::Gpu(dx), Storage::Gpu(dw), Storage::Gpu(db)))
+            }
+            (x, w, g) => Err(fused::first_mismatch(OP, &[x, w, g])),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// The contract's other half: outside `src/backend` no code names a backend's
+    /// storage or asks which device it is on, so no op can grow a device-specific path
+    /// (or a slow fallback chosen at run time) above this layer.
+    #[test]
+    fn nothing_above_the_backend_branches_on_the_device() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+        let backend = root.join("backend");
+        let mut dirs = vec![root.clone()];
+        let mut files = 0;
+        while let Some(dir) = dirs.pop() {
+            for entry in std::fs::read_dir(&dir).unwrap().flatten() {
+                let path = entry.path();
+                if path.is_dir() {
+                    if path != backend {
+                        dirs.push(path);
+                    }
+                    continue;
+                }
+                if path.extension().is_none_or(|e| e != "rs") {
+                    continue;
+                }
+                files += 1;
+                let text = std::fs::read_to_string(&path).unwrap();
+                for needle in [
+                    "Storage::Cpu",
+                    "Storage::Gpu",
+                    "CpuStorage",
+                    "GpuStorage",
+                    ".is_cpu()",
+                    ".gpu_context()",
+                ] {
+                    assert!(
+                        !text.contains(needle),
+                        "{} uses {needle}: device-specific code belongs in src/backend",
+                        path.display()
+                    );
+                }
+            }
+        }
+        assert!(files > 100, "{files} files scanned");
     }
 }

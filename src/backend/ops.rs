@@ -354,6 +354,70 @@ impl MatmulSpec {
     }
 }
 
+/// A block of rows written into a buffer in place: row `r`, column `c` of the block is
+/// `src[src_offset + r * src_stride + c]` and goes to `dst[dst_offset + r * dst_stride +
+/// c]`, either replacing the value there ([`BlockCopy::copy`]) or added onto it
+/// (a running sum). A KV-cache append, a column concatenation and an in-place gradient
+/// sum are all one of these.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BlockCopy {
+    /// Rows of the block.
+    pub rows: usize,
+    /// Values per row.
+    pub cols: usize,
+    /// Index of the block's first source value.
+    pub src_offset: usize,
+    /// Distance between source rows.
+    pub src_stride: usize,
+    /// Index of the block's first destination value.
+    pub dst_offset: usize,
+    /// Distance between destination rows.
+    pub dst_stride: usize,
+    /// Add onto the destination instead of replacing it.
+    pub add: bool,
+}
+
+impl BlockCopy {
+    /// `len` contiguous values from `src` to the start of `dst`, replacing or adding.
+    pub fn whole(len: usize, add: bool) -> BlockCopy {
+        BlockCopy {
+            rows: 1,
+            cols: len,
+            src_offset: 0,
+            src_stride: len,
+            dst_offset: 0,
+            dst_stride: len,
+            add,
+        }
+    }
+
+    /// Fails unless every row of the block lies inside buffers of `src_len` and `dst_len`
+    /// values and no two destination rows overlap.
+    pub fn check(&self, src_len: usize, dst_len: usize) -> crate::error::Result<()> {
+        let end = |offset: usize, stride: usize| {
+            if self.rows == 0 || self.cols == 0 {
+                Some(0)
+            } else {
+                (self.rows - 1)
+                    .checked_mul(stride)?
+                    .checked_add(offset)?
+                    .checked_add(self.cols)
+            }
+        };
+        let fits = |end: Option<usize>, len: usize| end.is_some_and(|e| e <= len);
+        if !fits(end(self.src_offset, self.src_stride), src_len)
+            || !fits(end(self.dst_offset, self.dst_stride), dst_len)
+            || (self.rows > 1 && self.dst_stride < self.cols)
+        {
+            return Err(crate::error::Error::invalid(
+                "block copy",
+                format!("{self:?} does not fit a source of {src_len} and a destination of {dst_len} values"),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// sqrt(2 / pi), the GELU tanh-form constant (Hendrycks & Gimpel 2016).
 pub const GELU_SQRT_2_OVER_PI: f32 = 0.797_884_6;
 /// The cubic coefficient of the GELU tanh form.

@@ -35,17 +35,6 @@ const LOGVAR_CENTER: f32 = -5.0;
 /// would collapse and blow up the gradients; the slope at 0 is 1.
 const LOGVAR_HALF_RANGE: f32 = 9.0;
 
-/// Demonstrations generated together on the CPU inside one [`BehaviorTransformer::generate`]
-/// call. Measured when every step copied the growing key/value caches (before the
-/// in-place [`KvCache`] and the host buffer pool): past a few megabytes per cache the
-/// kernel's page faults dominated (300 demos of 128 steps, 2 threads: 1.6 s system time at
-/// 32 per batch, 5.9 s at 1,024, with the same 4.3 s of user time). With appends in place,
-/// 256 per batch measured within noise of 32 on a loaded 2-core machine, so the smaller,
-/// lighter-on-memory chunk stays.
-const CPU_GENERATION_CHUNK: usize = 32;
-/// The same on a GPU, where a batch costs one dispatch per op however large it is.
-const GPU_GENERATION_CHUNK: usize = 1024;
-
 /// Sizes of a behavior transformer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct BehaviorConfig {
@@ -472,11 +461,7 @@ impl BehaviorTransformer {
             }
         }
         let mut out = Vec::with_capacity(prefixes.len());
-        let per_batch = if self.device.is_cpu() {
-            CPU_GENERATION_CHUNK
-        } else {
-            GPU_GENERATION_CHUNK
-        };
+        let per_batch = self.device.decode_batch();
         for (c, chunk) in prefixes.chunks(per_batch).enumerate() {
             let first_item = first_item + c * per_batch;
             let mut values = Vec::with_capacity(chunk.len() * p * HUMAN_DIM);

@@ -1,20 +1,21 @@
 //! The key/value cache of one attention layer for incremental (autoregressive) decoding.
 //!
-//! On the CPU the cache is a buffer `[batch, heads, capacity, head_dim]` whose first
-//! `len` rows per head are filled: an append writes the new rows in place and the
-//! capacity doubles when full, so appends cost amortised O(new rows) instead of copying
-//! the whole cache every step, and attention reads the filled prefix directly (see
-//! [`Tensor::attention_with_cache_rows`]). On other devices the cache is a dense tensor
-//! extended by concatenation.
+//! The cache is a buffer `[batch, heads, capacity, head_dim]` on the model's device whose
+//! first `len` rows per head are filled: an append writes the new rows in place (one
+//! block copy) and the capacity doubles when full, so appends cost amortised O(new rows)
+//! instead of copying the whole cache every step, and attention reads the filled prefix
+//! directly (see [`Tensor::attention_with_cache_rows`]).
 
+use crate::backend::BlockCopy;
 use crate::error::{Error, Result};
 use crate::tensor::Tensor;
 
-/// Smallest capacity (rows per head) a CPU cache starts with.
+/// Smallest capacity (rows per head) a cache starts with.
 const MIN_CAPACITY: usize = 16;
 
 /// Keys and values of the positions one attention layer has seen so far, `[batch, heads,
-/// time, head_dim]` each (plus spare rows on the CPU); empty before the first call.
+/// capacity, head_dim]` each, of which the first `len` rows per head are filled; empty
+/// before the first call.
 #[derive(Clone, Debug, Default)]
 pub struct KvCache {
     keys: Option<Tensor>,
@@ -58,21 +59,32 @@ impl KvCache {
             ));
         }
         let added = k.shape()[2];
-        let (keys, values) = if k.device().is_cpu() {
-            (
-                append_rows(self.keys.take(), self.len, k)?,
-                append_rows(self.values.take(), self.len, v)?,
-            )
-        } else {
-            match (self.keys.take(), self.values.take()) {
-                (Some(k0), Some(v0)) => (Tensor::cat(&[&k0, k], 2)?, Tensor::cat(&[&v0, v], 2)?),
-                _ => (k.clone(), v.clone()),
-            }
-        };
+        let keys = append_rows(self.keys.take(), self.len, k)?;
+        let values = append_rows(self.values.take(), self.len, v)?;
         self.len += added;
         self.keys = Some(keys.clone());
         self.values = Some(values.clone());
         Ok((keys, values))
+    }
+}
+
+/// The block copy of `rows_per_head` rows of every one of `heads` heads, from a buffer of
+/// `src_cap` rows per head (row `src_row` on) to one of `dst_cap` (row `dst_row` on).
+fn head_rows(
+    heads: usize,
+    rows_per_head: usize,
+    d: usize,
+    (src_cap, src_row): (usize, usize),
+    (dst_cap, dst_row): (usize, usize),
+) -> BlockCopy {
+    BlockCopy {
+        rows: heads,
+        cols: rows_per_head * d,
+        src_offset: src_row * d,
+        src_stride: src_cap * d,
+        dst_offset: dst_row * d,
+        dst_stride: dst_cap * d,
+        add: false,
     }
 }
 
@@ -108,25 +120,21 @@ fn append_rows(buf: Option<Tensor>, len: usize, new: &Tensor) -> Result<Tensor> 
             regrow(old.as_ref(), len, cap, [b, h, d], new)?
         }
     };
-    if buf.host_values_mut().is_none() {
+    if buf.storage_mut().is_none() {
         // Shared (a clone of the cache, or a recorded graph holds it): copy on write.
         let cap = buf.shape()[2];
         buf = regrow(Some(&buf), len, cap, [b, h, d], new)?;
     }
     let cap = buf.shape()[2];
-    let src = new
-        .host_values()
-        .ok_or_else(|| Error::invalid(OP, "new rows are not on the CPU"))?;
     let dst = buf
-        .host_values_mut()
+        .storage_mut()
         .ok_or_else(|| Error::invalid(OP, "cache buffer is not writable"))?;
-    for head in 0..b * h {
-        dst[(head * cap + len) * d..][..n * d].copy_from_slice(&src[head * n * d..][..n * d]);
-    }
+    dst.copy_block_into(new.storage(), &head_rows(b * h, n, d, (n, 0), (cap, len)))?;
     Ok(buf)
 }
 
-/// A fresh `[b, h, cap, d]` CPU buffer holding the first `len` rows per head of `old`.
+/// A fresh zeroed `[b, h, cap, d]` buffer on `like`'s device holding the first `len`
+/// rows per head of `old`.
 fn regrow(
     old: Option<&Tensor>,
     len: usize,
@@ -134,18 +142,18 @@ fn regrow(
     [b, h, d]: [usize; 3],
     like: &Tensor,
 ) -> Result<Tensor> {
-    let mut values = vec![0.0f32; b * h * cap * d];
+    let mut buf = Tensor::zeros(&[b, h, cap, d], like.device())?;
     if let Some(old) = old {
         let old_cap = old.shape()[2];
-        let src = old
-            .host_values()
-            .ok_or_else(|| Error::invalid("KvCache::append", "cache is not on the CPU"))?;
-        for head in 0..b * h {
-            values[head * cap * d..][..len * d]
-                .copy_from_slice(&src[head * old_cap * d..][..len * d]);
-        }
+        let dst = buf
+            .storage_mut()
+            .ok_or_else(|| Error::invalid("KvCache::append", "a fresh buffer is shared"))?;
+        dst.copy_block_into(
+            old.storage(),
+            &head_rows(b * h, len, d, (old_cap, 0), (cap, 0)),
+        )?;
     }
-    Tensor::from_vec(values, &[b, h, cap, d], like.device())
+    Ok(buf)
 }
 
 #[cfg(test)]

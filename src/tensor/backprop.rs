@@ -363,25 +363,7 @@ fn input_grads(
             bias,
             eps,
         } => {
-            if let Some((dx, dw, db)) = Tensor::layer_norm_backward_fused(input, weight, g, *eps)? {
-                return Ok(vec![
-                    (input.clone(), dx),
-                    (weight.clone(), dw),
-                    (bias.clone(), db),
-                ]);
-            }
-            let last = input.rank() - 1;
-            let mean = input.mean(last, true)?;
-            let centred = input.sub(&mean)?;
-            let var = centred.square()?.mean(last, true)?;
-            let rstd = var.add_scalar(*eps)?.powf(-0.5)?;
-            let xhat = centred.mul(&rstd)?;
-            let dw = g.mul(&xhat)?.sum_to_shape(weight.shape())?;
-            let db = g.sum_to_shape(bias.shape())?;
-            let dxhat = g.mul(weight)?;
-            let term1 = dxhat.mean(last, true)?;
-            let term2 = xhat.mul(&dxhat.mul(&xhat)?.mean(last, true)?)?;
-            let dx = dxhat.sub(&term1)?.sub(&term2)?.mul(&rstd)?;
+            let (dx, dw, db) = Tensor::layer_norm_backward(input, weight, g, *eps)?;
             vec![
                 (input.clone(), dx),
                 (weight.clone(), dw),

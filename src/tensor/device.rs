@@ -92,6 +92,23 @@ impl Device {
         }
     }
 
+    /// Sequences an autoregressive decode should advance together on this device (the
+    /// behavior transformer's generation chunk).
+    ///
+    /// CPU: measured when every step copied the growing key/value caches (before the
+    /// in-place KV cache and the host buffer pool), past a few megabytes per cache the
+    /// kernel's page faults dominated (300 demos of 128 steps, 2 threads: 1.6 s system
+    /// time at 32 per batch, 5.9 s at 1,024, with the same 4.3 s of user time). With
+    /// appends in place, 256 per batch measured within noise of 32 on a loaded 2-core
+    /// machine, so the smaller, lighter-on-memory chunk stays. GPU: a batch costs one
+    /// dispatch per op however large it is, so the chunk is large.
+    pub fn decode_batch(&self) -> usize {
+        match self {
+            Device::Cpu => 32,
+            Device::Gpu(_) => 1024,
+        }
+    }
+
     /// Whether this is the host CPU.
     pub fn is_cpu(&self) -> bool {
         matches!(self, Device::Cpu)

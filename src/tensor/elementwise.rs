@@ -7,7 +7,6 @@ use super::backprop::Op;
 use super::shape::broadcast_layout;
 use super::Tensor;
 use crate::backend::ops::{BinaryOp, UnaryOp};
-use crate::backend::Storage;
 use crate::error::Result;
 
 /// A tensor method per unary op of the table.
@@ -92,17 +91,13 @@ impl Tensor {
     }
 
     /// `self + rhs` for a running gradient sum: when `rhs` has the same shape and `self`
-    /// is the only holder of a host buffer (and records no graph), the sum is written
-    /// into that buffer instead of a new one.
+    /// is the only holder of its buffer (and records no graph), the sum is written into
+    /// that buffer instead of a new one.
     pub(crate) fn accumulate(mut self, rhs: &Tensor) -> Result<Tensor> {
-        if self.shape() == rhs.shape() && self.op().is_none() && !self.is_var() {
-            if let Some(inner) = std::sync::Arc::get_mut(&mut self.0) {
-                if let (Some(Storage::Cpu(acc)), Storage::Cpu(r)) =
-                    (std::sync::Arc::get_mut(&mut inner.storage), rhs.storage())
-                {
-                    acc.add_assign(r);
-                    return Ok(self);
-                }
+        if self.shape() == rhs.shape() && self.device().same(rhs.device()) {
+            if let Some(acc) = self.storage_mut() {
+                acc.add_assign(rhs.storage())?;
+                return Ok(self);
             }
         }
         self.add(rhs)

@@ -105,38 +105,35 @@ impl Tensor {
 
     /// `self + lhs^T @ rhs` for a running gradient sum of a weight used more than once
     /// (`lhs` `[k, m]`, `rhs` `[k, n]`, `self` `[m, n]`): when `self` is the only holder
-    /// of a host buffer and records no graph, gemm adds the product onto that buffer
-    /// (no product-sized temporary, no separate add); otherwise product, then add.
+    /// of its buffer and records no graph, the product is added onto that buffer as it
+    /// is computed (no product-sized temporary, no separate add); otherwise product,
+    /// then add.
     pub(crate) fn accumulate_transposed_product(
         mut self,
         lhs: &Tensor,
         rhs: &Tensor,
     ) -> Result<Tensor> {
         let (ls, rs) = (lhs.shape(), rhs.shape());
-        if ls.len() == 2
+        let fits = ls.len() == 2
             && rs.len() == 2
             && ls[0] == rs[0]
             && self.shape() == [ls[1], rs[1]]
-            && self.op().is_none()
-            && !self.is_var()
-        {
+            && self.device().same(lhs.device())
+            && self.device().same(rhs.device());
+        if fits {
             let dims = (ls[1], rs[1], ls[0]);
-            if let Some(inner) = std::sync::Arc::get_mut(&mut self.0) {
-                if let Some(acc) = std::sync::Arc::get_mut(&mut inner.storage) {
-                    if acc.add_transposed_product(lhs.storage(), rhs.storage(), dims) {
-                        return Ok(self);
-                    }
-                }
+            if let Some(acc) = self.storage_mut() {
+                acc.add_transposed_product(lhs.storage(), rhs.storage(), dims)?;
+                return Ok(self);
             }
         }
         self.accumulate(&lhs.matmul_ex(rhs, true, false)?)
     }
 
     /// `self @ weight + bias` for `self` `[rows, k]`, `weight` `[k, n]`, `bias` `[n]`: a
-    /// linear layer. On the CPU the bias is added to each thread's block of the product
-    /// while it is still in cache (or in the transpose of a column-major result), not in
-    /// a second pass over the output; elsewhere it is the product followed by a broadcast
-    /// add. Gradients are those of that composition.
+    /// linear layer. The bias is added as the product is stored (on the CPU to each
+    /// thread's block while it is still in cache), not in a second pass over the output.
+    /// Gradients are those of the product followed by a broadcast add.
     pub fn matmul_bias(&self, weight: &Tensor, bias: &Tensor) -> Result<Tensor> {
         const OP: &str = "matmul_bias";
         self.same_device(OP, weight)?;
@@ -158,12 +155,9 @@ impl Tensor {
             lhs_transposed: false,
             rhs_transposed: false,
         };
-        let Some(storage) = self
+        let storage = self
             .storage()
-            .matmul_bias(weight.storage(), bias.storage(), &spec)
-        else {
-            return self.matmul(weight)?.add(bias);
-        };
+            .matmul_bias(weight.storage(), bias.storage(), &spec)?;
         Ok(Tensor::derived(
             storage,
             vec![spec.m, spec.n],

@@ -309,26 +309,15 @@ impl Tensor {
         &self.0.storage
     }
 
-    /// The host values when the tensor lives on the CPU (None on other devices).
-    pub(crate) fn host_values(&self) -> Option<&[f32]> {
-        match self.storage() {
-            Storage::Cpu(s) => Some(s.as_slice()),
-            _ => None,
-        }
-    }
-
-    /// The host values, writable, when this tensor is the only holder of a CPU buffer and
-    /// records no graph (None otherwise): lets an owner such as a KV cache grow a buffer
-    /// in place without breaking the immutability any other holder relies on.
-    pub(crate) fn host_values_mut(&mut self) -> Option<&mut [f32]> {
+    /// The storage, writable, when this tensor is its only holder and records no graph
+    /// (None otherwise): lets an owner such as a KV cache or a gradient sum update a
+    /// buffer in place without breaking the immutability any other holder relies on.
+    pub(crate) fn storage_mut(&mut self) -> Option<&mut Storage> {
         if self.tracks_grad() {
             return None;
         }
         let inner = Arc::get_mut(&mut self.0)?;
-        match Arc::get_mut(&mut inner.storage)? {
-            Storage::Cpu(s) => Some(s.as_mut_slice()),
-            _ => None,
-        }
+        Arc::get_mut(&mut inner.storage)
     }
 
     /// The storage itself, without a copy when this tensor is its only holder.

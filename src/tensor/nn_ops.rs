@@ -2,7 +2,6 @@
 
 use super::backprop::Op;
 use super::Tensor;
-use crate::backend::Storage;
 use crate::error::{Error, Result};
 
 impl Tensor {
@@ -75,34 +74,23 @@ impl Tensor {
         ))
     }
 
-    /// The gradients (d input, d weight, d bias) of [`Tensor::layer_norm`] from the fused
-    /// CPU kernel, or `None` on other devices (whose backward is composed of tensor ops).
-    pub(crate) fn layer_norm_backward_fused(
+    /// The gradients (d input, d weight, d bias) of [`Tensor::layer_norm`] for the output
+    /// gradient `g`, from the backend's fused kernel.
+    pub(crate) fn layer_norm_backward(
         input: &Tensor,
         weight: &Tensor,
         g: &Tensor,
         eps: f32,
-    ) -> Result<Option<(Tensor, Tensor, Tensor)>> {
+    ) -> Result<(Tensor, Tensor, Tensor)> {
         let (rows, cols) = input.last_axis_rows("layer_norm backward")?;
-        let (Storage::Cpu(x), Storage::Cpu(w), Storage::Cpu(gs)) =
-            (input.storage(), weight.storage(), g.storage())
-        else {
-            return Ok(None);
-        };
-        let (dx, dw, db) = x.layer_norm_backward(w, gs, rows, cols, eps);
+        let (dx, dw, db) =
+            input
+                .storage()
+                .layer_norm_backward(weight.storage(), g.storage(), rows, cols, eps)?;
         let plain = |s, like: &Tensor| {
-            Tensor::from_storage(
-                Storage::Cpu(s),
-                like.shape().to_vec(),
-                like.device().clone(),
-                None,
-            )
+            Tensor::from_storage(s, like.shape().to_vec(), like.device().clone(), None)
         };
-        Ok(Some((
-            plain(dx, input),
-            plain(dw, weight),
-            plain(db, weight),
-        )))
+        Ok((plain(dx, input), plain(dw, weight), plain(db, weight)))
     }
 
     /// Mean squared error between two tensors of the same shape, as a scalar.

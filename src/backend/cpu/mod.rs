@@ -21,7 +21,7 @@ mod simd;
 pub use adam::adam_element;
 pub use eigh::{jacobi_eigh, JACOBI_REL_TOL};
 
-use super::ops::StridedLayout;
+use super::ops::{BlockCopy, StridedLayout};
 
 /// Below this many elements an op runs on the calling thread (a rayon fork costs ~µs).
 pub(crate) const PARALLEL_THRESHOLD: usize = 1 << 15;
@@ -149,6 +149,31 @@ impl CpuStorage {
             }
         }
         CpuStorage::from_vec(out)
+    }
+
+    /// Writes (or adds) the block `block` of `src` into this buffer in place; the caller
+    /// has checked it with [`BlockCopy::check`].
+    pub fn copy_block_into(&mut self, src: &CpuStorage, block: &BlockCopy) {
+        if block.rows == 0 || block.cols == 0 {
+            return;
+        }
+        if block.add && block.rows == 1 && block.src_offset == 0 && block.dst_offset == 0 {
+            if block.cols == self.len() && block.cols == src.len() {
+                // A whole-buffer running sum: the vectorised, parallel add.
+                self.add_assign(src);
+                return;
+            }
+        }
+        let (dst, src) = (self.as_mut_slice(), src.as_slice());
+        for r in 0..block.rows {
+            let from = &src[block.src_offset + r * block.src_stride..][..block.cols];
+            let to = &mut dst[block.dst_offset + r * block.dst_stride..][..block.cols];
+            if block.add {
+                to.iter_mut().zip(from).for_each(|(a, b)| *a += b);
+            } else {
+                to.copy_from_slice(from);
+            }
+        }
     }
 }
 

@@ -1,24 +1,37 @@
-//! Launchers of shaders/copy.wgsl: strided gathers and column concatenation.
+//! Launchers of shaders/copy.wgsl: strided gathers, blocks written or added in place,
+//! and column concatenation (one block per part).
 
 use super::context::grid_2d;
-use super::params::{axes, word, CatParams, GatherParams, MAX_KERNEL_RANK};
+use super::params::{axes, word, BlockParams, GatherParams, MAX_KERNEL_RANK};
 use super::pipelines::KernelKey;
 use super::shader_source::{Shader, Specialisation};
 use super::storage::{max_index, merge_axes, GpuStorage};
-use crate::backend::ops::StridedLayout;
+use crate::backend::ops::{BlockCopy, StridedLayout};
 use crate::error::{Error, Result};
 use std::sync::Arc;
 
 /// Threads per workgroup (`WG` in the shader).
 const WG: usize = 256;
 
-fn key(entry: &'static str, gather: bool) -> KernelKey {
+fn gather_key() -> KernelKey {
     KernelKey {
         shader: Shader::Copy,
-        entry,
+        entry: "gather",
         spec: Specialisation::none()
-            .flag("GATHER", gather)
-            .flag("CAT", !gather),
+            .flag("GATHER", true)
+            .flag("BLOCK", false)
+            .flag("ADD", false),
+    }
+}
+
+fn block_key(add: bool) -> KernelKey {
+    KernelKey {
+        shader: Shader::Copy,
+        entry: "copy_block",
+        spec: Specialisation::none()
+            .flag("GATHER", false)
+            .flag("BLOCK", true)
+            .flag("ADD", add),
     }
 }
 
@@ -85,12 +98,56 @@ impl GpuStorage {
             ..Default::default()
         };
         self.context().dispatch(
-            &key("gather", true),
+            &gather_key(),
             &params,
             &[self.buffer(), out.buffer()],
             grid_2d(len.div_ceil(WG))?,
         )?;
         Ok(out)
+    }
+
+    /// Writes (or adds) the block `block` of `src` into this buffer in place.
+    pub fn copy_block_into(&mut self, src: &GpuStorage, block: &BlockCopy) -> Result<()> {
+        self.same_context(src, "block copy")?;
+        block.check(src.len(), self.len())?;
+        self.write_block(src, block)
+    }
+
+    /// [`GpuStorage::copy_block_into`] after its checks, also used to fill a fresh
+    /// output (which is only written through `&self`, never read before).
+    fn write_block(&self, src: &GpuStorage, block: &BlockCopy) -> Result<()> {
+        let len = block.rows * block.cols;
+        if len == 0 {
+            return Ok(());
+        }
+        let ctx = self.context();
+        let one_run =
+            block.rows == 1 || (block.src_stride == block.cols && block.dst_stride == block.cols);
+        if one_run && !block.add {
+            // One contiguous run on both sides: a plain buffer copy.
+            return ctx.copy(
+                src.buffer(),
+                block.src_offset,
+                self.buffer(),
+                block.dst_offset,
+                len,
+            );
+        }
+        let params = BlockParams {
+            rows: word("block rows", block.rows)?,
+            cols: word("block columns", block.cols)?,
+            src_offset: word("source offset", block.src_offset)?,
+            src_stride: word("source stride", block.src_stride)?,
+            dst_offset: word("destination offset", block.dst_offset)?,
+            dst_stride: word("destination stride", block.dst_stride)?,
+            ..Default::default()
+        };
+        ctx.dispatch(
+            &block_key(block.add),
+            &params,
+            &[src.buffer(), self.buffer()],
+            grid_2d(len.div_ceil(WG))?,
+        )
     }
 
     /// Places `[rows, cols_i]` blocks side by side into `[rows, sum cols_i]`.
@@ -115,23 +172,18 @@ impl GpuStorage {
         let out = GpuStorage::uninit(ctx, rows * total)?;
         let mut col_offset = 0;
         for (part, cols) in parts {
-            if rows == 1 || parts.len() == 1 {
-                // Each block is one contiguous run of the output.
-                ctx.copy(part.buffer(), 0, out.buffer(), col_offset, rows * cols)?;
-            } else if rows * cols > 0 {
-                let params = CatParams {
-                    rows: word("rows", rows)?,
-                    cols: word("cols", *cols)?,
-                    total: word("total cols", total)?,
-                    col_offset: word("column offset", col_offset)?,
-                };
-                ctx.dispatch(
-                    &key("cat_block", false),
-                    &params,
-                    &[part.buffer(), out.buffer()],
-                    grid_2d((rows * cols).div_ceil(WG))?,
-                )?;
-            }
+            out.write_block(
+                part,
+                &BlockCopy {
+                    rows,
+                    cols: *cols,
+                    src_offset: 0,
+                    src_stride: *cols,
+                    dst_offset: col_offset,
+                    dst_stride: total,
+                    add: false,
+                },
+            )?;
             col_offset += cols;
         }
         Ok(out)

@@ -89,7 +89,75 @@ impl GpuStorage {
         spec: &MatmulSpec,
         tile: TileConfig,
     ) -> Result<GpuStorage> {
+        let out = GpuStorage::uninit(self.context(), spec.batch * spec.m * spec.n)?;
+        self.product_into(rhs, spec, tile, &out, Epilogue::Store)?;
+        Ok(out)
+    }
+
+    /// `out = self @ rhs + bias` (bias `[n]` added to every row) for plain 2-D operands,
+    /// the bias added as each product element is stored.
+    pub fn matmul_bias(
+        &self,
+        rhs: &GpuStorage,
+        bias: &GpuStorage,
+        spec: &MatmulSpec,
+    ) -> Result<GpuStorage> {
+        plain_2d("matmul_bias", spec)?;
+        if bias.len() != spec.n {
+            return Err(Error::invalid(
+                "matmul_bias",
+                format!("bias holds {} values for {} columns", bias.len(), spec.n),
+            ));
+        }
+        self.same_context(bias, "matmul_bias")?;
+        let out = GpuStorage::uninit(self.context(), spec.m * spec.n)?;
+        let tile = TileConfig::for_spec(spec);
+        self.product_into(rhs, spec, tile, &out, Epilogue::Bias(bias))?;
+        Ok(out)
+    }
+
+    /// `self += lhs^T @ rhs` in place for 2-D operands (`lhs` stored `[k, m]`, `rhs`
+    /// `[k, n]`, `self` `[m, n]`): the product is added as it is stored, with no
+    /// product-sized temporary.
+    pub fn add_transposed_product(
+        &mut self,
+        lhs: &GpuStorage,
+        rhs: &GpuStorage,
+        (m, n, k): (usize, usize, usize),
+    ) -> Result<()> {
+        if self.len() != m * n {
+            return Err(Error::invalid(
+                "add_transposed_product",
+                format!("the sum holds {} values, not {m} x {n}", self.len()),
+            ));
+        }
+        self.same_context(lhs, "add_transposed_product")?;
+        let spec = MatmulSpec {
+            batch: 1,
+            m,
+            n,
+            k,
+            lhs_batch_stride: 0,
+            rhs_batch_stride: 0,
+            lhs_transposed: true,
+            rhs_transposed: false,
+        };
+        let tile = TileConfig::for_spec(&spec);
+        lhs.product_into(rhs, &spec, tile, self, Epilogue::Accumulate)
+    }
+
+    /// Runs the product of `spec` into `out` (which holds `batch * m * n` values), each
+    /// element finished by `epilogue`.
+    fn product_into(
+        &self,
+        rhs: &GpuStorage,
+        spec: &MatmulSpec,
+        tile: TileConfig,
+        out: &GpuStorage,
+        epilogue: Epilogue<'_>,
+    ) -> Result<()> {
         self.same_context(rhs, "matmul")?;
+        self.same_context(out, "matmul")?;
         let &MatmulSpec { batch, m, n, k, .. } = spec;
         for (name, held, stride, size) in [
             ("lhs", self.len(), spec.lhs_batch_stride, m * k),
@@ -107,9 +175,18 @@ impl GpuStorage {
                 ));
             }
         }
-        let out = GpuStorage::uninit(self.context(), batch * m * n)?;
+        if out.len() != batch * m * n {
+            return Err(Error::invalid(
+                "matmul",
+                format!(
+                    "output holds {} values but {spec:?} writes {}",
+                    out.len(),
+                    batch * m * n
+                ),
+            ));
+        }
         if batch * m * n == 0 {
-            return Ok(out);
+            return Ok(());
         }
         let limits = self.context().limits();
         let shared = (tile.bm + tile.bn) * tile.bk * 4;
@@ -141,7 +218,9 @@ impl GpuStorage {
                 .flag("TRANS_A", spec.lhs_transposed)
                 .flag("TRANS_B", spec.rhs_transposed)
                 .flag("VEC_A", vec_a)
-                .flag("VEC_B", vec_b),
+                .flag("VEC_B", vec_b)
+                .flag("BIAS", matches!(epilogue, Epilogue::Bias(_)))
+                .flag("ACCUMULATE", matches!(epilogue, Epilogue::Accumulate)),
         };
         let gx = n.div_ceil(tile.bn as usize);
         let gy = m.div_ceil(tile.bm as usize);
@@ -167,14 +246,38 @@ impl GpuStorage {
                 b_stride: word("rhs batch stride", spec.rhs_batch_stride)?,
                 ..Default::default()
             };
-            self.context().dispatch(
-                &key,
-                &params,
-                &[self.buffer(), rhs.buffer(), out.buffer()],
-                [gx as u32, gy as u32, count as u32],
-            )?;
+            let buffers = [self.buffer(), rhs.buffer(), out.buffer()];
+            let bias = match epilogue {
+                Epilogue::Bias(bias) => Some(bias.buffer()),
+                _ => None,
+            };
+            let bound: Vec<&wgpu::Buffer> = buffers.into_iter().chain(bias).collect();
+            self.context()
+                .dispatch(&key, &params, &bound, [gx as u32, gy as u32, count as u32])?;
             base += count;
         }
-        Ok(out)
+        Ok(())
     }
+}
+
+/// What the product kernel does with each finished element.
+#[derive(Clone, Copy)]
+enum Epilogue<'a> {
+    /// Store it.
+    Store,
+    /// Add the bias value of its column, then store.
+    Bias(&'a GpuStorage),
+    /// Add it onto the value already in the output.
+    Accumulate,
+}
+
+/// Fails unless `spec` is one untransposed 2-D product (the fused forms take no other).
+fn plain_2d(op: &'static str, spec: &MatmulSpec) -> Result<()> {
+    if spec.batch != 1 || spec.lhs_transposed || spec.rhs_transposed {
+        return Err(Error::invalid(
+            op,
+            format!("needs one untransposed 2-D product, got {spec:?}"),
+        ));
+    }
+    Ok(())
 }

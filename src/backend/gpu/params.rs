@@ -155,8 +155,11 @@ uniforms! {
         len: u32, rank: u32, offset: u32, pad: u32,
         shape: Axes, strides: Axes,
     }
-    /// `cat_block`: a `[rows, cols]` block at column `col_offset` of `[rows, total]`.
-    CatParams in Copy { rows: u32, cols: u32, total: u32, col_offset: u32 }
+    /// `copy_block`: a [`BlockCopy`](crate::backend::ops::BlockCopy).
+    BlockParams in Copy {
+        rows: u32, cols: u32, src_offset: u32, src_stride: u32,
+        dst_offset: u32, dst_stride: u32, pad0: u32, pad1: u32,
+    }
     /// Every attention kernel: `bh` heads of `q_len` queries over `kv_len` keys, the
     /// first query at position `offset`; `rows` = bh * q_len; then the
     /// [`HeadRows`](crate::backend::fused::HeadRows) of q, k, v and the output.

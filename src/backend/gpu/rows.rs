@@ -1,4 +1,5 @@
-//! Launchers of the row kernels: shaders/softmax.wgsl and shaders/layer_norm.wgsl.
+//! Launchers of the row kernels: shaders/softmax.wgsl and shaders/layer_norm.wgsl
+//! (forward and backward).
 
 use super::context::grid_2d;
 use super::params::{word, LayerNormParams, SoftmaxParams};
@@ -6,6 +7,20 @@ use super::pipelines::KernelKey;
 use super::shader_source::{Shader, Specialisation};
 use super::storage::GpuStorage;
 use crate::error::{Error, Result};
+
+/// The layer-norm kernel `entry`, compiled with `flag` (one of FORWARD, BACKWARD_ROWS,
+/// BACKWARD_COLUMNS) set.
+fn layer_norm_key(entry: &'static str, flag: &'static str) -> KernelKey {
+    let mut spec = Specialisation::none();
+    for f in ["FORWARD", "BACKWARD_ROWS", "BACKWARD_COLUMNS"] {
+        spec = spec.flag(f, f == flag);
+    }
+    KernelKey {
+        shader: Shader::LayerNorm,
+        entry,
+        spec,
+    }
+}
 
 fn check_rows(op: &str, held: usize, rows: usize, cols: usize) -> Result<()> {
     if rows * cols != held {
@@ -77,11 +92,7 @@ impl GpuStorage {
             eps,
             ..Default::default()
         };
-        let key = KernelKey {
-            shader: Shader::LayerNorm,
-            entry: "layer_norm_rows",
-            spec: Specialisation::none(),
-        };
+        let key = layer_norm_key("layer_norm_rows", "FORWARD");
         self.context().dispatch(
             &key,
             &params,
@@ -90,4 +101,75 @@ impl GpuStorage {
         )?;
         Ok(out)
     }
+
+    /// The gradients (d input, d weight, d bias) of [`GpuStorage::layer_norm`] for the
+    /// output gradient `g`: one kernel per row for d input (saving each row's mean and
+    /// 1 / std), then one thread per column summing d weight and d bias over the rows.
+    pub fn layer_norm_backward(
+        &self,
+        weight: &GpuStorage,
+        g: &GpuStorage,
+        rows: usize,
+        cols: usize,
+        eps: f32,
+    ) -> Result<(GpuStorage, GpuStorage, GpuStorage)> {
+        const OP: &str = "layer_norm backward";
+        self.same_context(weight, OP)?;
+        self.same_context(g, OP)?;
+        check_rows(OP, self.len(), rows, cols)?;
+        check_rows(OP, g.len(), rows, cols)?;
+        if weight.len() != cols {
+            return Err(Error::invalid(
+                OP,
+                format!("weight holds {} values for {cols} columns", weight.len()),
+            ));
+        }
+        let ctx = self.context();
+        let dx = GpuStorage::uninit(ctx, rows * cols)?;
+        if rows * cols == 0 {
+            // No rows: zero sums; no columns: nothing to hold.
+            return Ok((
+                dx,
+                GpuStorage::full(ctx, cols, 0.0)?,
+                GpuStorage::full(ctx, cols, 0.0)?,
+            ));
+        }
+        let params = LayerNormParams {
+            rows: word("rows", rows)?,
+            cols: word("cols", cols)?,
+            eps,
+            ..Default::default()
+        };
+        let stats = GpuStorage::uninit(ctx, 2 * rows)?;
+        ctx.dispatch(
+            &layer_norm_key("layer_norm_backward_rows", "BACKWARD_ROWS"),
+            &params,
+            &[
+                self.buffer(),
+                weight.buffer(),
+                g.buffer(),
+                dx.buffer(),
+                stats.buffer(),
+            ],
+            grid_2d(rows)?,
+        )?;
+        let dw = GpuStorage::uninit(ctx, cols)?;
+        let db = GpuStorage::uninit(ctx, cols)?;
+        ctx.dispatch(
+            &layer_norm_key("layer_norm_backward_columns", "BACKWARD_COLUMNS"),
+            &params,
+            &[
+                self.buffer(),
+                g.buffer(),
+                stats.buffer(),
+                dw.buffer(),
+                db.buffer(),
+            ],
+            grid_2d(cols.div_ceil(COLUMN_THREADS))?,
+        )?;
+        Ok((dx, dw, db))
+    }
 }
+
+/// Threads per workgroup of the column kernel (`WG` in the shader).
+const COLUMN_THREADS: usize = 256;
