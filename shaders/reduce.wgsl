@@ -7,26 +7,8 @@
 // COLS (inner > 1): a workgroup covers CX consecutive outputs of one outer index; its CY
 // thread rows fold interleaved slices of the reduced axis (reads stay coalesced along
 // inner) and a tree over CY combines them.
-// Op codes: 0 sum, 1 max, 2 min (ReduceOp order). Max and min propagate NaN like the CPU.
-
-fn nan_or_inf(bits: u32) -> f32 { return bitcast<f32>(bits); }
-fn is_nan(x: f32) -> bool { return (bitcast<u32>(x) & 0x7fffffffu) > 0x7f800000u; }
-
-fn init(op: u32) -> f32 {
-    switch op {
-        case 1u: { return nan_or_inf(0xff800000u); }   // -inf
-        case 2u: { return nan_or_inf(0x7f800000u); }   // +inf
-        default: { return 0.0; }
-    }
-}
-
-fn combine(op: u32, acc: f32, x: f32) -> f32 {
-    switch op {
-        case 1u: { return select(acc, x, x > acc || is_nan(x)); }
-        case 2u: { return select(acc, x, x < acc || is_nan(x)); }
-        default: { return acc + x; }
-    }
-}
+// init(op) and combine(op, acc, x) are generated from ReduceOp (src/backend/ops.rs) and
+// prepended (src/backend/gpu/op_wgsl.rs); max and min propagate NaN like the CPU.
 
 // Mirrored by ReduceParams in src/backend/gpu/params.rs; its test compares the layouts.
 struct ReduceParams { outer: u32, len: u32, inner: u32, op: u32, seg_len: u32, segs: u32, pad0: u32, pad1: u32 }

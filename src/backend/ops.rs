@@ -275,6 +275,45 @@ pub enum ReduceOp {
     Min,
 }
 
+impl ReduceOp {
+    /// Every reduction, in code order.
+    pub const ALL: [ReduceOp; 3] = [ReduceOp::Sum, ReduceOp::Max, ReduceOp::Min];
+
+    /// The code the reduce shader switches on: the position in [`ReduceOp::ALL`].
+    pub fn code(self) -> u32 {
+        self as u32
+    }
+
+    /// The op's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            ReduceOp::Sum => "sum",
+            ReduceOp::Max => "max",
+            ReduceOp::Min => "min",
+        }
+    }
+
+    /// WGSL of the start value (an f32 expression).
+    pub(crate) fn wgsl_init(self) -> &'static str {
+        match self {
+            ReduceOp::Sum => "0.0",
+            // -inf and +inf by their bits (WGSL has no infinite literals).
+            ReduceOp::Max => "bitcast<f32>(0xff800000u)",
+            ReduceOp::Min => "bitcast<f32>(0x7f800000u)",
+        }
+    }
+
+    /// WGSL of one fold step of `acc` with `x` (an f32 expression); max and min
+    /// propagate NaN as the CPU does.
+    pub(crate) fn wgsl_combine(self) -> &'static str {
+        match self {
+            ReduceOp::Sum => "acc + x",
+            ReduceOp::Max => "select(acc, x, x > acc || is_nan(x))",
+            ReduceOp::Min => "select(acc, x, x < acc || is_nan(x))",
+        }
+    }
+}
+
 /// Element strides of both operands of a broadcast binary op, in the output's shape.
 ///
 /// A stride of 0 repeats that operand along the axis. Both stride vectors have the

@@ -12,7 +12,7 @@
 
 use super::optimizer::Optimizer;
 use super::param::Param;
-use crate::backend::fused::AdamStepSpec;
+use crate::backend::AdamStepSpec;
 use crate::checkpoint::Checkpoint;
 use crate::error::{Error, Result};
 use crate::tensor::{no_grad, Device, Grads, Tensor};

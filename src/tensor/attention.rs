@@ -2,7 +2,7 @@
 
 use super::backprop::Op;
 use super::Tensor;
-use crate::backend::fused::AttentionSpec;
+use crate::backend::AttentionSpec;
 use crate::backend::Storage;
 use crate::error::{Error, Result};
 

@@ -5,8 +5,8 @@
 //! pass. They run under [`no_grad`]: gradients are values, not graphs.
 
 use super::{no_grad, Tensor, TensorId};
-use crate::backend::fused::{AttentionSpec, SampleSpec};
-use crate::backend::ops::{BinaryOp, ReduceOp, UnaryOp};
+use crate::backend::{AttentionSpec, SampleSpec};
+use crate::backend::{BinaryOp, ReduceOp, UnaryOp};
 use crate::error::{Error, Result};
 use std::collections::{HashMap, HashSet};
 

@@ -2,7 +2,7 @@
 
 use super::backprop::Op;
 use super::{no_grad, Tensor};
-use crate::backend::fused::EighSpec;
+use crate::backend::EighSpec;
 use crate::error::{Error, Result};
 use std::sync::Arc;
 

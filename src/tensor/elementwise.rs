@@ -6,7 +6,7 @@
 use super::backprop::Op;
 use super::shape::broadcast_layout;
 use super::Tensor;
-use crate::backend::ops::{BinaryOp, UnaryOp};
+use crate::backend::{BinaryOp, UnaryOp};
 use crate::error::Result;
 
 /// A tensor method per unary op of the table.

@@ -7,8 +7,8 @@
 use super::backprop::Op;
 use super::shape::{broadcast_strides, check_broadcast_to, contiguous_strides, numel};
 use super::Tensor;
-use crate::backend::ops::StridedLayout;
 use crate::backend::Storage;
+use crate::backend::StridedLayout;
 use crate::error::{Error, Result};
 
 impl Tensor {

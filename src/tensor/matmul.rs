@@ -3,7 +3,7 @@
 use super::backprop::Op;
 use super::shape::{broadcast_shapes, numel};
 use super::Tensor;
-use crate::backend::ops::MatmulSpec;
+use crate::backend::MatmulSpec;
 use crate::error::{Error, Result};
 
 impl Tensor {

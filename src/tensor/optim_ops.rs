@@ -1,7 +1,7 @@
 //! The fused optimiser update as a tensor op (used by [`crate::nn::Adam`]).
 
 use super::Tensor;
-use crate::backend::fused::AdamStepSpec;
+use crate::backend::AdamStepSpec;
 use crate::backend::Storage;
 use crate::error::{Error, Result};
 

@@ -3,7 +3,7 @@
 use super::backprop::Op;
 use super::shape::split_at_axis;
 use super::Tensor;
-use crate::backend::ops::{ReduceDims, ReduceOp};
+use crate::backend::{ReduceDims, ReduceOp};
 use crate::error::{Error, Result};
 
 impl Tensor {

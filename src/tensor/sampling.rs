@@ -2,7 +2,7 @@
 
 use super::backprop::Op;
 use super::{shape, Device, Tensor};
-use crate::backend::fused::SampleSpec;
+use crate::backend::SampleSpec;
 use crate::backend::Storage;
 use crate::error::{Error, Result};
 

@@ -1,6 +1,6 @@
 //! Shape arithmetic: element counts, contiguous strides, NumPy broadcasting.
 
-use crate::backend::ops::BroadcastLayout;
+use crate::backend::BroadcastLayout;
 use crate::error::{Error, Result};
 
 /// Number of elements of `shape` (1 for a scalar).

@@ -157,12 +157,15 @@ impl CpuStorage {
         if block.rows == 0 || block.cols == 0 {
             return;
         }
-        if block.add && block.rows == 1 && block.src_offset == 0 && block.dst_offset == 0 {
-            if block.cols == self.len() && block.cols == src.len() {
-                // A whole-buffer running sum: the vectorised, parallel add.
-                self.add_assign(src);
-                return;
-            }
+        let whole = block.rows == 1
+            && block.src_offset == 0
+            && block.dst_offset == 0
+            && block.cols == self.len()
+            && block.cols == src.len();
+        if block.add && whole {
+            // A whole-buffer running sum: the vectorised, parallel add.
+            self.add_assign(src);
+            return;
         }
         let (dst, src) = (self.as_mut_slice(), src.as_slice());
         for r in 0..block.rows {

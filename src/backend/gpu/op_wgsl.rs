@@ -1,11 +1,12 @@
 //! The WGSL generated from the op table: one function per element-wise op and the
-//! switches on the op codes, prepended to `shaders/elementwise.wgsl`.
+//! switches on the op codes, prepended to `shaders/elementwise.wgsl`; and the reductions'
+//! start values and fold steps from [`ReduceOp`], prepended to `shaders/reduce.wgsl`.
 //!
 //! The case labels are the ops' [`UnaryOp::code`] / [`BinaryOp::code`] and the bodies
 //! their table snippets, so the shader has a case for every op the launcher can send and
 //! the codes cannot drift from the Rust side. The GELU constants come from the Rust ones.
 
-use crate::backend::ops::{BinaryOp, UnaryOp, GELU_CUBIC, GELU_SQRT_2_OVER_PI};
+use crate::backend::ops::{BinaryOp, ReduceOp, UnaryOp, GELU_CUBIC, GELU_SQRT_2_OVER_PI};
 use std::fmt::Write;
 
 /// An f32 as a WGSL f32 literal that parses back to the same value (Rust's shortest
@@ -71,6 +72,38 @@ pub(crate) fn elementwise_prelude() -> String {
     s
 }
 
+/// `init(op)` and `combine(op, acc, x)`, which `shaders/reduce.wgsl` folds with, switched
+/// on [`ReduceOp::code`].
+pub(crate) fn reduce_prelude() -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "// Generated from ReduceOp in src/backend/ops.rs.");
+    s.push_str(
+        "fn is_nan(x: f32) -> bool { return (bitcast<u32>(x) & 0x7fffffffu) > 0x7f800000u; }\n",
+    );
+    // WGSL needs a default; no code the launcher sends reaches it (NaN makes it loud).
+    s.push_str("fn init(op: u32) -> f32 {\n    switch op {\n");
+    for op in ReduceOp::ALL {
+        let _ = writeln!(
+            s,
+            "        case {}u: {{ return {}; }}",
+            op.code(),
+            op.wgsl_init()
+        );
+    }
+    s.push_str("        default: { return bitcast<f32>(0x7fc00000u); }\n    }\n}\n");
+    s.push_str("fn combine(op: u32, acc: f32, x: f32) -> f32 {\n    switch op {\n");
+    for op in ReduceOp::ALL {
+        let _ = writeln!(
+            s,
+            "        case {}u: {{ return {}; }}",
+            op.code(),
+            op.wgsl_combine()
+        );
+    }
+    s.push_str("        default: { return bitcast<f32>(0x7fc00000u); }\n    }\n}\n");
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -130,6 +163,36 @@ mod tests {
                 op.name()
             );
             assert!(prelude.contains(&case), "no case for {op:?}");
+        }
+    }
+
+    /// Every reduce kernel, with the generated fold, validates, and has a case per op.
+    #[test]
+    fn every_reduce_kernel_validates_with_a_case_per_op() {
+        let source_of = |rows: bool| {
+            let spec = Specialisation::none()
+                .flag("ROWS", rows)
+                .flag("COLS", !rows);
+            specialise(Shader::Reduce, &spec).unwrap()
+        };
+        for rows in [true, false] {
+            let source = source_of(rows);
+            let module = naga::front::wgsl::parse_str(&source)
+                .unwrap_or_else(|e| panic!("rows {rows}: {}", e.emit_to_string(&source)));
+            naga::valid::Validator::new(
+                naga::valid::ValidationFlags::all(),
+                naga::valid::Capabilities::empty(),
+            )
+            .validate(&module)
+            .unwrap_or_else(|e| panic!("rows {rows}: {e:?}"));
+        }
+        let prelude = reduce_prelude();
+        for (i, op) in ReduceOp::ALL.into_iter().enumerate() {
+            assert_eq!(op.code() as usize, i);
+            for body in [op.wgsl_init(), op.wgsl_combine()] {
+                let case = format!("case {}u: {{ return {body}; }}", op.code());
+                assert!(prelude.contains(&case), "no case for {op:?}");
+            }
         }
     }
 }

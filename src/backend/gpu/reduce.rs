@@ -37,11 +37,6 @@ impl GpuStorage {
         if outer * inner == 0 {
             return GpuStorage::uninit(self.context(), 0);
         }
-        let code = match op {
-            ReduceOp::Sum => 0,
-            ReduceOp::Max => 1,
-            ReduceOp::Min => 2,
-        };
         let rows = inner == 1;
         let segs = if rows && len > SPLIT_LEN && outer < SPLIT_MAX_ROWS {
             len.div_ceil(SEGMENT_LEN)
@@ -53,7 +48,7 @@ impl GpuStorage {
             outer: word("outer", outer)?,
             len: word("len", len)?,
             inner: word("inner", inner)?,
-            op: code,
+            op: op.code(),
             seg_len: word("segment length", seg_len)?,
             segs: word("segments", segs)?,
             ..Default::default()

@@ -66,15 +66,15 @@ shader_registry! {
     /// Unary, broadcast binary and fill kernels (the op functions and switches are
     /// generated from the op table).
     Elementwise => "elementwise.wgsl" with super::op_wgsl::elementwise_prelude,
-    /// Axis reductions.
-    Reduce => "reduce.wgsl",
+    /// Axis reductions (the fold of each op is generated from `ReduceOp`).
+    Reduce => "reduce.wgsl" with super::op_wgsl::reduce_prelude,
     /// Row softmax and log-softmax.
     Softmax => "softmax.wgsl",
-    /// Row layer normalisation.
+    /// Row layer normalisation, forward and backward.
     LayerNorm => "layer_norm.wgsl",
     /// Tiled batched matrix products.
     Matmul => "matmul.wgsl",
-    /// Strided gathers and column concatenation.
+    /// Strided gathers and blocks written or added in place.
     Copy => "copy.wgsl",
     /// Fused causal attention, forward and backward.
     Attention => "attention.wgsl",
