@@ -153,7 +153,25 @@ pub fn export_lerobot(dataset: &Dataset, out: &Path) -> Result<LeRobotExport> {
 }
 
 fn write_folder(dataset: &Dataset, fps: u32, root: &Path) -> Result<LeRobotExport> {
-    // Tasks, in order of first appearance.
+    let (tasks, task_of) = tasks_of(dataset);
+    let table = FrameTable::from_dataset(dataset, fps, &task_of)?;
+    let plan = FilePlan::new(dataset);
+    let mut files = write_data_files(root, &table, &plan)?;
+    files.push(write_episodes(root, &table, &plan, &tasks, &task_of)?);
+    files.push(write_tasks(root, &tasks)?);
+    files.push(write_stats(root, &table)?);
+    files.push(write_info(root, dataset.len(), &table, tasks.len(), fps)?);
+    Ok(LeRobotExport {
+        episodes: dataset.len(),
+        frames: table.len(),
+        fps,
+        tasks,
+        files,
+    })
+}
+
+/// The task texts in order of first appearance, and each episode's task index.
+fn tasks_of(dataset: &Dataset) -> (Vec<String>, Vec<i64>) {
     let mut tasks: Vec<String> = Vec::new();
     let mut task_of = Vec::with_capacity(dataset.len());
     for info in dataset.info() {
@@ -167,26 +185,46 @@ fn write_folder(dataset: &Dataset, fps: u32, root: &Path) -> Result<LeRobotExpor
         };
         task_of.push(i as i64);
     }
-    let table = FrameTable::from_dataset(dataset, fps, &task_of)?;
-    let mut files = Vec::new();
+    (tasks, task_of)
+}
 
-    // Episodes into data files: whole episodes, at most DATA_FILES_SIZE_IN_MB per file.
-    let cap_frames = (DATA_FILES_SIZE_IN_MB * 1024 * 1024 / FRAME_BYTES).max(1);
-    let mut episode_file = Vec::with_capacity(dataset.len());
-    let mut ranges = Vec::with_capacity(dataset.len());
-    let (mut file, mut in_file, mut from) = (0usize, 0usize, 0usize);
-    for traj in dataset.trajectories() {
-        let n = traj.steps();
-        if in_file > 0 && in_file + n > cap_frames {
-            file += 1;
-            in_file = 0;
+/// Which data file each episode goes to (whole episodes, at most DATA_FILES_SIZE_IN_MB
+/// per file) and its frames in the global frame index.
+struct FilePlan {
+    episode_file: Vec<usize>,
+    ranges: Vec<std::ops::Range<usize>>,
+    files: usize,
+}
+
+impl FilePlan {
+    fn new(dataset: &Dataset) -> FilePlan {
+        let cap_frames = (DATA_FILES_SIZE_IN_MB * 1024 * 1024 / FRAME_BYTES).max(1);
+        let mut episode_file = Vec::with_capacity(dataset.len());
+        let mut ranges = Vec::with_capacity(dataset.len());
+        let (mut file, mut in_file, mut from) = (0usize, 0usize, 0usize);
+        for traj in dataset.trajectories() {
+            let n = traj.steps();
+            if in_file > 0 && in_file + n > cap_frames {
+                file += 1;
+                in_file = 0;
+            }
+            episode_file.push(file);
+            ranges.push(from..from + n);
+            in_file += n;
+            from += n;
         }
-        episode_file.push(file);
-        ranges.push(from..from + n);
-        in_file += n;
-        from += n;
+        FilePlan {
+            episode_file,
+            ranges,
+            files: file + 1,
+        }
     }
+}
 
+/// `data/chunk-*/file-*.parquet`: one row per frame, the episodes of each file in order.
+fn write_data_files(root: &Path, table: &FrameTable, plan: &FilePlan) -> Result<Vec<PathBuf>> {
+    let (ranges, episode_file) = (&plan.ranges, &plan.episode_file);
+    let mut files = Vec::with_capacity(plan.files);
     let data_schema = Arc::new(Schema::new(vec![
         Field::new(
             STATE,
@@ -209,7 +247,7 @@ fn write_folder(dataset: &Dataset, fps: u32, root: &Path) -> Result<LeRobotExpor
         Field::new("index", DataType::Int64, true),
         Field::new("task_index", DataType::Int64, true),
     ]));
-    for f in 0..=file {
+    for f in 0..plan.files {
         let rel = chunk_path("data", f);
         let path = root.join(&rel);
         let err = arrow_err(&path);
@@ -244,9 +282,21 @@ fn write_folder(dataset: &Dataset, fps: u32, root: &Path) -> Result<LeRobotExpor
         files.push(rel);
     }
 
-    // meta/episodes: one row per episode, with its own statistics.
-    let mut episode_stats = Vec::with_capacity(dataset.len());
-    for r in &ranges {
+    Ok(files)
+}
+
+/// `meta/episodes/chunk-000/file-000.parquet`: one row per episode, with its own
+/// statistics.
+fn write_episodes(
+    root: &Path,
+    table: &FrameTable,
+    plan: &FilePlan,
+    tasks: &[String],
+    task_of: &[i64],
+) -> Result<PathBuf> {
+    let (ranges, episode_file) = (&plan.ranges, &plan.episode_file);
+    let mut episode_stats = Vec::with_capacity(ranges.len());
+    for r in ranges {
         episode_stats.push(table.stats(r.clone())?);
     }
     let rel = chunk_path("meta/episodes", 0);
@@ -261,12 +311,12 @@ fn write_folder(dataset: &Dataset, fps: u32, root: &Path) -> Result<LeRobotExpor
         Field::new("dataset_from_index", DataType::Int64, true),
         Field::new("dataset_to_index", DataType::Int64, true),
     ];
-    let n = dataset.len();
+    let n = ranges.len();
     let ints = |f: &dyn Fn(usize) -> i64| -> ArrayRef {
         Arc::new(Int64Array::from((0..n).map(f).collect::<Vec<_>>()))
     };
     let mut task_lists = ListBuilder::new(StringBuilder::new());
-    for t in &task_of {
+    for t in task_of {
         task_lists.values().append_value(&tasks[*t as usize]);
         task_lists.append(true);
     }
@@ -338,10 +388,13 @@ fn write_folder(dataset: &Dataset, fps: u32, root: &Path) -> Result<LeRobotExpor
     let schema = Arc::new(Schema::new(fields));
     let batch = RecordBatch::try_new(schema.clone(), cols).map_err(&err)?;
     write_parquet(&path, schema, &[batch], &[])?;
-    files.push(rel);
 
-    // meta/tasks.parquet: task_index with the task text as the pandas index, as LeRobot's
-    // `pandas.DataFrame.to_parquet` writes it.
+    Ok(rel)
+}
+
+/// `meta/tasks.parquet`: task_index with the task text as the pandas index, as
+/// LeRobot's `pandas.DataFrame.to_parquet` writes it.
+fn write_tasks(root: &Path, tasks: &[String]) -> Result<PathBuf> {
     let rel = PathBuf::from("meta/tasks.parquet");
     let path = root.join(&rel);
     let schema = Arc::new(Schema::new(vec![
@@ -354,23 +407,35 @@ fn write_folder(dataset: &Dataset, fps: u32, root: &Path) -> Result<LeRobotExpor
             Arc::new(Int64Array::from(
                 (0..tasks.len() as i64).collect::<Vec<_>>(),
             )),
-            Arc::new(StringArray::from(tasks.clone())),
+            Arc::new(StringArray::from(tasks.to_vec())),
         ],
     )
     .map_err(arrow_err(&path))?;
     write_parquet(&path, schema, &[batch], &[("pandas", pandas_metadata())])?;
-    files.push(rel);
 
-    // meta/stats.json over every frame.
+    Ok(rel)
+}
+
+/// `meta/stats.json`: the statistics of every feature over every frame.
+fn write_stats(root: &Path, table: &FrameTable) -> Result<PathBuf> {
     let rel = PathBuf::from("meta/stats.json");
     let mut stats = serde_json::Map::new();
     for (feature, s) in table.stats(0..table.len())? {
         stats.insert(feature.to_string(), s.to_json());
     }
     write_json(&root.join(&rel), &serde_json::Value::Object(stats))?;
-    files.push(rel);
 
-    // meta/info.json.
+    Ok(rel)
+}
+
+/// `meta/info.json`: the format version, sizes, paths and feature descriptions.
+fn write_info(
+    root: &Path,
+    n: usize,
+    table: &FrameTable,
+    total_tasks: usize,
+    fps: u32,
+) -> Result<PathBuf> {
     let rel = PathBuf::from("meta/info.json");
     let mut feature_map = serde_json::Map::new();
     for f in features() {
@@ -381,7 +446,7 @@ fn write_folder(dataset: &Dataset, fps: u32, root: &Path) -> Result<LeRobotExpor
         "robot_type": ROBOT_TYPE,
         "total_episodes": n,
         "total_frames": table.len(),
-        "total_tasks": tasks.len(),
+        "total_tasks": total_tasks,
         "chunks_size": CHUNKS_SIZE,
         "data_files_size_in_mb": DATA_FILES_SIZE_IN_MB,
         "video_files_size_in_mb": VIDEO_FILES_SIZE_IN_MB,
@@ -392,15 +457,8 @@ fn write_folder(dataset: &Dataset, fps: u32, root: &Path) -> Result<LeRobotExpor
         "features": feature_map,
     });
     write_json(&root.join(&rel), &info)?;
-    files.push(rel);
 
-    Ok(LeRobotExport {
-        episodes: n,
-        frames: table.len(),
-        fps,
-        tasks,
-        files,
-    })
+    Ok(rel)
 }
 
 fn find<'a>(stats: &'a [(&'static str, FeatureStats)], feature: &str) -> &'a FeatureStats {
