@@ -1,0 +1,367 @@
+//! The simulator's results are pinned: a fixed batch of episodes (scripted-expert tosses
+//! per ball, as planned and perturbed until some fail, open loop, through the rate limiter
+//! and with the adaptive catch) must give the same outcome and the same state bits as the
+//! code they were recorded from. A speed-up of the simulation that changes what it
+//! computes fails here (issue 18 item 3).
+//!
+//! To re-record after an intended change of the physics, run this test with
+//! `--show-output`, check that every outcome is still the one in [`PINNED`], and copy the
+//! printed table (say in the commit which bits moved and why).
+
+use xembody::data::channels::ROBOT_DIM;
+use xembody::data::{TaskParams, Trajectory};
+use xembody::eval::execution::Execution;
+use xembody::rng::Rng;
+use xembody::sim::expert::plan;
+use xembody::sim::perturbation::Perturbation;
+use xembody::sim::{Ball, Episode, EpisodeOptions, EpisodeOutcome, Panda};
+
+/// One pinned episode: its label, its outcome ("success" or the failure's name) and the
+/// hash of its state bits (see [`state_hash`]).
+type Pin = (&'static str, &'static str, u64);
+
+/// Recorded at 87f13e3 (before the simulation speed-up of issue 18 item 3).
+const PINNED: [Pin; 24] = [
+    (
+        "light task0 as planned, open loop",
+        "success",
+        0x749f4337ddc8ee5d,
+    ),
+    (
+        "light task1 as planned, open loop",
+        "success",
+        0x6d0d0807d74b73be,
+    ),
+    (
+        "light task2 as planned, open loop",
+        "success",
+        0x4bc117a59897d9ef,
+    ),
+    (
+        "light task0 25-frame moving average, open loop",
+        "limit",
+        0x46ec7b108befc071,
+    ),
+    (
+        "light task0 +0.12 rad on every joint, open loop",
+        "touched something else",
+        0xa63d4e3ae6adf6bc,
+    ),
+    (
+        "light task0 10-frame delay, open loop",
+        "success",
+        0x542bc242f9f4ebb8,
+    ),
+    (
+        "light task0 +0.5 rad on every joint, open loop",
+        "touched something else",
+        0xe5a8b58ff1421c16,
+    ),
+    (
+        "light task2 hand never opens, open loop",
+        "not released",
+        0x5fdc28549748a0e5,
+    ),
+    (
+        "light task2 hand never closes again, open loop",
+        "touched something else",
+        0x0b78eb066d3f4412,
+    ),
+    (
+        "light task1 as planned, rate limiter",
+        "success",
+        0x0329d28c7007ce21,
+    ),
+    (
+        "light task0 as planned, adaptive catch",
+        "success",
+        0xb0851a0cc61beb90,
+    ),
+    (
+        "light task0 10-frame delay, adaptive catch",
+        "success",
+        0xd8b3b90268e04ab7,
+    ),
+    (
+        "tennis task0 as planned, open loop",
+        "success",
+        0x7d426c7b90fcbe7a,
+    ),
+    (
+        "tennis task1 as planned, open loop",
+        "success",
+        0x54bc61653ad2f137,
+    ),
+    (
+        "tennis task2 as planned, open loop",
+        "success",
+        0xef14545fb70630e5,
+    ),
+    (
+        "tennis task0 25-frame moving average, open loop",
+        "limit",
+        0x1f35f32775746069,
+    ),
+    (
+        "tennis task0 +0.12 rad on every joint, open loop",
+        "success",
+        0x88a14f839c0a768a,
+    ),
+    (
+        "tennis task0 10-frame delay, open loop",
+        "success",
+        0xc5dd6fb3b98f6d45,
+    ),
+    (
+        "tennis task0 +0.5 rad on every joint, open loop",
+        "touched something else",
+        0x3234b61339742cea,
+    ),
+    (
+        "tennis task2 hand never opens, open loop",
+        "not released",
+        0x8f871a217af1e663,
+    ),
+    (
+        "tennis task2 hand never closes again, open loop",
+        "touched something else",
+        0x260ea00130242117,
+    ),
+    (
+        "tennis task1 as planned, rate limiter",
+        "success",
+        0xb6a1d54266a182f7,
+    ),
+    (
+        "tennis task0 as planned, adaptive catch",
+        "success",
+        0xf0c18eace0f59fb9,
+    ),
+    (
+        "tennis task0 10-frame delay, adaptive catch",
+        "success",
+        0xa53c9f841c698e97,
+    ),
+];
+
+/// FNV-1a over 64-bit words.
+struct Fnv(u64);
+
+impl Fnv {
+    fn new() -> Self {
+        Fnv(0xcbf2_9ce4_8422_2325)
+    }
+    fn word(&mut self, w: u64) {
+        for b in w.to_le_bytes() {
+            self.0 ^= u64::from(b);
+            self.0 = self.0.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    fn f64(&mut self, v: f64) {
+        self.word(v.to_bits());
+    }
+    fn opt(&mut self, v: Option<f64>) {
+        match v {
+            None => self.word(u64::MAX),
+            Some(v) => self.f64(v),
+        }
+    }
+}
+
+/// Hash of everything an episode computed from the physics, bit for bit: the executed
+/// frames (measured joints and the ball at the 128 frame times, f32), the ball-height
+/// record (every 5 ms, f64), release, apex, flight, catch, contacts, peak torques and
+/// tracking errors, the command as executed, and the adaptive catch's detections,
+/// predictions and first plan (its wall-clock timings excluded).
+fn state_hash(out: &EpisodeOutcome) -> u64 {
+    let mut h = Fnv::new();
+    h.word(u64::from(out.success));
+    for v in out.executed.values.iter().chain(&out.commanded.values) {
+        h.word(u64::from(v.to_bits()));
+    }
+    for (t, z) in &out.ball_height {
+        h.f64(*t);
+        h.f64(*z);
+    }
+    for v in [
+        out.release_time,
+        out.release_height,
+        out.apex_above_release,
+        out.catch_time,
+        out.catch_position_error,
+    ] {
+        h.opt(v);
+    }
+    h.f64(out.longest_flight);
+    h.f64(out.rise_in_palm);
+    h.f64(out.sim_time);
+    h.word(u64::from(out.touched_table_or_floor));
+    h.word(u64::from(out.touched_arm));
+    h.word(u64::from(out.held_at_end));
+    for v in out
+        .peak_torque_fraction
+        .iter()
+        .chain(&out.peak_tracking_error)
+    {
+        h.f64(*v);
+    }
+    if let Some(a) = &out.aborted {
+        h.word(a.joint as u64);
+        h.f64(a.start);
+        h.f64(a.value);
+    }
+    if let Some(p) = &out.platform {
+        h.word(p.fused as u64);
+        h.word(p.rejected as u64);
+        h.word(p.missed as u64);
+        h.word(p.first_plan_tick.map_or(u64::MAX, |t| t as u64));
+        for (t, tc, c) in &p.predictions {
+            h.f64(*t);
+            h.f64(*tc);
+            for v in c.coords.iter() {
+                h.f64(*v);
+            }
+        }
+    }
+    h.0
+}
+
+/// One episode of the batch: label, ball, trajectory, execution and trial index (which
+/// seeds the adaptive catch's camera noise).
+type Run = (String, Ball, Trajectory, Execution, usize);
+
+/// The fixed batch: (label, ball, trajectory, execution). Per ball: three sampled tasks
+/// as planned (open loop); the first task under a 25-frame moving average, a 0.12 rad
+/// joint offset, a 10-frame delay and a 0.5 rad offset (tosses that fail in different
+/// ways); the third task with the hand never opening, and never closing again after
+/// the release; the second task through the rate limiter; the first task and its delayed toss
+/// with the adaptive catch.
+fn batch(panda: &Panda) -> Vec<Run> {
+    let mut out = Vec::new();
+    for ball in Ball::ALL {
+        let planned: Vec<_> = (0..3)
+            .map(|i| {
+                let task = TaskParams::sample(&mut Rng::for_item(18, i), ball);
+                plan(panda, &task).unwrap().trajectory
+            })
+            .collect();
+        let name = ball.name();
+        for (i, t) in planned.iter().enumerate() {
+            out.push((
+                format!("{name} task{i} as planned, open loop"),
+                ball,
+                t.clone(),
+                Execution::OpenLoop,
+                i,
+            ));
+        }
+        for p in [
+            Perturbation::MovingAverage(25),
+            Perturbation::JointOffset(0.12),
+            Perturbation::Delay(10),
+            Perturbation::JointOffset(0.5),
+        ] {
+            out.push((
+                format!("{name} task0 {}, open loop", p.name()),
+                ball,
+                p.apply(&planned[0]).unwrap(),
+                Execution::OpenLoop,
+                0,
+            ));
+        }
+        // The hand: never opened, and opened but never closed again.
+        let mut closed = planned[2].clone();
+        let mut open_after = planned[2].clone();
+        let mut released = false;
+        for (c, o) in closed
+            .values
+            .chunks_mut(ROBOT_DIM)
+            .zip(open_after.values.chunks_mut(ROBOT_DIM))
+        {
+            c[7] = 1.0;
+            released |= o[7] < 0.4;
+            if released {
+                o[7] = 0.0;
+            }
+        }
+        out.push((
+            format!("{name} task2 hand never opens, open loop"),
+            ball,
+            closed,
+            Execution::OpenLoop,
+            2,
+        ));
+        out.push((
+            format!("{name} task2 hand never closes again, open loop"),
+            ball,
+            open_after,
+            Execution::OpenLoop,
+            2,
+        ));
+        out.push((
+            format!("{name} task1 as planned, rate limiter"),
+            ball,
+            planned[1].clone(),
+            Execution::RateLimiter,
+            1,
+        ));
+        out.push((
+            format!("{name} task0 as planned, adaptive catch"),
+            ball,
+            planned[0].clone(),
+            Execution::AdaptiveCatch,
+            0,
+        ));
+        out.push((
+            format!("{name} task0 10-frame delay, adaptive catch"),
+            ball,
+            Perturbation::Delay(10).apply(&planned[0]).unwrap(),
+            Execution::AdaptiveCatch,
+            0,
+        ));
+    }
+    out
+}
+
+#[test]
+fn a_fixed_batch_of_episodes_keeps_its_outcomes_and_state_bits() {
+    let panda = Panda::shipped().unwrap();
+    let base = EpisodeOptions::default();
+    let mut got: Vec<(String, String, u64)> = Vec::new();
+    for (label, ball, traj, execution, trial) in batch(panda) {
+        let options = execution.episode_options(&base, ball, trial).unwrap();
+        let out = Episode::run_with(panda, &traj, ball, &options).unwrap();
+        let outcome = match out.failure {
+            None => "success".to_string(),
+            Some(f) => f.name().to_string(),
+        };
+        got.push((label, outcome, state_hash(&out)));
+    }
+    println!("pinned episodes (label, outcome, state hash):");
+    for (label, outcome, hash) in &got {
+        println!("    ({label:?}, {outcome:?}, 0x{hash:016x}),");
+    }
+    // The batch exercises success and several failure reasons.
+    assert!(got.iter().any(|g| g.1 == "success"), "{got:?}");
+    assert!(
+        got.iter()
+            .filter(|g| g.1 != "success")
+            .map(|g| &g.1)
+            .collect::<std::collections::BTreeSet<_>>()
+            .len()
+            >= 2,
+        "{got:?}"
+    );
+    assert_eq!(got.len(), PINNED.len(), "batch size changed");
+    // Outcomes first (what results.csv is made of), then the bits.
+    for ((label, outcome, _), (pl, po, _)) in got.iter().zip(PINNED.iter()) {
+        assert_eq!(label, pl, "batch order changed");
+        assert_eq!(outcome, po, "{label}: outcome changed");
+    }
+    for ((label, _, hash), (_, _, ph)) in got.iter().zip(PINNED.iter()) {
+        assert_eq!(
+            *hash, *ph,
+            "{label}: state bits changed (0x{hash:016x} vs 0x{ph:016x})"
+        );
+    }
+}
