@@ -4,7 +4,8 @@
 //! balls, planned once before timing; each round runs the whole batch through a rayon pool
 //! of the given size, as `eval::harness` and `sim::expert` do.
 //!
-//! cargo bench --bench episodes [-- EPISODES [ROUNDS]]   (default 32 episodes, 5 rounds)
+//! cargo bench --bench episodes [-- EPISODES [ROUNDS]]   (default 32 episodes, 5 rounds;
+//! 0 rounds only plans)
 
 use rayon::prelude::*;
 use std::time::Instant;
@@ -54,6 +55,11 @@ fn main() -> Result<()> {
             Ok((plan(panda, &task)?.trajectory, ball))
         })
         .collect::<Result<_>>()?;
+    if rounds == 0 {
+        // Plans only: the baseline to subtract from an instruction count (valgrind) of a
+        // run with rounds, on a machine too busy for wall-clock figures.
+        return Ok(());
+    }
     let cpu = std::thread::available_parallelism().map_or(0, |n| n.get());
     for threads in [1, 2] {
         let pool = rayon::ThreadPoolBuilder::new()

@@ -11,7 +11,10 @@
 //! M(q) qdd + C(q, qd) qd + g(q), the torque libfranka's torque limits apply to.
 
 use super::panda::{Jacobian, Panda, DOF, GRAVITY};
-use nalgebra::{Matrix3, Point3, SVector, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, SVector, Vector3};
+
+/// The frames of panda_link0..8 and the palm, and the joint axes, at one configuration.
+type Kinematics = ([Isometry3<f64>; 10], [(Vector3<f64>, Vector3<f64>); DOF]);
 
 /// A point mass carried by the hand: (kg, position in the palm frame, m).
 pub type Payload = Option<(f64, Vector3<f64>)>;
@@ -77,20 +80,52 @@ impl Panda {
             }
             p
         };
-        let now = self.part_states(q, payload);
-        let ahead = self.part_states(&shifted(1.0), payload);
-        let behind = self.part_states(&shifted(-1.0), payload);
+        // The parts' Jacobians at q and at q +- h qd, part by part, without storing the
+        // parts: the limit check runs this at every 1 kHz tick. The arithmetic is that of
+        // `part_states` (the same expressions in the same order).
+        let at = |q: &[f64; DOF]| -> Kinematics {
+            let frames = self.frames(q);
+            let axes = self.axes(&frames);
+            (frames, axes)
+        };
+        let (now, ahead, behind) = (at(q), at(&shifted(1.0)), at(&shifted(-1.0)));
+        let jacobian_at = |(frames, axes): &Kinematics,
+                           frame: usize,
+                           joints_used: usize,
+                           point: &Vector3<f64>| {
+            let c = frames[frame] * Point3::from(*point);
+            Self::point_jacobian(axes, joints_used, &c.coords)
+        };
         let mut tau = SVector::<f64, DOF>::zeros();
-        for ((part, a), b) in now.iter().zip(&ahead).zip(&behind) {
-            let j = &part.jacobian;
+        let mut add = |j: Jacobian, a: Jacobian, b: Jacobian, mass: f64, inertia: Matrix3<f64>| {
             // (dJ/dt) qd along the motion q(t) with dq/dt = qd.
-            let jdot_qd = (a.jacobian - b.jacobian) * qd_v / (2.0 * h);
+            let jdot_qd = (a - b) * qd_v / (2.0 * h);
             let acc = j * qdd_v + jdot_qd;
             let w = j.fixed_rows::<3>(3) * qd_v;
-            let force = part.mass * (acc.fixed_rows::<3>(0) + Vector3::new(0.0, 0.0, GRAVITY));
-            let moment = part.inertia * acc.fixed_rows::<3>(3) + w.cross(&(part.inertia * w));
+            let force = mass * (acc.fixed_rows::<3>(0) + Vector3::new(0.0, 0.0, GRAVITY));
+            let moment = inertia * acc.fixed_rows::<3>(3) + w.cross(&(inertia * w));
             tau += j.fixed_rows::<3>(0).transpose() * force
                 + j.fixed_rows::<3>(3).transpose() * moment;
+        };
+        for part in self.inertials.iter().filter(|p| p.frame > 0) {
+            let joints_used = part.frame.min(DOF);
+            let r = now.0[part.frame].rotation.to_rotation_matrix();
+            add(
+                jacobian_at(&now, part.frame, joints_used, &part.com),
+                jacobian_at(&ahead, part.frame, joints_used, &part.com),
+                jacobian_at(&behind, part.frame, joints_used, &part.com),
+                part.mass,
+                r.matrix() * part.inertia * r.matrix().transpose(),
+            );
+        }
+        if let Some((mass, point)) = payload {
+            add(
+                jacobian_at(&now, 9, DOF, &point),
+                jacobian_at(&ahead, 9, DOF, &point),
+                jacobian_at(&behind, 9, DOF, &point),
+                mass,
+                Matrix3::zeros(),
+            );
         }
         let mut out = [0.0; DOF];
         out.copy_from_slice(tau.as_slice());

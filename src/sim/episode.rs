@@ -283,7 +283,7 @@ impl Episode {
 
         let mut executed = Vec::with_capacity(traj.values.len());
         let mut next_frame = 0usize;
-        let mut ball_height = Vec::new();
+        let mut ball_height = Vec::with_capacity(total_ticks / ball_every + 1);
         let mut peak_tau = [0.0f64; DOF];
         let mut peak_err = [0.0f64; DOF];
         let mut flight = FlightRecord {
@@ -292,6 +292,7 @@ impl Episode {
         };
         let zero = [0.0; DOF];
 
+        let mut contacts_now = sim.ball_contacts();
         let mut k = 0;
         while k < run_ticks {
             let t = k as f64 * dt;
@@ -322,7 +323,7 @@ impl Episode {
             let palm = sim.palm_pose();
             let in_palm_frame = (palm.inverse() * Point3::from(ball_pos)).coords;
             let from_cup = (in_palm_frame - cup).norm();
-            let contacts = sim.ball_contacts();
+            let contacts = contacts_now;
 
             // Record the executed frame at the input's frame times.
             while next_frame < traj.steps()
@@ -367,8 +368,7 @@ impl Episode {
 
             // Computed-torque feedforward at the reference, plus the held ball's weight.
             let payload = sim.grasped().then_some((ball.mass(), cup));
-            let g = panda.gravity_torques(&q_ref, payload);
-            let m = panda.mass_matrix(&q_ref);
+            let (g, m) = panda.gravity_and_mass_matrix(&q_ref, payload);
             let inertial = m * SVector::<f64, DOF>::from_column_slice(&qdd_ref);
             let mut tau_ff = [0.0; DOF];
             for j in 0..DOF {
@@ -381,7 +381,10 @@ impl Episode {
             sim.command(&q_ref, &qd_ref, &tau_ff)?;
             sim.step();
 
+            // Nothing moves between here and the next tick's look at the ball: its
+            // contacts then are these.
             let contacts = sim.ball_contacts();
+            contacts_now = contacts;
             if contacts.table_or_floor || contacts.arm {
                 flight.touched_table |= contacts.table_or_floor;
                 flight.touched_arm |= contacts.arm;

@@ -292,7 +292,30 @@ impl Panda {
         payload: Option<(f64, Vector3<f64>)>,
     ) -> [f64; DOF] {
         let frames = self.frames(q);
+        self.gravity_torques_at(&frames, &self.axes(&frames), payload)
+    }
+
+    /// [`Self::gravity_torques`] and [`Self::mass_matrix`] at one configuration, computing
+    /// its frames once (the episode's feedforward needs both at every tick).
+    pub fn gravity_and_mass_matrix(
+        &self,
+        q: &[f64; DOF],
+        payload: Option<(f64, Vector3<f64>)>,
+    ) -> ([f64; DOF], SMatrix<f64, DOF, DOF>) {
+        let frames = self.frames(q);
         let axes = self.axes(&frames);
+        (
+            self.gravity_torques_at(&frames, &axes, payload),
+            self.mass_matrix_at(&frames, &axes),
+        )
+    }
+
+    fn gravity_torques_at(
+        &self,
+        frames: &[Isometry3<f64>; 10],
+        axes: &[(Vector3<f64>, Vector3<f64>); DOF],
+        payload: Option<(f64, Vector3<f64>)>,
+    ) -> [f64; DOF] {
         let mut tau = [0.0; DOF];
         let mut add = |joints_used: usize, mass: f64, p: Vector3<f64>| {
             // Holding torque = J_v^T (m g up): the force the motors must balance.
@@ -320,12 +343,19 @@ impl Panda {
     /// Joint-space mass matrix M(q) (kg m^2) of the arm and hand.
     pub fn mass_matrix(&self, q: &[f64; DOF]) -> SMatrix<f64, DOF, DOF> {
         let frames = self.frames(q);
-        let axes = self.axes(&frames);
+        self.mass_matrix_at(&frames, &self.axes(&frames))
+    }
+
+    fn mass_matrix_at(
+        &self,
+        frames: &[Isometry3<f64>; 10],
+        axes: &[(Vector3<f64>, Vector3<f64>); DOF],
+    ) -> SMatrix<f64, DOF, DOF> {
         let mut m = SMatrix::<f64, DOF, DOF>::zeros();
         for part in self.inertials.iter().filter(|p| p.frame > 0) {
             let f = &frames[part.frame];
             let c = f * nalgebra::Point3::from(part.com);
-            let j = Self::point_jacobian(&axes, part.frame.min(DOF), &c.coords);
+            let j = Self::point_jacobian(axes, part.frame.min(DOF), &c.coords);
             let jv = j.fixed_rows::<3>(0);
             let jw = j.fixed_rows::<3>(3);
             let r = f.rotation.to_rotation_matrix();
