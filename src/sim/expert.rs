@@ -244,7 +244,18 @@ pub fn expert_line(panda: &Panda) -> Result<&'static TossLine> {
 /// task, where the planned landing is closest to the cup: a scan of
 /// [`RELEASE_PLACEMENTS`] then a golden-section refinement around the best.
 pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
-    let offset_at = |r: f64| plan_with_release_at(panda, task, r).map(|p| p.catch_offset);
+    // The golden-section search below meets some release positions again, bit for bit
+    // (about a quarter of its points): each is planned once. Only identical inputs are
+    // reused, so the plan is the one without the memo.
+    let memo = std::cell::RefCell::new(Vec::<(u64, f64)>::new());
+    let offset_at = |r: f64| -> Result<f64> {
+        if let Some(&(_, o)) = memo.borrow().iter().find(|(bits, _)| *bits == r.to_bits()) {
+            return Ok(o);
+        }
+        let o = plan_with_release_at(panda, task, r)?.catch_offset;
+        memo.borrow_mut().push((r.to_bits(), o));
+        Ok(o)
+    };
     let (lo, hi) = RELEASE_PLACEMENTS;
     let steps = 12;
     let grid: Vec<f64> = (0..=steps)
