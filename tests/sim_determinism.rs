@@ -331,6 +331,15 @@ fn a_fixed_batch_of_episodes_keeps_its_outcomes_and_state_bits() {
     for (label, ball, traj, execution, trial) in batch(panda) {
         let options = execution.episode_options(&base, ball, trial).unwrap();
         let out = Episode::run_with(panda, &traj, ball, &options).unwrap();
+        // The evaluation's path, with the limit check computed once per trajectory,
+        // computes the same episode.
+        let check = xembody::sim::limits::check(&traj, ball).unwrap();
+        let checked = Episode::run_checked(&traj, ball, &options, &check).unwrap();
+        assert_eq!(
+            state_hash(&checked),
+            state_hash(&out),
+            "{label}: run_checked differs from run_with"
+        );
         let outcome = match out.failure {
             None => "success".to_string(),
             Some(f) => f.name().to_string(),

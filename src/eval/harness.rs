@@ -31,7 +31,7 @@ use crate::data::{Embodiment, Trajectory};
 use crate::error::{Error, Result};
 use crate::platform::PlatformRecord;
 use crate::sim::limits;
-use crate::sim::{Ball, Episode, EpisodeOptions, Failure, LimitViolation, Panda};
+use crate::sim::{Ball, Episode, EpisodeOptions, Failure, LimitReport, LimitViolation, Panda};
 use rayon::prelude::*;
 
 /// Why a method produced no trajectory for a trial (a planner that finds no path): the
@@ -239,17 +239,29 @@ impl MethodEvaluation {
     }
 }
 
+/// What is known of a generated trajectory before it runs: its limit check (None when the
+/// method produced none) and, on a paired trial, its joint RMSE and hand error against the
+/// expert.
+type TrajectoryChecks = (Option<LimitReport>, Option<(f64, f64)>);
+
 /// Runs one trajectory through the simulator under `execution` and records the outcome.
+/// `check` is the trajectory's `limits::check`, when it has a trajectory.
 fn run_trial(
     index: usize,
     trajectory: &std::result::Result<Trajectory, GenerationFailed>,
+    check: Option<&LimitReport>,
     ball: Ball,
     execution: Execution,
     options: &EpisodeOptions,
 ) -> Result<TrialRecord> {
-    let trajectory = match trajectory {
-        Ok(t) => t,
-        Err(reason) => {
+    let (trajectory, check) = match (trajectory, check) {
+        (Ok(t), Some(check)) => (t, check),
+        (Ok(_), None) => {
+            return Err(Error::Sim(format!(
+                "trial {index}: no limit check of its trajectory (invariant: every trajectory is checked first)"
+            )))
+        }
+        (Err(reason), _) => {
             return Ok(TrialRecord::not_run(
                 index,
                 format!("generation failed: {reason}"),
@@ -257,7 +269,7 @@ fn run_trial(
         }
     };
     let options = execution.episode_options(options, ball, index)?;
-    let record = match Episode::run(trajectory, ball, &options) {
+    let record = match Episode::run_checked(trajectory, ball, &options, check) {
         Ok(out) => TrialRecord {
             index,
             success: out.success,
@@ -394,13 +406,14 @@ pub fn evaluate_method(
     }
     let panda = Panda::shipped()?;
     // Limit check and paired errors are properties of the generated trajectory itself.
-    let checks: Vec<(bool, Option<(f64, f64)>)> = inputs
+    // The check is kept: the episodes of the trajectory reuse it.
+    let checks: Vec<TrajectoryChecks> = inputs
         .par_iter()
         .map(|input| {
             let Ok(trajectory) = &input.trajectory else {
-                return Ok((false, None));
+                return Ok((None, None));
             };
-            let pass = limits::check(trajectory, ball)?.ok();
+            let check = limits::check(trajectory, ball)?;
             let paired = match &input.expert {
                 None => None,
                 Some(expert) => {
@@ -412,10 +425,13 @@ pub fn evaluate_method(
                     Some((rmse, hand))
                 }
             };
-            Ok((pass, paired))
+            Ok((Some(check), paired))
         })
         .collect::<Result<_>>()?;
-    let limit_pass = checks.iter().filter(|c| c.0).count();
+    let limit_pass = checks
+        .iter()
+        .filter(|c| c.0.as_ref().is_some_and(LimitReport::ok))
+        .count();
     let paired: Vec<(f64, f64)> = checks.iter().filter_map(|c| c.1).collect();
 
     let jobs: Vec<(usize, Execution)> = (0..inputs.len())
@@ -424,7 +440,8 @@ pub fn evaluate_method(
     let mut runs: Vec<Option<TrialRecord>> = jobs
         .par_iter()
         .map(|&(i, execution)| {
-            run_trial(i, &inputs[i].trajectory, ball, execution, options).map(Some)
+            let check = checks[i].0.as_ref();
+            run_trial(i, &inputs[i].trajectory, check, ball, execution, options).map(Some)
         })
         .collect::<Result<_>>()?;
     let generated = Generated {

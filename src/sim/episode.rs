@@ -233,6 +233,30 @@ impl Episode {
         ball: Ball,
         options: &EpisodeOptions,
     ) -> Result<EpisodeOutcome> {
+        Self::run_inner(panda, traj, ball, options, None)
+    }
+
+    /// [`Self::run`] of a trajectory whose limit check is known: `check` must be
+    /// `limits::check(traj, ball)` (the shipped model at [`CONTROL_RATE_HZ`]). The
+    /// evaluation checks every trajectory once and runs it several ways; an episode whose
+    /// commands are those samples (no rate limiter, the 1 kHz rate) then skips its own
+    /// check, which is a tenth of its time. The outcome is the one of [`Self::run`].
+    pub fn run_checked(
+        traj: &Trajectory,
+        ball: Ball,
+        options: &EpisodeOptions,
+        check: &LimitReport,
+    ) -> Result<EpisodeOutcome> {
+        Self::run_inner(Panda::shipped()?, traj, ball, options, Some(check))
+    }
+
+    fn run_inner(
+        panda: &Panda,
+        traj: &Trajectory,
+        ball: Ball,
+        options: &EpisodeOptions,
+        known_check: Option<&LimitReport>,
+    ) -> Result<EpisodeOutcome> {
         validate_robot(traj, "Episode::run")?;
         if !(options.control_rate_hz >= 100.0 && options.control_rate_hz.is_finite()) {
             return Err(Error::invalid(
@@ -250,7 +274,13 @@ impl Episode {
                 "the adaptive catch re-plans the command itself; run it without the rate limiter",
             ));
         }
-        let limits = check_samples(panda, &samples, ball);
+        let limits = match known_check {
+            // The known check is of the unlimited 1 kHz samples.
+            Some(report) if !options.rate_limiter && options.control_rate_hz == CONTROL_RATE_HZ => {
+                report.clone()
+            }
+            _ => check_samples(panda, &samples, ball),
+        };
         let mut aborted = limits.first().cloned();
         let mut abort_tick = aborted
             .as_ref()
