@@ -177,8 +177,93 @@ pub fn write_episode_replay(path: &Path, panda: &Panda, outcome: &EpisodeOutcome
     let tree = KinematicTree::from_urdf_str(panda.urdf_text(), source)?;
     let description = display_urdf(panda.urdf_text(), source)?;
     let names: Vec<String> = robot_joint_names().iter().map(|s| s.to_string()).collect();
-    let moving: Vec<(usize, usize)> = tree
+    let moving = moving_joints(&tree, &names, source)?;
+    let start = RosTime::from_nanos(REPLAY_START_NS);
+    let statics: Vec<TransformStampedMsg> = tree
         .joints()
+        .iter()
+        .enumerate()
+        .filter(|(_, j)| !j.is_moving())
+        .map(|(ji, _)| joint_transform(&tree, start, ji, 0.0))
+        .collect();
+    let outcome_text = outcome_json(outcome).to_string();
+    let ball = outcome.ball;
+
+    crate::fsutil::write_atomic_with(path, |file| {
+        let mut w = mcap::WriteOptions::new()
+            .profile("ros2")
+            .library(concat!("xembody ", env!("CARGO_PKG_VERSION")))
+            .compression(Some(mcap::Compression::Zstd))
+            .create(&mut *file)
+            .map_err(mcap_err)?;
+        w.write_metadata(&Metadata {
+            name: REPLAY_RECORD.to_string(),
+            metadata: record_metadata(outcome),
+        })
+        .map_err(mcap_err)?;
+        let ch = Channels::add(&mut w)?;
+        let mut write = |channel_id: u16, sequence: u32, time: u64, data: &[u8]| {
+            let h = MessageHeader {
+                channel_id,
+                sequence,
+                log_time: time,
+                publish_time: time,
+            };
+            w.write_to_known_channel(&h, data).map_err(mcap_err)
+        };
+        let t0 = REPLAY_START_NS;
+        write(ch.description, 0, t0, &encode_string(&description))?;
+        write(ch.tf_static, 0, t0, &encode_tf_message(&statics))?;
+        write(ch.outcome, 0, t0, &encode_string(&outcome_text))?;
+        let joint_state = |stamp: RosTime, frame: &[f32]| JointStateMsg {
+            stamp,
+            frame_id: String::new(),
+            name: names.clone(),
+            position: frame[..names.len()].iter().map(|&v| v as f64).collect(),
+            velocity: Vec::new(),
+            effort: Vec::new(),
+        };
+        for k in 0..executed.steps() {
+            let time = t0 + k as u64 * dt_ns;
+            let stamp = RosTime::from_nanos(time);
+            let seq = k as u32;
+            let frame = executed.frame(k);
+            let tf: Vec<TransformStampedMsg> = moving
+                .iter()
+                .map(|&(ji, c)| joint_transform(&tree, stamp, ji, frame[c] as f64))
+                .collect();
+            write(ch.tf, seq, time, &encode_tf_message(&tf))?;
+            write(ch.joints, seq, time, &joint_state(stamp, frame).encode())?;
+            let command = joint_state(stamp, commanded.frame(k));
+            write(ch.commanded, seq, time, &command.encode())?;
+            let b = &frame[ROBOT_BALL];
+            let centre = [b[0] as f64, b[1] as f64, b[2] as f64];
+            write(
+                ch.marker,
+                seq,
+                time,
+                &ball_marker(stamp, centre, ball).encode(),
+            )?;
+            let point = PointStampedMsg {
+                stamp,
+                frame_id: ROOT_FRAME.to_string(),
+                point: centre,
+            };
+            write(ch.ball, seq, time, &point.encode())?;
+        }
+        w.finish().map_err(mcap_err)?;
+        Ok(())
+    })
+}
+
+/// (joint index in `tree`, column in the trajectory) of every moving joint, each of
+/// which must be one of the trajectory's named joints.
+fn moving_joints(
+    tree: &KinematicTree,
+    names: &[String],
+    source: &str,
+) -> Result<Vec<(usize, usize)>> {
+    tree.joints()
         .iter()
         .enumerate()
         .filter(|(_, j)| j.is_moving())
@@ -195,176 +280,95 @@ pub fn write_episode_replay(path: &Path, panda: &Panda, outcome: &EpisodeOutcome
                     ))
                 })
         })
-        .collect::<Result<_>>()?;
-    let transform = |stamp: RosTime, ji: usize, q: f64| {
-        let j = &tree.joints()[ji];
-        let p = j.transform(q);
-        let t = p.translation.vector;
-        let r = p.rotation.into_inner().coords; // (i, j, k, w)
-        TransformStampedMsg {
-            stamp,
-            parent: j.parent.clone(),
-            child: j.child.clone(),
-            translation: [t.x, t.y, t.z],
-            rotation: [r.x, r.y, r.z, r.w],
-        }
-    };
-    let start = RosTime::from_nanos(REPLAY_START_NS);
-    let statics: Vec<TransformStampedMsg> = tree
-        .joints()
-        .iter()
-        .enumerate()
-        .filter(|(_, j)| !j.is_moving())
-        .map(|(ji, _)| transform(start, ji, 0.0))
-        .collect();
-    let outcome_text = outcome_json(outcome).to_string();
-    let ball = outcome.ball;
+        .collect()
+}
 
-    crate::fsutil::write_atomic_with(path, |file| {
-        let mut w = mcap::WriteOptions::new()
-            .profile("ros2")
-            .library(concat!("xembody ", env!("CARGO_PKG_VERSION")))
-            .compression(Some(mcap::Compression::Zstd))
-            .create(&mut *file)
-            .map_err(mcap_err)?;
-        let mut record = BTreeMap::new();
-        record.insert("dt_s".to_string(), executed.dt.to_string());
-        record.insert("frames".to_string(), executed.steps().to_string());
-        record.insert("start_ns".to_string(), REPLAY_START_NS.to_string());
-        record.insert("ball".to_string(), ball.name().to_string());
-        record.insert("success".to_string(), outcome.success.to_string());
-        w.write_metadata(&Metadata {
-            name: REPLAY_RECORD.to_string(),
-            metadata: record,
-        })
-        .map_err(mcap_err)?;
+/// The transform of joint `ji` of `tree` at angle (or offset) `q`, stamped.
+fn joint_transform(tree: &KinematicTree, stamp: RosTime, ji: usize, q: f64) -> TransformStampedMsg {
+    let j = &tree.joints()[ji];
+    let p = j.transform(q);
+    let t = p.translation.vector;
+    let r = p.rotation.into_inner().coords; // (i, j, k, w)
+    TransformStampedMsg {
+        stamp,
+        parent: j.parent.clone(),
+        child: j.child.clone(),
+        translation: [t.x, t.y, t.z],
+        rotation: [r.x, r.y, r.z, r.w],
+    }
+}
+
+/// The file's metadata record: frame period and count, start time, ball and success.
+fn record_metadata(outcome: &EpisodeOutcome) -> BTreeMap<String, String> {
+    BTreeMap::from([
+        ("dt_s".to_string(), outcome.executed.dt.to_string()),
+        ("frames".to_string(), outcome.executed.steps().to_string()),
+        ("start_ns".to_string(), REPLAY_START_NS.to_string()),
+        ("ball".to_string(), outcome.ball.name().to_string()),
+        ("success".to_string(), outcome.success.to_string()),
+    ])
+}
+
+/// The ball as a sphere marker at `centre` in the root frame.
+fn ball_marker(stamp: RosTime, centre: [f64; 3], ball: Ball) -> MarkerMsg {
+    MarkerMsg {
+        stamp,
+        frame_id: ROOT_FRAME.to_string(),
+        ns: "ball".to_string(),
+        id: 0,
+        kind: MARKER_SPHERE,
+        action: MARKER_ADD,
+        position: centre,
+        orientation: [0.0, 0.0, 0.0, 1.0],
+        scale: [2.0 * ball.radius(); 3],
+        color: ball_color(ball),
+        lifetime: RosTime::default(),
+        frame_locked: false,
+        text: String::new(),
+    }
+}
+
+/// The replay's channel ids, each with its schema registered.
+struct Channels {
+    description: u16,
+    tf_static: u16,
+    outcome: u16,
+    tf: u16,
+    joints: u16,
+    commanded: u16,
+    marker: u16,
+    ball: u16,
+}
+
+impl Channels {
+    /// Registers the schemas and channels: the description, static transforms and
+    /// outcome latched (Transient Local), the per-frame topics volatile.
+    fn add<W: std::io::Write + std::io::Seek>(
+        w: &mut mcap::Writer<W>,
+    ) -> std::io::Result<Channels> {
         let latched = BTreeMap::from([("offered_qos_profiles".to_string(), offered_qos(true))]);
         let volatile = BTreeMap::from([("offered_qos_profiles".to_string(), offered_qos(false))]);
-        let string_schema = w
-            .add_schema(STRING, ROS2MSG, viz_msgs::string_schema().as_bytes())
-            .map_err(mcap_err)?;
-        let tf_schema = w
-            .add_schema(
-                TF_MESSAGE,
-                ROS2MSG,
-                viz_msgs::tf_message_schema().as_bytes(),
-            )
-            .map_err(mcap_err)?;
-        let js_schema = w
-            .add_schema(
-                JOINT_STATE,
-                ROS2MSG,
-                ros_msgs::joint_state_schema().as_bytes(),
-            )
-            .map_err(mcap_err)?;
-        let marker_schema = w
-            .add_schema(MARKER, ROS2MSG, viz_msgs::marker_schema().as_bytes())
-            .map_err(mcap_err)?;
-        let point_schema = w
-            .add_schema(
-                POINT_STAMPED,
-                ROS2MSG,
-                ros_msgs::point_stamped_schema().as_bytes(),
-            )
-            .map_err(mcap_err)?;
-        let description_ch = w
-            .add_channel(string_schema, ROBOT_DESCRIPTION_TOPIC, CDR, &latched)
-            .map_err(mcap_err)?;
-        let static_ch = w
-            .add_channel(tf_schema, TF_STATIC_TOPIC, CDR, &latched)
-            .map_err(mcap_err)?;
-        let outcome_ch = w
-            .add_channel(string_schema, OUTCOME_TOPIC, CDR, &latched)
-            .map_err(mcap_err)?;
-        let tf_ch = w
-            .add_channel(tf_schema, TF_TOPIC, CDR, &volatile)
-            .map_err(mcap_err)?;
-        let joints_ch = w
-            .add_channel(js_schema, REPLAY_JOINT_TOPIC, CDR, &volatile)
-            .map_err(mcap_err)?;
-        let commanded_ch = w
-            .add_channel(js_schema, COMMANDED_TOPIC, CDR, &volatile)
-            .map_err(mcap_err)?;
-        let marker_ch = w
-            .add_channel(marker_schema, BALL_MARKER_TOPIC, CDR, &volatile)
-            .map_err(mcap_err)?;
-        let ball_ch = w
-            .add_channel(point_schema, REPLAY_BALL_TOPIC, CDR, &volatile)
-            .map_err(mcap_err)?;
-
-        let mut write = |channel_id: u16, sequence: u32, time: u64, data: &[u8]| {
-            let h = MessageHeader {
-                channel_id,
-                sequence,
-                log_time: time,
-                publish_time: time,
-            };
-            w.write_to_known_channel(&h, data).map_err(mcap_err)
+        let mut schema = |name: &str, text: String| {
+            w.add_schema(name, ROS2MSG, text.as_bytes())
+                .map_err(mcap_err)
         };
-        write(
-            description_ch,
-            0,
-            REPLAY_START_NS,
-            &encode_string(&description),
-        )?;
-        write(static_ch, 0, REPLAY_START_NS, &encode_tf_message(&statics))?;
-        write(
-            outcome_ch,
-            0,
-            REPLAY_START_NS,
-            &encode_string(&outcome_text),
-        )?;
-        let joint_state = |stamp: RosTime, frame: &[f32]| JointStateMsg {
-            stamp,
-            frame_id: String::new(),
-            name: names.clone(),
-            position: frame[..names.len()].iter().map(|&v| v as f64).collect(),
-            velocity: Vec::new(),
-            effort: Vec::new(),
+        let string = schema(STRING, viz_msgs::string_schema())?;
+        let tf = schema(TF_MESSAGE, viz_msgs::tf_message_schema())?;
+        let js = schema(JOINT_STATE, ros_msgs::joint_state_schema())?;
+        let marker = schema(MARKER, viz_msgs::marker_schema())?;
+        let point = schema(POINT_STAMPED, ros_msgs::point_stamped_schema())?;
+        let mut channel = |schema: u16, topic: &str, qos: &BTreeMap<String, String>| {
+            w.add_channel(schema, topic, CDR, qos).map_err(mcap_err)
         };
-        for k in 0..executed.steps() {
-            let time = REPLAY_START_NS + k as u64 * dt_ns;
-            let stamp = RosTime::from_nanos(time);
-            let seq = k as u32;
-            let frame = executed.frame(k);
-            let tf: Vec<TransformStampedMsg> = moving
-                .iter()
-                .map(|&(ji, c)| transform(stamp, ji, frame[c] as f64))
-                .collect();
-            write(tf_ch, seq, time, &encode_tf_message(&tf))?;
-            write(joints_ch, seq, time, &joint_state(stamp, frame).encode())?;
-            write(
-                commanded_ch,
-                seq,
-                time,
-                &joint_state(stamp, commanded.frame(k)).encode(),
-            )?;
-            let b = &frame[ROBOT_BALL];
-            let centre = [b[0] as f64, b[1] as f64, b[2] as f64];
-            let marker = MarkerMsg {
-                stamp,
-                frame_id: ROOT_FRAME.to_string(),
-                ns: "ball".to_string(),
-                id: 0,
-                kind: MARKER_SPHERE,
-                action: MARKER_ADD,
-                position: centre,
-                orientation: [0.0, 0.0, 0.0, 1.0],
-                scale: [2.0 * ball.radius(); 3],
-                color: ball_color(ball),
-                lifetime: RosTime::default(),
-                frame_locked: false,
-                text: String::new(),
-            };
-            write(marker_ch, seq, time, &marker.encode())?;
-            let point = PointStampedMsg {
-                stamp,
-                frame_id: ROOT_FRAME.to_string(),
-                point: centre,
-            };
-            write(ball_ch, seq, time, &point.encode())?;
-        }
-        w.finish().map_err(mcap_err)?;
-        Ok(())
-    })
+        Ok(Channels {
+            description: channel(string, ROBOT_DESCRIPTION_TOPIC, &latched)?,
+            tf_static: channel(tf, TF_STATIC_TOPIC, &latched)?,
+            outcome: channel(string, OUTCOME_TOPIC, &latched)?,
+            tf: channel(tf, TF_TOPIC, &volatile)?,
+            joints: channel(js, REPLAY_JOINT_TOPIC, &volatile)?,
+            commanded: channel(js, COMMANDED_TOPIC, &volatile)?,
+            marker: channel(marker, BALL_MARKER_TOPIC, &volatile)?,
+            ball: channel(point, REPLAY_BALL_TOPIC, &volatile)?,
+        })
+    }
 }
