@@ -1,4 +1,4 @@
-//! Line charts written to PNG (plotters' bitmap backend), atomically.
+//! Charts written to PNG (plotters' bitmap backend), atomically.
 //!
 //! Text needs a TrueType font: the first of a few common system fonts found (DejaVu,
 //! Liberation) is registered once. Without one, charts are still drawn, without labels.
@@ -6,12 +6,20 @@
 use crate::error::{Error, Result};
 use plotters::coord::ranged1d::ValueFormatter;
 use plotters::coord::types::RangedCoordf64;
+use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+pub mod bars;
+pub mod legend;
+pub mod panels;
+
+use legend::{column_width, draw_column, Entry, Key};
+
 /// Font family name the charts use once a font is registered.
-const FAMILY: &str = "sans-serif";
+pub(crate) const FAMILY: &str = "sans-serif";
 
 const FONT_CANDIDATES: [&str; 4] = [
     "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
@@ -55,7 +63,8 @@ pub struct ChartSpec<'a> {
     pub x_label: &'a str,
     /// Y axis label (with unit).
     pub y_label: &'a str,
-    /// Logarithmic y axis (non-positive values are dropped).
+    /// Logarithmic y axis (non-positive values are dropped; a range within one decade is
+    /// drawn linear, as a log axis would have no tick labels there).
     pub log_y: bool,
 }
 
@@ -107,22 +116,39 @@ pub fn render_atomic(path: &Path, draw: impl FnOnce(&Path) -> Result<()>) -> Res
     result
 }
 
-fn plot_err(path: &Path, e: impl std::fmt::Display) -> Error {
+pub(crate) fn plot_err(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::format(path, format!("drawing chart: {e}"))
 }
 
-/// Draws the mesh, the lines and the legend on a built chart (linear or log y).
+/// A labelled instant drawn as a vertical line across a line chart (a release, a catch).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Marker {
+    /// Where, in x units.
+    pub x: f64,
+    /// Text beside the line's top.
+    pub label: String,
+}
+
+/// Height of one row of marker labels above the plot, px.
+const MARKER_ROW_PX: i32 = 18;
+
+/// Colour of [`Marker`] lines and labels.
+pub const MARKER_COLOUR: RGBColor = RGBColor(90, 90, 90);
+
+/// Draws the mesh, the lines and the markers on a built chart (linear or log y).
 fn finish_chart<'a, Y>(
     mut chart: ChartContext<'a, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
     path: &Path,
     spec: &ChartSpec<'_>,
     series: &[Series],
-    text: bool,
+    markers: &[Marker],
+    root: &DrawingArea<BitMapBackend<'a>, Shift>,
     keep: &dyn Fn(f64) -> bool,
 ) -> Result<()>
 where
     Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
 {
+    let text = text_available();
     let mut mesh = chart.configure_mesh();
     if text {
         mesh.x_desc(spec.x_label)
@@ -143,29 +169,74 @@ where
             .copied()
             .filter(|&(x, y)| x.is_finite() && keep(y))
             .collect();
-        let drawn = chart
-            .draw_series(LineSeries::new(line, colour.stroke_width(2)))
-            .map_err(|e| plot_err(path, e))?;
-        if text {
-            drawn.label(s.name.clone()).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-            });
+        if let [only] = line[..] {
+            // One point makes no line: drawn as a dot, so it is seen.
+            chart
+                .draw_series(std::iter::once(Circle::new(only, 5, colour.filled())))
+                .map_err(|e| plot_err(path, e))?;
+        } else {
+            chart
+                .draw_series(LineSeries::new(line, colour.stroke_width(2)))
+                .map_err(|e| plot_err(path, e))?;
         }
     }
-    if text {
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font((FAMILY, 14))
-            .draw()
+    let (y_lo, y_hi) = (chart.y_range().start, chart.y_range().end);
+    let area = chart.plotting_area().strip_coord_spec();
+    for (i, m) in markers.iter().enumerate() {
+        let (px, top) = chart.backend_coord(&(m.x, y_hi));
+        let (_, bottom) = chart.backend_coord(&(m.x, y_lo));
+        let (ox, oy) = area.get_base_pixel();
+        let (px, top, bottom) = (px - ox, top - oy, bottom - oy);
+        // Dashes: 6 px drawn, 4 px left out.
+        let mut y = top;
+        while y < bottom {
+            area.draw(&PathElement::new(
+                vec![(px, y), (px, (y + 6).min(bottom))],
+                MARKER_COLOUR.stroke_width(2),
+            ))
             .map_err(|e| plot_err(path, e))?;
+            y += 10;
+        }
+        if text {
+            // In the strip reserved above the plot (so no label covers a line), one row
+            // per marker, so labels of close instants do not overlap.
+            // Centred on its line, or beside it near the plot's edges (so it is not cut).
+            let (width, _) = area.dim_in_pixel();
+            let h = if px < width as i32 / 7 {
+                HPos::Left
+            } else if px > width as i32 * 6 / 7 {
+                HPos::Right
+            } else {
+                HPos::Center
+            };
+            let style = TextStyle::from((FAMILY, 14).into_font())
+                .color(&MARKER_COLOUR)
+                .pos(Pos::new(h, VPos::Bottom));
+            let row = (markers.len() - i) as i32;
+            root.draw(&Text::new(
+                m.label.clone(),
+                (px + ox, top + oy - 4 - MARKER_ROW_PX * (row - 1)),
+                style,
+            ))
+            .map_err(|e| plot_err(path, e))?;
+        }
     }
     Ok(())
 }
 
-/// Draws `series` as lines on one chart and writes it to `path` as PNG.
+/// Draws `series` as lines on one chart and writes it to `path` as PNG; the legend is in
+/// a column right of the plot, so it never covers a line.
 pub fn line_chart(path: &Path, spec: &ChartSpec<'_>, series: &[Series]) -> Result<()> {
+    line_chart_marked(path, spec, series, &[])
+}
+
+/// [`line_chart`] with `markers` drawn as labelled vertical lines.
+pub fn line_chart_marked(
+    path: &Path,
+    spec: &ChartSpec<'_>,
+    series: &[Series],
+    markers: &[Marker],
+) -> Result<()> {
     let keep = |y: f64| y.is_finite() && (!spec.log_y || y > 0.0);
     let pts: Vec<(f64, f64)> = series
         .iter()
@@ -178,6 +249,12 @@ pub fn line_chart(path: &Path, spec: &ChartSpec<'_>, series: &[Series]) -> Resul
             format!("{}: no finite points to draw", path.display()),
         ));
     }
+    if let Some(m) = markers.iter().find(|m| !m.x.is_finite()) {
+        return Err(Error::invalid(
+            "line_chart",
+            format!("{}: marker `{}` is at x = {}", path.display(), m.label, m.x),
+        ));
+    }
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for &(x, y) in &pts {
         x0 = x0.min(x);
@@ -185,35 +262,65 @@ pub fn line_chart(path: &Path, spec: &ChartSpec<'_>, series: &[Series]) -> Resul
         y0 = y0.min(y);
         y1 = y1.max(y);
     }
+    for m in markers {
+        x0 = x0.min(m.x);
+        x1 = x1.max(m.x);
+    }
     if x1 <= x0 {
         x1 = x0 + 1.0;
     }
     if y1 <= y0 {
         y1 = y0 + y0.abs().max(1.0) * 0.1;
     }
+    // A log axis within one decade gets no tick labels: such a range is drawn linear.
+    let log_y = spec.log_y && y1 >= 10.0 * y0;
     let text = text_available();
-    let size = (900, 540);
+    let entries: Vec<Entry> = series
+        .iter()
+        .enumerate()
+        .map(|(i, s)| Entry {
+            name: s.name.clone(),
+            colour: palette(i),
+            key: Key::Line,
+        })
+        .collect();
+    let legend_width = if text { column_width(&entries) } else { 0 };
+    let plot_width = 900;
+    let size = (plot_width + legend_width, 540);
     render_atomic(path, |tmp| {
         let root = BitMapBackend::new(tmp, size).into_drawing_area();
         root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
-        let mut builder = ChartBuilder::on(&root);
+        let (plot_area, legend_area) = root.split_horizontally(plot_width);
+        let mut builder = ChartBuilder::on(&plot_area);
         builder
             .margin(16)
             .x_label_area_size(if text { 40 } else { 8 })
             .y_label_area_size(if text { 70 } else { 8 });
-        if text {
+        if text && !markers.is_empty() {
+            // The caption drawn here, and a strip below it kept free for marker labels.
+            let style =
+                TextStyle::from((FAMILY, 22).into_font()).pos(Pos::new(HPos::Center, VPos::Top));
+            plot_area
+                .draw(&Text::new(spec.title, (plot_width as i32 / 2, 12), style))
+                .map_err(|e| plot_err(path, e))?;
+            builder.margin_top(46 + 4 + MARKER_ROW_PX as u32 * markers.len() as u32);
+        } else if text {
             builder.caption(spec.title, (FAMILY, 22));
         }
-        if spec.log_y {
+        if text {
+            // Below the caption, level with the top of the plot area.
+            draw_column(&legend_area, path, &entries, 50)?;
+        }
+        if log_y {
             let chart = builder
                 .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
                 .map_err(|e| plot_err(path, e))?;
-            finish_chart(chart, path, spec, series, text, &keep)?;
+            finish_chart(chart, path, spec, series, markers, &root, &keep)?;
         } else {
             let chart = builder
                 .build_cartesian_2d(x0..x1, y0..y1)
                 .map_err(|e| plot_err(path, e))?;
-            finish_chart(chart, path, spec, series, text, &keep)?;
+            finish_chart(chart, path, spec, series, markers, &root, &keep)?;
         }
         root.present().map_err(|e| plot_err(path, e))?;
         Ok(())
@@ -319,6 +426,84 @@ mod tests {
             points: vec![(0.0, f64::NAN)],
         };
         assert!(line_chart(&path, &spec, &[empty]).is_err());
+        let marker = Marker {
+            x: f64::NAN,
+            label: "release".into(),
+        };
+        let one = Series {
+            name: "one".into(),
+            points: vec![(0.0, 1.0)],
+        };
+        let e = line_chart_marked(&path, &spec, &[one], &[marker])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("marker `release`"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
+
+/// PNG reading for the chart tests: the pixels a chart wrote.
+#[cfg(test)]
+pub(crate) mod test_png {
+    use plotters::style::RGBColor;
+    use std::path::Path;
+
+    /// An 8-bit RGB image.
+    pub struct Rgb {
+        pub width: u32,
+        pub height: u32,
+        pub pixels: Vec<u8>,
+    }
+
+    /// Decodes the PNG at `path` (RGB or RGBA, 8 bits).
+    pub fn read_rgb(path: &Path) -> Rgb {
+        let decoder = png::Decoder::new(std::fs::File::open(path).unwrap());
+        let mut reader = decoder.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        let channels = info.color_type.samples();
+        assert!(channels >= 3 && info.bit_depth == png::BitDepth::Eight);
+        let pixels = buf[..info.buffer_size()]
+            .chunks(channels)
+            .flat_map(|p| [p[0], p[1], p[2]])
+            .collect();
+        Rgb {
+            width: info.width,
+            height: info.height,
+            pixels,
+        }
+    }
+
+    fn at(image: &Rgb, x: u32, y: u32) -> RGBColor {
+        let i = 3 * (y as usize * image.width as usize + x as usize);
+        let p = &image.pixels[i..i + 3];
+        RGBColor(p[0], p[1], p[2])
+    }
+
+    /// Whether a pixel of `colour` lies in the rectangle (left, top, right, bottom).
+    pub fn colour_in(image: &Rgb, (l, t, r, b): (u32, u32, u32, u32), colour: RGBColor) -> bool {
+        (t..b.min(image.height)).any(|y| (l..r.min(image.width)).any(|x| at(image, x, y) == colour))
+    }
+
+    /// Bands of consecutive image rows holding `colour`, top to bottom: the most pixels of
+    /// it in one row of each band.
+    pub fn colour_runs(image: &Rgb, colour: RGBColor) -> Vec<u32> {
+        let mut bands = Vec::new();
+        let mut current: Option<u32> = None;
+        for y in 0..image.height {
+            let count = (0..image.width)
+                .filter(|&x| at(image, x, y) == colour)
+                .count() as u32;
+            match (count, current) {
+                (0, Some(widest)) => {
+                    bands.push(widest);
+                    current = None;
+                }
+                (0, None) => {}
+                (c, w) => current = Some(w.unwrap_or(0).max(c)),
+            }
+        }
+        bands.extend(current);
+        bands
     }
 }

@@ -92,6 +92,10 @@ pub struct TrialRecord {
     pub smoothness: Option<f64>,
     /// Ball height above the table over time, (t s, z m), for plots.
     pub ball_height: Vec<(f64, f64)>,
+    /// Time the hand let the ball go, s (None when it did not, or the trial did not run).
+    pub release_time: Option<f64>,
+    /// Time the hand grasped the ball again, s.
+    pub catch_time: Option<f64>,
     /// What the simulator executed (measured joints, commanded synergies, observed ball).
     pub executed: Option<Trajectory>,
     /// With the adaptive catch: the command as re-planned, at the input's frame times.
@@ -110,6 +114,8 @@ impl TrialRecord {
             aborted: None,
             smoothness: None,
             ball_height: Vec::new(),
+            release_time: None,
+            catch_time: None,
             executed: None,
             commanded: None,
             platform: None,
@@ -265,6 +271,8 @@ fn run_trial(
             aborted: out.aborted.clone(),
             smoothness: Some(smoothness(&arm_joints(&out.executed)?)),
             ball_height: out.ball_height.clone(),
+            release_time: out.release_time,
+            catch_time: out.catch_time,
             commanded: out.platform.is_some().then(|| out.commanded.clone()),
             platform: out.platform,
             executed: Some(out.executed),
@@ -351,6 +359,34 @@ pub fn palm_path(panda: &Panda, trajectory: &Trajectory) -> Result<Vec<[f64; 3]>
             [p.x, p.y, p.z]
         })
         .collect())
+}
+
+/// The trial records of trials `range` of `inputs` under each of `executions` (outer:
+/// execution, inner: trial in order), exactly those [`evaluate_method`] makes for them:
+/// each trial's episode depends only on its trajectory, the ball and its index.
+pub fn run_trials(
+    inputs: &[TrialInput],
+    range: std::ops::Range<usize>,
+    ball: Ball,
+    options: &EpisodeOptions,
+    executions: &[Execution],
+) -> Result<Vec<Vec<TrialRecord>>> {
+    if range.end > inputs.len() {
+        return Err(Error::invalid(
+            "run_trials",
+            format!("trials {range:?} of {} inputs", inputs.len()),
+        ));
+    }
+    executions
+        .iter()
+        .map(|&execution| {
+            range
+                .clone()
+                .into_par_iter()
+                .map(|i| run_trial(i, &inputs[i].trajectory, ball, execution, options))
+                .collect()
+        })
+        .collect()
 }
 
 /// Evaluates `method`'s trajectories for `ball` (see the module notes for the rules):

@@ -30,7 +30,21 @@ pub fn write_results_and_figures(
     models: &TrainedModels,
     evaluations: &[Evaluated],
 ) -> Result<()> {
-    write_csv(&cfg.out.join("results.csv"), &result_rows(evaluations))?;
+    let rows = result_rows(evaluations);
+    write_csv(&cfg.out.join("results.csv"), &rows)?;
+    for execution in Execution::ALL {
+        if rows
+            .iter()
+            .any(|r| r.execution == execution && r.reproduced)
+        {
+            figures::success_rates(
+                &cfg.out
+                    .join(format!("success_rates_{}.png", execution.csv_name())),
+                &rows,
+                execution,
+            )?;
+        }
+    }
     figures::loss_curves(&cfg.out.join("loss_curves.png"), &folders.cyclevae)?;
     figures::ball_heights(
         &cfg.out,
