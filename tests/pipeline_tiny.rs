@@ -22,6 +22,8 @@ fn tiny_pipeline_writes_every_promised_file() {
         "tsne_after.png",
         "loss_curves.png",
         "joints_expert_vs_generated.png",
+        "success_rates_open_loop.png",
+        "evaluation/trials.csv",
         "data/human.mcap",
         "data/robot.mcap",
         "data/paired_human.mcap",

@@ -3,7 +3,8 @@
 use super::Run;
 use crate::error::Result;
 use crate::pipeline::config::DEFAULT_SEED;
-use crate::pipeline::shard::{generate_shard, merge_shards, ShardSpec};
+use crate::pipeline::data_shard::{generate_shard, merge_shards};
+use crate::pipeline::shard::ShardSpec;
 use crate::pipeline::{DatasetSizes, Datasets};
 use clap::Parser;
 use std::path::PathBuf;

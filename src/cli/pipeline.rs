@@ -5,6 +5,9 @@ use super::{DeviceArg, Run};
 use crate::error::Result;
 use crate::pipeline::config::{DEFAULT_OUT, DEFAULT_SEED};
 use crate::pipeline::estimate::paper_scale_estimate;
+use crate::pipeline::evaluation_shard::merge_evaluation_shards;
+use crate::pipeline::run::{prepare, run_evaluation_shard};
+use crate::pipeline::shard::ShardSpec;
 use crate::pipeline::{run, PipelineConfig, Scale};
 use clap::Parser;
 use std::path::PathBuf;
@@ -36,6 +39,18 @@ pub struct PipelineArgs {
     /// Redo every stage even when its outputs exist.
     #[arg(long)]
     pub fresh: bool,
+    /// Only run (or reuse) the stages before the evaluation, then stop (a cluster's first
+    /// job, before the evaluation shards).
+    #[arg(long, conflicts_with_all = ["shard", "merge"])]
+    pub prepare: bool,
+    /// Run (or reuse) the stages before the evaluation, then evaluate only shard
+    /// INDEX/COUNT (0-based) of every method's trials, into --out/evaluation/shard-INDEX-of-COUNT.
+    #[arg(long, conflicts_with = "merge")]
+    pub shard: Option<ShardSpec>,
+    /// Combine the evaluation shards in --out/evaluation into the trials.csv an unsharded
+    /// run writes there.
+    #[arg(long)]
+    pub merge: bool,
     /// Where models train and generate.
     #[command(flatten)]
     pub device: DeviceArg,
@@ -88,6 +103,19 @@ impl PipelineArgs {
 impl Run for PipelineArgs {
     fn run(self) -> Result<()> {
         let cfg = self.config()?;
+        if self.merge {
+            let path = merge_evaluation_shards(&cfg.out)?;
+            println!("merged the evaluation shards into {}", path.display());
+            return Ok(());
+        }
+        if let Some(shard) = self.shard {
+            return run_evaluation_shard(&cfg, shard);
+        }
+        if self.prepare {
+            prepare(&cfg)?;
+            println!("stages before the evaluation done in {}", cfg.out.display());
+            return Ok(());
+        }
         run(&cfg)?;
         if cfg.scale != Scale::Paper {
             // What the paper's scale would cost here, from this run's stage times.

@@ -33,7 +33,7 @@ pub const CSV_COLUMNS: [&str; 19] = [
 ];
 
 /// Quotes a CSV field when it holds a comma, quote or newline (RFC 4180).
-fn csv_field(s: &str) -> String {
+pub(crate) fn csv_field(s: &str) -> String {
     if s.contains([',', '"', '\n']) {
         format!("\"{}\"", s.replace('"', "\"\""))
     } else {
@@ -41,7 +41,8 @@ fn csv_field(s: &str) -> String {
     }
 }
 
-fn num(v: f64) -> String {
+/// A number as CSV text: shortest round-trip form, empty when not finite.
+pub(crate) fn num(v: f64) -> String {
     if v.is_finite() {
         format!("{v}")
     } else {

@@ -5,8 +5,10 @@ use super::method::{Method, MethodId, PairedTasks, NOT_REPRODUCED};
 use crate::data::dataset::Dataset;
 use crate::error::Result;
 use crate::eval::harness::{evaluate_method, ConditionEvaluation, MethodEvaluation, MethodResult};
+use crate::eval::trial_rows::{trial_row, TRIALS_HEADER};
 use crate::eval::Execution;
 use crate::sim::{Ball, EpisodeOptions};
+use std::path::{Path, PathBuf};
 
 /// One method's evaluation on one ball, under every execution.
 #[derive(Clone, Debug)]
@@ -71,6 +73,34 @@ pub fn not_reproduced(id: MethodId, ball: Ball, executions: &[Execution]) -> Met
             })
             .collect(),
     }
+}
+
+/// Folder of the evaluation stage's files (`trials.csv`, shard folders) in a run folder.
+pub fn evaluation_dir(run: &Path) -> PathBuf {
+    run.join("evaluation")
+}
+
+/// File name of every trial's outcome in [`evaluation_dir`].
+pub const TRIALS_FILE: &str = "trials.csv";
+
+/// `trials.csv` of `evaluations`: the header, then every trial's row, ball by ball, method
+/// by method in evaluation order, each execution's trials in index order.
+pub fn trial_table(evaluations: &[Evaluated]) -> String {
+    let mut out = format!("{TRIALS_HEADER}\n");
+    for e in evaluations {
+        for c in &e.evaluation.conditions {
+            for t in &c.trials {
+                out.push_str(&trial_row(
+                    e.id.label(),
+                    c.result.ball,
+                    c.result.execution,
+                    t,
+                ));
+                out.push('\n');
+            }
+        }
+    }
+    out
 }
 
 /// The results of every evaluation, each method's rows in execution order.

@@ -1,22 +1,39 @@
 //! The main job: data, models, every method in the simulator, tables and pictures, in one
 //! run folder. Stages whose outputs exist are reused unless `fresh` is set.
 
-use super::alignment::latent_alignment;
+use super::alignment::{latent_alignment, Alignment};
 use super::datasets::Datasets;
-use super::evaluation::evaluate_methods;
+use super::evaluation::{evaluate_methods, evaluation_dir, trial_table, TRIALS_FILE};
+use super::evaluation_shard::{evaluate_shard, EvaluationJob};
 use super::methods::pipeline_methods;
 use super::models::{RunFolders, TrainedModels};
 use super::report::{write_report, write_results_and_figures};
+use super::shard::ShardSpec;
 use super::stage::{Stage, StageTimes};
 use crate::error::{Error, Result};
 use crate::eval::Execution;
+use crate::fsutil::write_atomic;
 use crate::sim::EpisodeOptions;
 
 pub use super::config::PipelineConfig;
 pub use super::methods::BEHAVIOR_PREFIX;
 
-/// Runs the whole experiment, stage by stage (see [`Stage`]).
-pub fn run(cfg: &PipelineConfig) -> Result<()> {
+/// What the stages before the evaluation made.
+pub struct Prepared {
+    /// Stage times so far.
+    pub times: StageTimes,
+    /// The run's folders.
+    pub folders: RunFolders,
+    /// The four datasets.
+    pub data: Datasets,
+    /// Every trained model.
+    pub models: TrainedModels,
+    /// MMD and t-SNE before and after alignment.
+    pub alignment: Alignment,
+}
+
+/// Runs (or reuses) the stages before the evaluation: data, training, latent alignment.
+pub fn prepare(cfg: &PipelineConfig) -> Result<Prepared> {
     println!(
         "xembody pipeline: scale {}, device {}, run folder {}",
         cfg.scale.name(),
@@ -33,6 +50,24 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
     let alignment = times.run(Stage::LatentAlignment, || {
         Ok((latent_alignment(&data, &models, &cfg.out, cfg.seed)?, false))
     })?;
+    Ok(Prepared {
+        times,
+        folders,
+        data,
+        models,
+        alignment,
+    })
+}
+
+/// Runs the whole experiment, stage by stage (see [`Stage`]).
+pub fn run(cfg: &PipelineConfig) -> Result<()> {
+    let Prepared {
+        mut times,
+        folders,
+        data,
+        models,
+        alignment,
+    } = prepare(cfg)?;
     let evaluations = times.run(Stage::Evaluate, || {
         let methods = pipeline_methods(&data, &models, cfg.seed, &cfg.device)?;
         let options = EpisodeOptions::default();
@@ -43,6 +78,8 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
             &options,
             &Execution::ALL,
         )?;
+        let trials = evaluation_dir(&cfg.out).join(TRIALS_FILE);
+        write_atomic(&trials, trial_table(&evaluations).as_bytes())?;
         Ok((evaluations, false))
     })?;
     times.run(Stage::Report, || {
@@ -50,4 +87,29 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
         Ok(((), false))
     })?;
     write_report(cfg, &evaluations, &alignment, &times, &models)
+}
+
+/// The stages before the evaluation (reused where their outputs exist), then shard
+/// `shard` of the evaluation stage into the run folder's `evaluation/` folder.
+pub fn run_evaluation_shard(cfg: &PipelineConfig, shard: ShardSpec) -> Result<()> {
+    let prepared = prepare(cfg)?;
+    let methods = pipeline_methods(&prepared.data, &prepared.models, cfg.seed, &cfg.device)?;
+    let job = EvaluationJob {
+        methods: &methods,
+        paired_human: &prepared.data.paired_human,
+        paired_robot: &prepared.data.paired_robot,
+        options: &EpisodeOptions::default(),
+        executions: &Execution::ALL,
+        seed: cfg.seed,
+    };
+    let m = evaluate_shard(&job, shard, &cfg.out)?;
+    println!(
+        "evaluation shard {}/{}: {} trial rows of {} methods x balls in {}",
+        shard.index,
+        shard.count,
+        m.rows,
+        m.units.len(),
+        shard.folder(&evaluation_dir(&cfg.out)).display()
+    );
+    Ok(())
 }
