@@ -270,7 +270,12 @@ pub fn line_chart_marked(
         x1 = x0 + 1.0;
     }
     if y1 <= y0 {
-        y1 = y0 + y0.abs().max(1.0) * 0.1;
+        // One value: centred, not on an edge of the plot.
+        let (v, d) = (y0, y0.abs().max(1.0) * 0.05);
+        (y0, y1) = (v - d, v + d);
+        if spec.log_y && y0 <= 0.0 {
+            y0 = v / 2.0;
+        }
     }
     // A log axis within one decade gets no tick labels: such a range is drawn linear.
     let log_y = spec.log_y && y1 >= 10.0 * y0;
