@@ -1,25 +1,14 @@
-//! The data stage split across processes or cluster nodes: shard `i` of `n` makes a
-//! contiguous part of the unpaired human demonstrations and of the robot expert's
-//! attempts, and [`merge_shards`] combines the parts into exactly the datasets an
-//! unsharded run writes (the same bytes).
-//!
-//! Exactness rests on every item depending only on `(seed, index)`: human demo `i` draws
-//! from `Rng::for_item(seed + 1, i)`, expert attempt `j` from `Rng::for_item(seed, j)`.
-//! The unsharded expert keeps the first `robot` accepted attempts of its first batch
-//! ([`expert::first_batch`]); the shards split that batch, and the merge keeps the first
-//! `robot` accepted in attempt order. Were fewer accepted (an acceptance below 80 %), the
-//! unsharded run would continue with more attempts, so the merge refuses instead of
-//! writing something else. The paired evaluation set is small and is made by the merge.
+//! Runs split across processes or cluster nodes: shard `i` of `n` makes a contiguous part
+//! of a stage's items in its own folder, `shard-i-of-n/`, with a manifest (`shard.json`)
+//! saying which part of which run it is; a merge reads every manifest, checks that they
+//! make one complete run, and combines the parts into exactly the bytes of the unsharded
+//! stage. The data stage ([`super::data_shard`]), the evaluation stage
+//! ([`super::evaluation_shard`]) and `expert-generate` ([`super::expert_shard`]) shard
+//! this way.
 
-use super::datasets::{robot_dataset, DatasetSizes, Datasets, PairedSet};
-use crate::data::dataset::Dataset;
-use crate::data::human::{self, HumanOptions};
-use crate::data::mcap::{read_dataset_of, write_dataset};
-use crate::data::Embodiment;
 use crate::error::{Error, Result};
 use crate::fsutil::write_atomic;
-use crate::sim::expert::{self, ExpertItem};
-use crate::sim::{Ball, EpisodeOptions, Panda};
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -74,90 +63,32 @@ impl ShardSpec {
     }
 }
 
-/// What a shard made, written beside its files as `shard.json`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ShardManifest {
+/// A shard's manifest: which shard it is, and what makes two shards parts of one run.
+pub trait ShardPart: Serialize + DeserializeOwned {
     /// Which shard.
-    pub shard: ShardSpec,
-    /// The run's seed.
-    pub seed: u64,
-    /// The whole run's sizes.
-    pub human: usize,
-    /// The whole run's robot trajectories.
-    pub robot: usize,
-    /// The whole run's paired tasks per ball.
-    pub paired_per_ball: usize,
-    /// The human demo indices this shard made.
-    pub human_items: Range<u64>,
-    /// The expert attempt indices this shard made.
-    pub robot_attempts: Range<u64>,
-    /// How many of them the expert's episode accepted.
-    pub robot_accepted: usize,
+    fn spec(&self) -> ShardSpec;
+    /// Whether `other` is a part of the same run (the same shard count, seed and sizes).
+    fn same_run(&self, other: &Self) -> bool;
 }
 
-const MANIFEST: &str = "shard.json";
-const HUMAN: &str = "human.mcap";
-const ROBOT: &str = "robot.mcap";
+/// File name of a shard's manifest inside its folder.
+pub const MANIFEST: &str = "shard.json";
 
-/// Makes shard `shard` of the data stage of a run with `sizes` and `seed` and writes it
-/// into its folder of `data_dir` (see [`ShardSpec::folder`]); returns the manifest.
-pub fn generate_shard(
-    sizes: DatasetSizes,
-    seed: u64,
-    shard: ShardSpec,
-    data_dir: &Path,
-) -> Result<ShardManifest> {
-    let dir = shard.folder(data_dir);
-    let human_items = shard.part(sizes.human as u64);
-    let robot_attempts = shard.part(expert::first_batch(sizes.robot));
-    if !human_items.is_empty() {
-        let range = human_items.start as usize..human_items.end as usize;
-        let demos = human::generate_range(range, seed.wrapping_add(1), &HumanOptions::default())?;
-        write_dataset(&dir.join(HUMAN), &demos)?;
-    }
-    let panda = Panda::shipped()?;
-    let bar = indicatif::ProgressBar::hidden();
-    let attempts = expert::attempt_range(
-        panda,
-        robot_attempts.clone(),
-        &[Ball::Light, Ball::Tennis],
-        seed,
-        &EpisodeOptions::default(),
-        &bar,
-    )?;
-    let accepted: Vec<ExpertItem> = attempts
-        .into_iter()
-        .filter_map(|(index, task, result)| {
-            result.ok().map(|trajectory| ExpertItem {
-                index,
-                task,
-                trajectory,
-            })
-        })
-        .collect();
-    if !accepted.is_empty() {
-        write_dataset(&dir.join(ROBOT), &robot_dataset(&accepted, seed)?)?;
-    }
-    let manifest = ShardManifest {
-        shard,
-        seed,
-        human: sizes.human,
-        robot: sizes.robot,
-        paired_per_ball: sizes.paired_per_ball,
-        human_items,
-        robot_attempts,
-        robot_accepted: accepted.len(),
-    };
-    let json = serde_json::to_string_pretty(&manifest).map_err(|e| Error::json(MANIFEST, e))?;
-    write_atomic(&dir.join(MANIFEST), json.as_bytes())?;
-    Ok(manifest)
+/// Writes `manifest` into its shard's folder of `dir` (last, so a folder with a manifest
+/// is a finished shard).
+pub fn write_manifest<M: ShardPart>(dir: &Path, manifest: &M) -> Result<()> {
+    let path = manifest.spec().folder(dir).join(MANIFEST);
+    let json = serde_json::to_string_pretty(manifest)
+        .map_err(|e| Error::json(path.display().to_string(), e))?;
+    write_atomic(&path, json.as_bytes())
 }
 
-/// The manifests of every shard folder in `data_dir`, in shard order, checked to be one
-/// complete run (same count, seed and sizes; every shard present once).
-pub fn read_manifests(data_dir: &Path) -> Result<Vec<ShardManifest>> {
-    let entries = std::fs::read_dir(data_dir).map_err(|e| Error::io(data_dir, e))?;
-    let mut manifests = Vec::new();
+/// The manifests of every shard folder (`shard-*`) in `dir`, in shard order, checked to be
+/// one complete run: every shard present once, all of the same run. Errors name the file
+/// or folder at fault.
+pub fn read_manifests<M: ShardPart>(dir: &Path) -> Result<Vec<M>> {
+    let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let mut found: Vec<(PathBuf, M)> = Vec::new();
     for entry in entries.flatten() {
         let name = entry.file_name().to_string_lossy().to_string();
         if !(name.starts_with("shard-") && entry.path().is_dir()) {
@@ -165,118 +96,75 @@ pub fn read_manifests(data_dir: &Path) -> Result<Vec<ShardManifest>> {
         }
         let path = entry.path().join(MANIFEST);
         let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-        let m: ShardManifest = serde_json::from_str(&text)
-            .map_err(|e| Error::format(&path, format!("not a shard manifest: {e}")))?;
-        if m.shard.folder(data_dir) != entry.path() {
+        let m: M = serde_json::from_str(&text).map_err(|e| {
+            Error::format(&path, format!("not a shard manifest of this stage: {e}"))
+        })?;
+        let spec = m.spec();
+        if spec.folder(dir) != entry.path() {
             return Err(Error::format(
                 &path,
                 format!(
                     "describes shard {}/{}, not its folder {name}",
-                    m.shard.index, m.shard.count
+                    spec.index, spec.count
                 ),
             ));
         }
-        manifests.push(m);
+        found.push((path, m));
     }
-    let first = manifests.first().cloned().ok_or_else(|| {
-        Error::invalid(
-            data_dir.display().to_string(),
+    found.sort_by_key(|(_, m)| (m.spec().count, m.spec().index));
+    let Some((first_path, first)) = found.first() else {
+        return Err(Error::invalid(
+            dir.display().to_string(),
             "holds no shard folders (shard-I-of-N) to merge",
-        )
-    })?;
-    manifests.sort_by_key(|m| m.shard.index);
-    let count = first.shard.count;
-    for (k, m) in manifests.iter().enumerate() {
-        let same_run = (m.shard.count, m.seed, m.human, m.robot, m.paired_per_ball)
-            == (
-                count,
-                first.seed,
-                first.human,
-                first.robot,
-                first.paired_per_ball,
-            );
-        if !same_run {
-            return Err(Error::invalid(
-                data_dir.display().to_string(),
+        ));
+    };
+    let count = first.spec().count;
+    for (path, m) in &found[1..] {
+        if !m.same_run(first) {
+            return Err(Error::format(
+                path,
                 format!(
-                    "shard {}/{} belongs to another run (count, seed or sizes differ from shard {}/{count}'s)",
-                    m.shard.index, m.shard.count, first.shard.index
+                    "shard {}/{} belongs to another run than {} (shard count, seed, sizes or methods differ)",
+                    m.spec().index,
+                    m.spec().count,
+                    first_path.display()
                 ),
             ));
         }
-        if m.shard.index != k {
-            return Err(Error::invalid(
-                data_dir.display().to_string(),
-                format!("shard {k}/{count} is missing"),
+    }
+    for pair in found.windows(2) {
+        if pair[0].1.spec() == pair[1].1.spec() {
+            return Err(Error::format(
+                &pair[1].0,
+                format!(
+                    "duplicates shard {}/{count} of {}",
+                    pair[1].1.spec().index,
+                    pair[0].0.display()
+                ),
             ));
         }
     }
-    if manifests.len() != count {
+    if found.len() != count {
+        let missing: Vec<String> = (0..count)
+            .filter(|&k| !found.iter().any(|(_, m)| m.spec().index == k))
+            .map(|k| {
+                ShardSpec { index: k, count }
+                    .folder(dir)
+                    .join(MANIFEST)
+                    .display()
+                    .to_string()
+            })
+            .collect();
         return Err(Error::invalid(
-            data_dir.display().to_string(),
-            format!("{} of {count} shards present", manifests.len()),
-        ));
-    }
-    Ok(manifests)
-}
-
-/// Combines the shards in `data_dir` into the run's datasets (the paired set made here),
-/// writes the four files there and returns them.
-pub fn merge_shards(data_dir: &Path) -> Result<Datasets> {
-    let manifests = read_manifests(data_dir)?;
-    let first = &manifests[0];
-    let (mut human_t, mut human_i, mut robot_t, mut robot_i) = (vec![], vec![], vec![], vec![]);
-    for m in &manifests {
-        let dir = m.shard.folder(data_dir);
-        let take = |file: &str, embodiment, expected: usize| -> Result<Option<Dataset>> {
-            if expected == 0 {
-                return Ok(None);
-            }
-            let path = dir.join(file);
-            let set = read_dataset_of(&path, embodiment, "a shard")?;
-            if set.len() != expected {
-                return Err(Error::format(
-                    &path,
-                    format!("{} trajectories, its manifest says {expected}", set.len()),
-                ));
-            }
-            Ok(Some(set))
-        };
-        if let Some(set) = take(HUMAN, Embodiment::Human, m.human_items.clone().count())? {
-            human_t.extend_from_slice(set.trajectories());
-            human_i.extend_from_slice(set.info());
-        }
-        if let Some(set) = take(ROBOT, Embodiment::Robot, m.robot_accepted)? {
-            robot_t.extend_from_slice(set.trajectories());
-            robot_i.extend_from_slice(set.info());
-        }
-    }
-    if robot_t.len() < first.robot {
-        return Err(Error::invalid(
-            data_dir.display().to_string(),
+            dir.display().to_string(),
             format!(
-                "the shards' expert accepted {} of the {} robot trajectories asked for in the first {} attempts; an unsharded run would go on attempting, so run the robot set unsharded",
-                robot_t.len(),
-                first.robot,
-                expert::first_batch(first.robot)
+                "{} of {count} shards present; missing {}",
+                found.len(),
+                missing.join(", ")
             ),
         ));
     }
-    robot_t.truncate(first.robot);
-    robot_i.truncate(first.robot);
-    let paired = PairedSet::generate(
-        first.paired_per_ball,
-        first.seed.wrapping_add(2),
-        first.seed.wrapping_add(3),
-    )?;
-    let data = Datasets {
-        human: Dataset::new(human_t, human_i)?,
-        robot: Dataset::new(robot_t, robot_i)?,
-        paired_human: paired.human,
-        paired_robot: paired.robot,
-    };
-    data.write(data_dir)?;
-    Ok(data)
+    Ok(found.into_iter().map(|(_, m)| m).collect())
 }
 
 #[cfg(test)]
