@@ -389,13 +389,25 @@ pub fn run_trials(
             format!("trials {range:?} of {} inputs", inputs.len()),
         ));
     }
+    // Each trajectory's limit check once, shared by its episodes (as evaluate_method).
+    let checks: Vec<Option<LimitReport>> = range
+        .clone()
+        .into_par_iter()
+        .map(|i| match &inputs[i].trajectory {
+            Ok(t) => limits::check(t, ball).map(Some),
+            Err(_) => Ok(None),
+        })
+        .collect::<Result<_>>()?;
     executions
         .iter()
         .map(|&execution| {
             range
                 .clone()
                 .into_par_iter()
-                .map(|i| run_trial(i, &inputs[i].trajectory, ball, execution, options))
+                .map(|i| {
+                    let check = checks[i - range.start].as_ref();
+                    run_trial(i, &inputs[i].trajectory, check, ball, execution, options)
+                })
                 .collect()
         })
         .collect()
