@@ -73,6 +73,26 @@ pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
         .fold(0.0, f32::max)
 }
 
+/// The wgpu device a file's GPU cases run on (`Device::gpu_soft()`: a hardware adapter,
+/// else a software one such as lavapipe), or `None` to skip them. The adapter, or why
+/// there is none, is printed once per `note` under `label`; with `XEMBODY_REQUIRE_GPU=1`
+/// a missing adapter panics instead of skipping.
+pub fn gpu_device(label: &str, note: &std::sync::Once) -> Option<Device> {
+    match Device::gpu_soft() {
+        Ok(d) => {
+            note.call_once(|| println!("{label} GPU cases on {}", d.describe()));
+            Some(d)
+        }
+        Err(e) => {
+            if std::env::var("XEMBODY_REQUIRE_GPU").as_deref() == Ok("1") {
+                panic!("XEMBODY_REQUIRE_GPU=1 but no GPU adapter: {e}");
+            }
+            note.call_once(|| println!("{label} GPU cases skipped: {e}"));
+            None
+        }
+    }
+}
+
 /// Checks the autograd gradient of `f` against central finite differences on the CPU.
 ///
 /// The scalar checked is `sum(f(inputs) * w)` for a fixed random `w`, so every output

@@ -7,7 +7,7 @@
 //! They run on whatever adapter `Device::gpu_soft()` opens (lavapipe included). With none
 //! they print one line and pass, unless `XEMBODY_REQUIRE_GPU=1`, which fails.
 
-use crate::common::{assert_close, random_vec};
+use crate::common::{assert_close, gpu_device, random_vec};
 use std::sync::Once;
 use xembody::backend::{BlockCopy, MatmulSpec, Storage};
 use xembody::nn::{CausalSelfAttention, KvCache};
@@ -16,19 +16,7 @@ use xembody::{Device, Tensor};
 
 fn gpu() -> Option<Device> {
     static NOTE: Once = Once::new();
-    match Device::gpu_soft() {
-        Ok(d) => {
-            NOTE.call_once(|| println!("fused-op GPU cases on {}", d.describe()));
-            Some(d)
-        }
-        Err(e) => {
-            if std::env::var("XEMBODY_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("XEMBODY_REQUIRE_GPU=1 but no GPU adapter: {e}");
-            }
-            NOTE.call_once(|| println!("fused-op GPU cases skipped: {e}"));
-            None
-        }
-    }
+    gpu_device("fused-op", &NOTE)
 }
 
 fn on(dev: &Device, values: &[f32]) -> Storage {

@@ -5,7 +5,7 @@
 //! they print one line and pass, unless `XEMBODY_REQUIRE_GPU=1`, which fails.
 
 use crate::attention::naive_attention;
-use crate::common::{assert_close, max_abs_diff, random_vec};
+use crate::common::{assert_close, gpu_device, max_abs_diff, random_vec};
 use crate::eigh::{residuals, with_spectrum};
 use std::sync::Once;
 use xembody::nn::{Adam, AdamConfig, Param};
@@ -13,19 +13,7 @@ use xembody::{Device, Tensor};
 
 fn gpu() -> Option<Device> {
     static NOTE: Once = Once::new();
-    match Device::gpu_soft() {
-        Ok(d) => {
-            NOTE.call_once(|| println!("model-kernel GPU cases on {}", d.describe()));
-            Some(d)
-        }
-        Err(e) => {
-            if std::env::var("XEMBODY_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("XEMBODY_REQUIRE_GPU=1 but no GPU adapter: {e}");
-            }
-            NOTE.call_once(|| println!("model-kernel GPU cases skipped: {e}"));
-            None
-        }
-    }
+    gpu_device("model-kernel", &NOTE)
 }
 
 #[test]
