@@ -275,16 +275,28 @@ impl GpuStorage {
         }
         let layout = AttentionLayout::packed(heads, spec);
         check(OP, spec, &layout, [qkv, qkv, qkv])?;
-        // Zeroed: columns no layout addresses (none for a well-formed projection) stay 0.
-        let d_qkv = GpuStorage::full(qkv.context(), qkv.len(), 0.0)?;
-        if !degenerate(spec) {
-            Self::backward_at(
-                [qkv, qkv, qkv, out, lse, d_out],
-                [&d_qkv, &d_qkv, &d_qkv],
-                spec,
-                &layout,
-            )?;
+        let tiled = 3 * spec.batch_heads * spec.q_len * spec.head_dim;
+        if spec.q_len != spec.kv_len || qkv.len() != tiled {
+            return Err(Error::invalid(
+                OP,
+                format!(
+                    "{spec:?} over {heads} heads is not self-attention over a projection of {} values",
+                    qkv.len()
+                ),
+            ));
         }
+        // The q, k and v layouts tile the projection, so the kernels write every value;
+        // only a degenerate call (nothing to attend) needs the zeros written here.
+        if degenerate(spec) {
+            return GpuStorage::full(qkv.context(), qkv.len(), 0.0);
+        }
+        let d_qkv = GpuStorage::uninit(qkv.context(), qkv.len())?;
+        Self::backward_at(
+            [qkv, qkv, qkv, out, lse, d_out],
+            [&d_qkv, &d_qkv, &d_qkv],
+            spec,
+            &layout,
+        )?;
         Ok(d_qkv)
     }
 
