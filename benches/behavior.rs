@@ -3,7 +3,7 @@
 //! present, beside PyTorch's figure for the same model; and generation throughput
 //! (128-step demonstrations per second at batch 1 and 1,000, time of one demonstration).
 //!
-//! cargo bench --bench behavior [-- --quick] [--train-only]  (XEMBODY_BENCH_DEVICES=cpu: CPU only)
+//! cargo bench --bench behavior [-- --quick] [--train-only | --generate-only]  (XEMBODY_BENCH_DEVICES=cpu: CPU only)
 
 use std::time::Instant;
 use xembody::data::{Embodiment, NormStats, Trajectory, DT, HUMAN_DIM, STEPS};
@@ -100,19 +100,21 @@ fn generation_s(device: &Device, n: usize, reps: usize) -> Result<f64> {
 
 /// Prints the training step and generation figures on `device`; `software` (a CPU-backed
 /// Vulkan device, tens of seconds per step) times one step and one batch-1 demo only.
-fn report(device: &Device, quick: bool, train_only: bool, software: bool) -> Result<()> {
+fn report(device: &Device, quick: bool, only: Only, software: bool) -> Result<()> {
     let name = device.describe();
     let reps = match (software, quick) {
         (true, _) => 1,
         (false, true) => 2,
         (false, false) => 5,
     };
-    let (ms, cpu_ms) = train_step_ms(device, reps)?;
-    println!(
+    if only != Only::Generation {
+        let (ms, cpu_ms) = train_step_ms(device, reps)?;
+        println!(
         "train step, batch 64 x 127, d_model 128, 4 layers, 4 heads, MLP 512: {ms:.1} ms wall, {cpu_ms:.0} ms CPU time over all threads ({name}); PyTorch nn.TransformerEncoder {PYTORCH_MS_PER_STEP:.0} ms on 2 CPU threads: ratio PyTorch / xembody {:.2}x",
         PYTORCH_MS_PER_STEP / ms,
-    );
-    if train_only {
+        );
+    }
+    if only == Only::Training {
         return Ok(());
     }
     let one = generation_s(device, 1, if quick || software { 0 } else { 3 })?;
@@ -135,20 +137,34 @@ fn report(device: &Device, quick: bool, train_only: bool, software: bool) -> Res
     Ok(())
 }
 
+/// Which half of the figures a run prints (both by default).
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Only {
+    Both,
+    /// `--train-only`: for profiling the training step without the generation runs.
+    Training,
+    /// `--generate-only`: for profiling generation.
+    Generation,
+}
+
 fn main() -> Result<()> {
     if let Ok(load) = std::fs::read_to_string("/proc/loadavg") {
         println!("load average before the run: {}", load.trim());
     }
     let quick = std::env::args().any(|a| a == "--quick");
-    // Only the training step (for profiling it without the generation runs).
-    let train_only = std::env::args().any(|a| a == "--train-only");
-    report(&Device::cpu(), quick, train_only, false)?;
+    let flag = |name: &str| std::env::args().any(|a| a == name);
+    let only = match (flag("--train-only"), flag("--generate-only")) {
+        (true, _) => Only::Training,
+        (false, true) => Only::Generation,
+        (false, false) => Only::Both,
+    };
+    report(&Device::cpu(), quick, only, false)?;
     // XEMBODY_BENCH_DEVICES=cpu: the CPU figures only.
     if std::env::var("XEMBODY_BENCH_DEVICES").as_deref() == Ok("cpu") {
         return Ok(());
     }
     match Device::gpu() {
-        Ok(gpu) => report(&gpu, quick, train_only, false)?,
+        Ok(gpu) => report(&gpu, quick, only, false)?,
         Err(e) => {
             println!("no hardware GPU ({e})");
             // The wgpu device present is then the software one, when installed: quick
@@ -156,7 +172,7 @@ fn main() -> Result<()> {
             match Device::gpu_soft() {
                 Ok(soft) => {
                     println!("software Vulkan on the CPU (not a GPU speed figure):");
-                    report(&soft, true, train_only, true)?;
+                    report(&soft, true, only, true)?;
                 }
                 Err(e) => println!("no software Vulkan device either ({e}); GPU figures skipped"),
             }

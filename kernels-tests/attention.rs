@@ -68,7 +68,7 @@ fn qkv(shape: &[usize], seed: u64) -> Vec<Vec<f32>> {
 fn attention_matches_materialised_reference_on_ragged_sizes() {
     let dev = Device::cpu();
     let mut worst = 0.0f32;
-    let grid = [1usize, 2, 7, 63, 64, 65, 129, 300]
+    let grid = [1usize, 2, 3, 4, 5, 7, 63, 64, 65, 129, 300]
         .iter()
         .flat_map(|&t| [16usize, 32, 64].map(|d| (t, d)))
         // Head sizes that are not multiples of the 8-wide accumulators.
@@ -190,7 +190,7 @@ fn incremental_attention_equals_full() {
     // Same numerics, not necessarily the same bits: the GEMM tiles differ in row count.
     let mut worst = 0.0f32;
     // A block of new rows against the whole cache.
-    for split in [0, 1, 20, 36] {
+    for split in [0, 1, 20, 33, 34, 36] {
         let q_new = q.narrow(2, split, t - split).unwrap();
         let inc = q_new.attention_with_cache(&k, &v, 0.25, split).unwrap();
         let want = full.narrow(2, split, t - split).unwrap();

@@ -52,6 +52,31 @@ fn gpu_randn_is_bit_identical_to_cpu() {
 }
 
 #[test]
+fn gpu_randn_from_is_bit_identical_to_cpu_at_unaligned_starts() {
+    let Some(dev) = gpu() else { return };
+    let cpu = Device::cpu();
+    let mut cases = 0;
+    for start in [0u64, 1, 2, 3, 5, 31 * 992, (1 << 34) - 1031] {
+        for len in [1usize, 2, 3, 4, 6, 31 * 8, 1027] {
+            let g = Tensor::randn_from(&[len], 77, 3, start, &dev).unwrap();
+            let c = Tensor::randn_from(&[len], 77, 3, start, &cpu).unwrap();
+            let (g, c) = (g.to_vec().unwrap(), c.to_vec().unwrap());
+            let differing = g
+                .iter()
+                .zip(&c)
+                .filter(|(a, b)| a.to_bits() != b.to_bits())
+                .count();
+            assert_eq!(
+                differing, 0,
+                "start {start} len {len}: {differing} draws differ"
+            );
+            cases += 1;
+        }
+    }
+    println!("gpu randn_from: {cases} unaligned spans bit-identical to the CPU");
+}
+
+#[test]
 fn gpu_reparameterize_matches_cpu_values_and_gradients() {
     let Some(dev) = gpu() else { return };
     let cpu = Device::cpu();

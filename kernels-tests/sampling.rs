@@ -73,6 +73,34 @@ fn randn_is_a_function_of_seed_offset_and_index() {
     }
 }
 
+#[test]
+fn randn_from_is_the_same_span_of_the_stream() {
+    let dev = Device::cpu();
+    // Starts in every lane of a Philox block, lengths that end in every lane, and a span
+    // long enough to run in parallel chunks.
+    for start in [0u64, 1, 2, 3, 4, 5, 31, 4095, 4097, 1_000_001] {
+        for len in [1usize, 2, 3, 4, 7, 31, 20_003] {
+            let got = Tensor::randn_from(&[len], 9, 4, start, &dev)
+                .unwrap()
+                .to_vec()
+                .unwrap();
+            for (i, &x) in got.iter().enumerate() {
+                let want = normal_at(9, 4, start + i as u64);
+                assert_eq!(
+                    x.to_bits(),
+                    want.to_bits(),
+                    "start {start} len {len} element {i}"
+                );
+            }
+        }
+    }
+    let past_the_end = Tensor::randn_from(&[8], 0, 0, (1 << 34) - 4, &dev);
+    let err = past_the_end
+        .expect_err("a span past the stream's end")
+        .to_string();
+    assert!(err.contains("2^34"), "{err}");
+}
+
 /// Standard normal CDF with erf from Abramowitz & Stegun 7.1.26 (|error| < 1.5e-7).
 fn normal_cdf(x: f64) -> f64 {
     let z = x.abs() / std::f64::consts::SQRT_2;

@@ -16,7 +16,8 @@
 const WG: u32 = 256u;
 
 // Mirrored by SampleParams in src/backend/gpu/params.rs; its test compares the layouts.
-struct SampleParams { len: u32, seed_lo: u32, seed_hi: u32, off_lo: u32, off_hi: u32, zero: u32, pad1: u32, pad2: u32 }
+// Output i is stream element 4 first_block + skip + i (skip < 4).
+struct SampleParams { len: u32, seed_lo: u32, seed_hi: u32, off_lo: u32, off_hi: u32, zero: u32, first_block: u32, skip: u32 }
 @group(0) @binding(0) var<uniform> p: SampleParams;
 //#if REPARAM
 @group(0) @binding(1) var<storage, read> mu: array<f32>;
@@ -145,15 +146,18 @@ fn box_muller(x1: u32, x2: u32) -> vec2<f32> {
 @compute @workgroup_size(WG)
 fn normals(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
            @builtin(local_invocation_index) lid: u32) {
-    let block = (wg.y * nwg.x + wg.x) * WG + lid;
-    let first = block * 4u;
-    if (first >= p.len) { return; }
+    let t = (wg.y * nwg.x + wg.x) * WG + lid;
+    // Lanes of this thread's block land at outputs 4 t - skip + i; the first block may
+    // start before output 0 (t = 0, lanes below skip) and the last may run past len.
+    if (t * 4u >= p.len + p.skip) { return; }
+    let block = p.first_block + t;
     let w = philox(vec4<u32>(block, 0u, p.off_lo, p.off_hi), vec2<u32>(p.seed_lo, p.seed_hi));
     let a = box_muller(w.x, w.y);
     let b = box_muller(w.z, w.w);
     let n = array<f32, 4>(a.x, a.y, b.x, b.y);
     for (var i = 0u; i < 4u; i++) {
-        let idx = first + i;
+        if (t * 4u + i < p.skip) { continue; }
+        let idx = t * 4u + i - p.skip;
         if (idx < p.len) {
 //#if REPARAM
             out[idx] = mu[idx] + exp(0.5 * logvar[idx]) * n[i];

@@ -139,6 +139,9 @@ pub struct SampleSpec {
     pub seed: u64,
     /// Stream selector (counter words 2 and 3).
     pub offset: u64,
+    /// Index of the stream element the first output value takes (output `i` is element
+    /// `start + i`), so a slice of a long stream costs only its own length.
+    pub start: u64,
 }
 
 /// A batch of symmetric `[n, n]` matrices, contiguous.

@@ -23,6 +23,7 @@ use crate::nn::init::normal;
 use crate::nn::{KvCache, LayerNorm, Linear, Param, TransformerBlock};
 use crate::rng::Rng;
 use crate::tensor::{no_grad, Device, Tensor};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -339,9 +340,10 @@ impl BehaviorTransformer {
         self.predict(x, &h)
     }
 
-    /// Fresh (empty) key/value caches, one per block, for [`forward_cached`](Self::forward_cached).
+    /// Fresh (empty) key/value caches, one per block, for [`forward_cached`](Self::forward_cached),
+    /// each allocated for the whole context on its first use (no regrowth mid-decode).
     pub fn new_caches(&self) -> Vec<KvCache> {
-        vec![KvCache::new(); self.blocks.len()]
+        vec![KvCache::with_capacity(self.config.context); self.blocks.len()]
     }
 
     /// The next-frame distribution after new frames `x` `[batch, t_new, 31]` that follow
@@ -435,6 +437,12 @@ impl BehaviorTransformer {
                     format!("prefix {i} is a {} trajectory", pre.embodiment.name()),
                 ));
             }
+            if pre.dt != dt {
+                return Err(Error::invalid(
+                    OP,
+                    format!("prefix {i} has a step of {} s, prefix 0 of {dt} s", pre.dt),
+                ));
+            }
             if pre.steps() != p {
                 return Err(Error::invalid(
                     OP,
@@ -460,47 +468,77 @@ impl BehaviorTransformer {
                 return Err(Error::invalid(OP, format!("temperature {t} must be >= 0")));
             }
         }
-        let mut out = Vec::with_capacity(prefixes.len());
         let per_batch = self.device.decode_batch();
-        for (c, chunk) in prefixes.chunks(per_batch).enumerate() {
-            let first_item = first_item + c * per_batch;
-            let mut values = Vec::with_capacity(chunk.len() * p * HUMAN_DIM);
-            for pre in chunk {
-                values.extend_from_slice(&pre.values);
-            }
-            self.stats.normalize_in_place(&mut values)?;
-            let frames = no_grad(|| {
-                let prefix = Tensor::from_vec(values, &[chunk.len(), p, HUMAN_DIM], &self.device)?;
-                let n = chunk.len();
-                // Step j draws from the Philox stream (seed, offset j); demonstration `item`
-                // takes row `item` of it, so its noise depends neither on how many are
-                // generated at once nor on how a run is split into calls.
-                let eps = |j: usize| -> Result<Tensor> {
-                    match sampling {
-                        Sampling::Mean => Tensor::zeros(&[n, 1, HUMAN_DIM], &self.device),
-                        Sampling::Temperature(_) => Tensor::randn(
-                            &[first_item + n, HUMAN_DIM],
-                            seed,
-                            j as u64,
-                            &self.device,
-                        )?
-                        .narrow(0, first_item, n)?
-                        .reshape(&[n, 1, HUMAN_DIM]),
-                    }
-                };
-                if cached {
-                    self.rollout_cached(&prefix, steps, sampling, eps)
-                } else {
-                    self.rollout_recomputing(&prefix, steps, sampling, eps)
-                }
-            })?;
-            let mut values = frames.to_vec()?;
-            self.stats.denormalize_in_place(&mut values)?;
-            for demo in values.chunks_exact((p + steps) * HUMAN_DIM) {
-                out.push(Trajectory::new(Embodiment::Human, dt, demo.to_vec())?);
-            }
+        let run = |(c, chunk): (usize, &[Trajectory])| {
+            let item = first_item + c * per_batch;
+            self.generate_chunk(chunk, steps, sampling, (seed, item), cached)
+        };
+        // Chunks are independent: on the CPU they run side by side, one per thread, so
+        // every op of a decode step stays on one thread (a chunk's products are too small
+        // to split across threads without the hand-off costing more than it saves).
+        let chunks: Vec<Vec<Trajectory>> = if self.device.decode_streams() > 1 {
+            prefixes
+                .par_chunks(per_batch)
+                .enumerate()
+                .map(run)
+                .collect::<Result<_>>()?
+        } else {
+            prefixes
+                .chunks(per_batch)
+                .enumerate()
+                .map(run)
+                .collect::<Result<_>>()?
+        };
+        Ok(chunks.into_iter().flatten().collect())
+    }
+
+    /// [`generate_with`](Self::generate_with) for one chunk of prefixes whose first one is
+    /// item `first_item` of the run (its noise row).
+    fn generate_chunk(
+        &self,
+        chunk: &[Trajectory],
+        steps: usize,
+        sampling: Sampling,
+        (seed, first_item): (u64, usize),
+        cached: bool,
+    ) -> Result<Vec<Trajectory>> {
+        let (p, dt) = (chunk[0].steps(), chunk[0].dt);
+        let mut values = Vec::with_capacity(chunk.len() * p * HUMAN_DIM);
+        for pre in chunk {
+            values.extend_from_slice(&pre.values);
         }
-        Ok(out)
+        self.stats.normalize_in_place(&mut values)?;
+        // no_grad per chunk: the flag is per thread, and chunks may run on worker threads.
+        let frames = no_grad(|| {
+            let prefix = Tensor::from_vec(values, &[chunk.len(), p, HUMAN_DIM], &self.device)?;
+            let n = chunk.len();
+            // Step j draws from the Philox stream (seed, offset j); demonstration `item`
+            // takes row `item` of it, so its noise depends neither on how many are
+            // generated at once nor on how a run is split into calls.
+            let eps = |j: usize| -> Result<Tensor> {
+                match sampling {
+                    Sampling::Mean => Tensor::zeros(&[n, 1, HUMAN_DIM], &self.device),
+                    Sampling::Temperature(_) => Tensor::randn_from(
+                        &[n, 1, HUMAN_DIM],
+                        seed,
+                        j as u64,
+                        (first_item * HUMAN_DIM) as u64,
+                        &self.device,
+                    ),
+                }
+            };
+            if cached {
+                self.rollout_cached(&prefix, steps, sampling, eps)
+            } else {
+                self.rollout_recomputing(&prefix, steps, sampling, eps)
+            }
+        })?;
+        let mut values = frames.to_vec()?;
+        self.stats.denormalize_in_place(&mut values)?;
+        values
+            .chunks_exact((p + steps) * HUMAN_DIM)
+            .map(|demo| Trajectory::new(Embodiment::Human, dt, demo.to_vec()))
+            .collect()
     }
 
     /// Prefix then `steps` sampled frames, `[n, p + steps, 31]`, feeding one new frame per

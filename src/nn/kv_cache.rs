@@ -21,12 +21,23 @@ pub struct KvCache {
     keys: Option<Tensor>,
     values: Option<Tensor>,
     len: usize,
+    /// Rows per head the first buffer is allocated with (at least [`MIN_CAPACITY`]).
+    reserve: usize,
 }
 
 impl KvCache {
     /// An empty cache.
     pub fn new() -> KvCache {
         KvCache::default()
+    }
+
+    /// An empty cache whose first append allocates room for `rows` positions per head,
+    /// so a decode of at most `rows` positions never regrows (a model knows its context).
+    pub fn with_capacity(rows: usize) -> KvCache {
+        KvCache {
+            reserve: rows,
+            ..KvCache::default()
+        }
     }
 
     /// Number of cached positions.
@@ -59,8 +70,8 @@ impl KvCache {
             ));
         }
         let added = k.shape()[2];
-        let keys = append_rows(self.keys.take(), self.len, k)?;
-        let values = append_rows(self.values.take(), self.len, v)?;
+        let keys = append_rows(self.keys.take(), self.len, self.reserve, k)?;
+        let values = append_rows(self.values.take(), self.len, self.reserve, v)?;
         self.len += added;
         self.keys = Some(keys.clone());
         self.values = Some(values.clone());
@@ -90,8 +101,8 @@ fn head_rows(
 
 /// `buf` (`len` filled rows per head, or none) with the rows of `new` written after
 /// them: in place when `buf` has room and nothing else holds it, else in a new buffer of
-/// doubled capacity.
-fn append_rows(buf: Option<Tensor>, len: usize, new: &Tensor) -> Result<Tensor> {
+/// doubled capacity (the first one of `reserve` rows when they suffice).
+fn append_rows(buf: Option<Tensor>, len: usize, reserve: usize, new: &Tensor) -> Result<Tensor> {
     const OP: &str = "KvCache::append";
     let (b, h, n, d) = (
         new.shape()[0],
@@ -114,9 +125,8 @@ fn append_rows(buf: Option<Tensor>, len: usize, new: &Tensor) -> Result<Tensor> 
             ))
         }
         old => {
-            let cap = need
-                .max(2 * old.as_ref().map_or(0, |t| t.shape()[2]))
-                .max(MIN_CAPACITY);
+            let grown = old.as_ref().map_or(reserve, |t| 2 * t.shape()[2]);
+            let cap = need.max(grown).max(MIN_CAPACITY);
             regrow(old.as_ref(), len, cap, [b, h, d], new)?
         }
     };
@@ -187,6 +197,12 @@ mod tests {
             for i in 0..40 {
                 assert_eq!(k[h * 64 + i], (100 * h + i) as f32);
             }
+        }
+        // A cache reserved for the whole decode allocates once.
+        let mut reserved = KvCache::with_capacity(40);
+        for step in 0..40 {
+            let (k, _) = reserved.append(&rows(step, 1), &rows(step, 1)).unwrap();
+            assert_eq!(k.shape()[2], 40, "step {step}");
         }
         // A clone shares the buffer: appending to it copies, the original is unchanged.
         let mut other = cache.clone();

@@ -95,17 +95,27 @@ impl Device {
     /// Sequences an autoregressive decode should advance together on this device (the
     /// behavior transformer's generation chunk).
     ///
-    /// CPU: measured when every step copied the growing key/value caches (before the
-    /// in-place KV cache and the host buffer pool), past a few megabytes per cache the
-    /// kernel's page faults dominated (300 demos of 128 steps, 2 threads: 1.6 s system
-    /// time at 32 per batch, 5.9 s at 1,024, with the same 4.3 s of user time). With
-    /// appends in place, 256 per batch measured within noise of 32 on a loaded 2-core
-    /// machine, so the smaller, lighter-on-memory chunk stays. GPU: a batch costs one
-    /// dispatch per op however large it is, so the chunk is large.
+    /// CPU: small, because the chunks run side by side (one per thread, see
+    /// [`decode_streams`](Self::decode_streams)) and each step re-reads a chunk's whole
+    /// key/value cache, which should stay in the last-level cache: 1,000 demos of 128
+    /// steps on 2 threads took 4.4-5.4 s at 8, 16 or 32 per chunk alike (32 MiB L3 AMD
+    /// EPYC); one chunk of 1,000 would stream its 0.5 GB of caches from memory every
+    /// step (10 s on 2 threads before chunks ran side by side). GPU: a batch costs one dispatch per op however large it is, so
+    /// the chunk is large.
     pub fn decode_batch(&self) -> usize {
         match self {
             Device::Cpu => 32,
             Device::Gpu(_) => 1024,
+        }
+    }
+
+    /// How many decode chunks (of [`decode_batch`](Self::decode_batch) sequences) should
+    /// run at once: on the CPU one per thread, each thread running its chunk's ops alone;
+    /// on a GPU one, whose ops already fill the device.
+    pub fn decode_streams(&self) -> usize {
+        match self {
+            Device::Cpu => rayon::current_num_threads(),
+            Device::Gpu(_) => 1,
         }
     }
 

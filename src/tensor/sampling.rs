@@ -10,10 +10,18 @@ use crate::error::{Error, Result};
 const MAX_STREAM_LEN: usize = 1 << 34;
 
 fn check_stream_len(op: &'static str, shape: &[usize]) -> Result<()> {
-    if shape::numel(shape) > MAX_STREAM_LEN {
+    check_stream_slice(op, shape, 0)
+}
+
+/// Checks that elements `start..start + numel(shape)` lie inside one stream.
+fn check_stream_slice(op: &'static str, shape: &[usize], start: u64) -> Result<()> {
+    let end = start.checked_add(shape::numel(shape) as u64);
+    if end.is_none_or(|end| end > MAX_STREAM_LEN as u64) {
         return Err(Error::shape(
             op,
-            format!("{shape:?} has more than 2^34 elements, the length of one random stream"),
+            format!(
+                "{shape:?} from element {start} reaches past 2^34 elements, the length of one random stream"
+            ),
         ));
     }
     Ok(())
@@ -23,8 +31,26 @@ impl Tensor {
     /// Standard normals of the Philox stream `(seed, offset)`: element `i` (row-major) is
     /// a function of `(seed, offset, i)` only, bit-identical on every device.
     pub fn randn(shape: &[usize], seed: u64, offset: u64, device: &Device) -> Result<Tensor> {
-        check_stream_len("randn", shape)?;
-        let storage = Storage::randn(shape::numel(shape), SampleSpec { seed, offset }, device)?;
+        Tensor::randn_from(shape, seed, offset, 0, device)
+    }
+
+    /// Elements `start..` of the Philox stream `(seed, offset)` as a tensor of `shape`
+    /// (element `i` is stream element `start + i`): equal to the same span of a longer
+    /// [`Tensor::randn`], at the cost of this span only.
+    pub fn randn_from(
+        shape: &[usize],
+        seed: u64,
+        offset: u64,
+        start: u64,
+        device: &Device,
+    ) -> Result<Tensor> {
+        check_stream_slice("randn", shape, start)?;
+        let sample = SampleSpec {
+            seed,
+            offset,
+            start,
+        };
+        let storage = Storage::randn(shape::numel(shape), sample, device)?;
         Ok(Tensor::from_storage(
             storage,
             shape.to_vec(),
@@ -45,7 +71,11 @@ impl Tensor {
             ));
         }
         check_stream_len(OP, mu.shape())?;
-        let sample = SampleSpec { seed, offset };
+        let sample = SampleSpec {
+            seed,
+            offset,
+            start: 0,
+        };
         let storage = Storage::reparameterize(mu.storage(), logvar.storage(), sample)?;
         Ok(Tensor::derived(
             storage,

@@ -8,13 +8,22 @@ use rayon::prelude::*;
 /// Blocks of four values handed to one rayon task.
 const BLOCKS_PER_TASK: usize = 1024;
 
-/// Fills `out` with elements `0..out.len()` of the normal stream `sample`.
+/// Fills `out` with elements `start..start + out.len()` of the normal stream `sample`.
 fn fill_normals(out: &mut [f32], sample: SampleSpec) {
     let fill = |(task, chunk): (usize, &mut [f32])| {
-        let first_block = task * BLOCKS_PER_TASK;
-        for (b, dst) in chunk.chunks_mut(4).enumerate() {
-            let n = normals_block(sample.seed, sample.offset, (first_block + b) as u64);
-            dst.copy_from_slice(&n[..dst.len()]);
+        // Stream element of chunk[0], and the Philox block and lane it sits in.
+        let first = sample.start + (task * 4 * BLOCKS_PER_TASK) as u64;
+        let mut block = first / 4;
+        let mut lane = (first % 4) as usize;
+        let mut rest = chunk;
+        while !rest.is_empty() {
+            let n = normals_block(sample.seed, sample.offset, block);
+            let take = (4 - lane).min(rest.len());
+            let (dst, tail) = rest.split_at_mut(take);
+            dst.copy_from_slice(&n[lane..lane + take]);
+            rest = tail;
+            block += 1;
+            lane = 0;
         }
     };
     if out.len() >= PARALLEL_THRESHOLD {

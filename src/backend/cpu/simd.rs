@@ -1,9 +1,9 @@
 //! Element-wise loop drivers: split across rayon threads for large slices, and compiled
-//! a second time for AVX-512 (chosen at run time when the CPU has it).
+//! again for AVX-512 and for AVX2 (the widest the CPU has is chosen at run time).
 //!
 //! The crate is built for baseline x86-64 (SSE2), so a vectorised loop is 4 lanes wide
 //! unless a function is compiled with wider target features. The loop bodies here are
-//! generic over the per-element function and inlined into a `#[target_feature]` copy;
+//! generic over the per-element function and inlined into `#[target_feature]` copies;
 //! without fast-math flags the compiler does not contract or reorder float operations,
 //! so both copies give bit-identical results and only the speed differs.
 
@@ -40,6 +40,12 @@ unsafe fn update1_avx512(acc: &mut [f32], a: &[f32], f: impl Fn(f32, f32) -> f32
     update1_body(acc, a, f)
 }
 
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn update1_avx2(acc: &mut [f32], a: &[f32], f: impl Fn(f32, f32) -> f32) {
+    update1_body(acc, a, f)
+}
+
 #[inline(always)]
 fn apply_body(xs: &mut [f32], f: impl Fn(f32) -> f32) {
     for x in xs.iter_mut() {
@@ -54,8 +60,20 @@ unsafe fn apply_avx512(xs: &mut [f32], f: impl Fn(f32) -> f32) {
 }
 
 #[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn apply_avx2(xs: &mut [f32], f: impl Fn(f32) -> f32) {
+    apply_body(xs, f)
+}
+
+#[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
 unsafe fn map1_avx512(dst: &mut [f32], a: &[f32], f: impl Fn(f32) -> f32) {
+    map1_body(dst, a, f)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn map1_avx2(dst: &mut [f32], a: &[f32], f: impl Fn(f32) -> f32) {
     map1_body(dst, a, f)
 }
 
@@ -63,6 +81,27 @@ unsafe fn map1_avx512(dst: &mut [f32], a: &[f32], f: impl Fn(f32) -> f32) {
 #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
 unsafe fn map2_avx512(dst: &mut [f32], a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) {
     map2_body(dst, a, b, f)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn map2_avx2(dst: &mut [f32], a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) {
+    map2_body(dst, a, b, f)
+}
+
+/// Whether the AVX2 copies may run here (the detection result is cached by std). They
+/// enable AVX2 without FMA: a fused multiply-add would round differently from the
+/// baseline copy, and every copy must give the same bits.
+#[inline]
+pub(crate) fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
 /// Whether the AVX-512 copies may run here (the detection result is cached by std).
@@ -91,6 +130,12 @@ pub(crate) fn map1_serial(dst: &mut [f32], a: &[f32], f: impl Fn(f32) -> f32) {
         unsafe { map1_avx512(dst, a, f) };
         return;
     }
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU supports AVX2, the only feature the copy was compiled for.
+        unsafe { map1_avx2(dst, a, f) };
+        return;
+    }
     map1_body(dst, a, f)
 }
 
@@ -101,6 +146,12 @@ pub(crate) fn map2_serial(dst: &mut [f32], a: &[f32], b: &[f32], f: impl Fn(f32,
     if has_avx512() {
         // SAFETY: as in map1_serial.
         unsafe { map2_avx512(dst, a, b, f) };
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU supports AVX2, the only feature the copy was compiled for.
+        unsafe { map2_avx2(dst, a, b, f) };
         return;
     }
     map2_body(dst, a, b, f)
@@ -115,6 +166,12 @@ pub(crate) fn apply_serial(xs: &mut [f32], f: impl Fn(f32) -> f32) {
         unsafe { apply_avx512(xs, f) };
         return;
     }
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU supports AVX2, the only feature the copy was compiled for.
+        unsafe { apply_avx2(xs, f) };
+        return;
+    }
     apply_body(xs, f)
 }
 
@@ -125,6 +182,12 @@ pub(crate) fn update1_serial(acc: &mut [f32], a: &[f32], f: impl Fn(f32, f32) ->
     if has_avx512() {
         // SAFETY: as in map1_serial.
         unsafe { update1_avx512(acc, a, f) };
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU supports AVX2, the only feature the copy was compiled for.
+        unsafe { update1_avx2(acc, a, f) };
         return;
     }
     update1_body(acc, a, f)
@@ -178,6 +241,16 @@ mod tests {
             .iter()
             .zip(&fast)
             .all(|(p, q)| p.to_bits() == q.to_bits()));
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            let mut wide = vec![0.0; n];
+            // SAFETY: the CPU has AVX2 (checked above).
+            unsafe { map2_avx2(&mut wide, &a, &b, f) };
+            assert!(plain
+                .iter()
+                .zip(&wide)
+                .all(|(p, q)| p.to_bits() == q.to_bits()));
+        }
         let mut one = vec![0.0; n];
         map1(&mut one, &a, super::super::fast_math::gelu);
         for (o, &x) in one.iter().zip(&a) {

@@ -171,11 +171,12 @@ uniforms! {
         v_heads: u32, v_batch: u32, v_head: u32, v_row: u32, v_off: u32,
         o_heads: u32, o_batch: u32, o_head: u32, o_row: u32, o_off: u32,
     }
-    /// `normals`: `len` values of the Philox stream (seed, offset) in 32-bit halves;
-    /// `zero` must be 0 (the shader xors products with it to stop fma contraction).
+    /// `normals`: `len` values of the Philox stream (seed, offset) in 32-bit halves, from
+    /// lane `skip` of block `first_block` on; `zero` must be 0 (the shader xors products
+    /// with it to stop fma contraction).
     SampleParams in Sample {
         len: u32, seed_lo: u32, seed_hi: u32, off_lo: u32,
-        off_hi: u32, zero: u32, pad1: u32, pad2: u32,
+        off_hi: u32, zero: u32, first_block: u32, skip: u32,
     }
     /// Every eigh kernel: `batch` matrices of order `n`, `sweeps` per dispatch, rotation
     /// threshold `tol`.

@@ -9,7 +9,8 @@ use crate::backend::fused::SampleSpec;
 use crate::error::{Error, Result};
 use std::sync::Arc;
 
-/// Threads per workgroup; each thread makes one Philox block of four values.
+/// Threads per workgroup; each thread makes one Philox block of four values (the first
+/// and last block of an unaligned slice are only partly written).
 const THREADS: usize = 256;
 
 fn launch(
@@ -22,6 +23,21 @@ fn launch(
     if len == 0 {
         return Ok(out);
     }
+    // Output 0 is lane `skip` of block `first_block`; every block this call touches must
+    // have a 32-bit index (the shader's counter word 1 is 0).
+    let first_block = sample.start / 4;
+    let last_block = (sample.start + len as u64 - 1) / 4;
+    if last_block > u32::MAX as u64 {
+        return Err(Error::invalid(
+            "randn",
+            format!(
+                "elements {}..{} lie past the 2^34 elements of one stream",
+                sample.start,
+                sample.start + len as u64
+            ),
+        ));
+    }
+    let skip = (sample.start % 4) as usize;
     // The 64-bit seed and offset in 32-bit halves (the truncations are the split).
     let params = SampleParams {
         len: word("len", len)?,
@@ -31,7 +47,8 @@ fn launch(
         off_hi: (sample.offset >> 32) as u32,
         // Must stay 0: the shader's fma barrier (see SampleParams).
         zero: 0,
-        ..Default::default()
+        first_block: first_block as u32,
+        skip: skip as u32,
     };
     let key = KernelKey {
         shader: Shader::Sample,
@@ -44,7 +61,7 @@ fn launch(
         &key,
         &params,
         &buffers,
-        grid_2d(len.div_ceil(4).div_ceil(THREADS))?,
+        grid_2d((skip + len).div_ceil(4).div_ceil(THREADS))?,
     )?;
     Ok(out)
 }

@@ -303,7 +303,7 @@ impl RobotPolicy {
             }
             self.stats.normalize_in_place(&mut frames)?;
             let mut out: Vec<Vec<f32>> = frames.chunks(ROBOT_DIM).map(|f| f.to_vec()).collect();
-            let mut caches = vec![KvCache::new(); self.blocks.len()];
+            let mut caches = vec![KvCache::with_capacity(STEPS - 1); self.blocks.len()];
             let mut current = Tensor::from_vec(frames, &[n, 1, ROBOT_DIM], &self.device)?;
             for step in 0..STEPS - 1 {
                 let mut h = self.tokens(&current, step, condition.as_ref())?;
