@@ -164,6 +164,33 @@ impl MethodId {
     pub fn is_generated(self) -> bool {
         self != MethodId::ScriptedExpert
     }
+
+    /// Every method and baseline, each projectable one also projected.
+    pub fn all() -> Vec<MethodId> {
+        let bases = VariantId::ALL.map(MethodId::CycleVae).into_iter().chain([
+            MethodId::BehaviorDemos,
+            MethodId::NoHuman,
+            MethodId::Retargeting,
+            MethodId::Rrt,
+            MethodId::ImitationLearning,
+            MethodId::DecisionTransformer,
+            MethodId::PairedMapping,
+        ]);
+        let mut all = vec![MethodId::ScriptedExpert];
+        for base in bases {
+            all.push(base);
+            if let Some(p) = Projectable::of(base) {
+                all.push(MethodId::Projected(p));
+            }
+        }
+        all.extend(NOT_REPRODUCED);
+        all
+    }
+
+    /// The method whose [`MethodId::label`] is `label` (reading a shard manifest), if any.
+    pub fn from_label(label: &str) -> Option<MethodId> {
+        MethodId::all().into_iter().find(|id| id.label() == label)
+    }
 }
 
 /// Paired tasks given to a method: each task's human demonstration, the expert robot
@@ -301,6 +328,36 @@ mod tests {
         }
         assert_eq!(Projectable::of(MethodId::ScriptedExpert), None);
         assert_eq!(Projectable::of(MethodId::Damon), None);
+    }
+
+    #[test]
+    fn every_method_is_listed_once_and_found_by_its_label() {
+        let all = MethodId::all();
+        for id in &all {
+            // A new variant must be listed in `all` (this match stops compiling first).
+            match id {
+                MethodId::ScriptedExpert
+                | MethodId::CycleVae(_)
+                | MethodId::Projected(_)
+                | MethodId::BehaviorDemos
+                | MethodId::NoHuman
+                | MethodId::Retargeting
+                | MethodId::Rrt
+                | MethodId::ImitationLearning
+                | MethodId::DecisionTransformer
+                | MethodId::PairedMapping
+                | MethodId::Damon
+                | MethodId::Vid2Robot => {}
+            }
+            assert_eq!(
+                MethodId::from_label(id.label()),
+                Some(*id),
+                "{}",
+                id.label()
+            );
+        }
+        assert_eq!(all.len(), 1 + 2 * (VariantId::ALL.len() + 7) + 2);
+        assert_eq!(MethodId::from_label("Ours (CycleVAE) "), None);
     }
 
     #[test]

@@ -309,7 +309,10 @@ pub fn report_text(
     for row in &times.rows {
         let secs = row.seconds;
         let cell = match (row.reused, row.original) {
-            (false, _) => format!("{secs:.1}"),
+            (false, _) => match &row.note {
+                Some(note) => format!("{secs:.1} ({note})"),
+                None => format!("{secs:.1}"),
+            },
             (true, Some(o)) => format!("{o:.1} (outputs reused in this run: {secs:.1})"),
             (true, None) => format!("{secs:.1} (outputs reused; original time unknown)"),
         };

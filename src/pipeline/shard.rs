@@ -2,7 +2,8 @@
 //! of a stage's items in its own folder, `shard-i-of-n/`, with a manifest (`shard.json`)
 //! saying which part of which run it is; a merge reads every manifest, checks that they
 //! make one complete run, and combines the parts into exactly the bytes of the unsharded
-//! stage. The data stage ([`super::data_shard`]), the evaluation stage
+//! stage (for the evaluation, of everything the unsharded run writes from it, wall-clock
+//! figures aside). The data stage ([`super::data_shard`]), the evaluation stage
 //! ([`super::evaluation_shard`]) and `expert-generate` ([`super::expert_shard`]) shard
 //! this way.
 
@@ -69,6 +70,10 @@ pub trait ShardPart: Serialize + DeserializeOwned {
     fn spec(&self) -> ShardSpec;
     /// Whether `other` is a part of the same run (the same shard count, seed and sizes).
     fn same_run(&self, other: &Self) -> bool;
+    /// What makes this a part of another run than `other`, in words (None when it is not).
+    fn difference(&self, other: &Self) -> Option<String> {
+        (!self.same_run(other)).then(|| "shard count, seed, sizes or methods differ".to_string())
+    }
 }
 
 /// File name of a shard's manifest inside its folder.
@@ -120,11 +125,11 @@ pub fn read_manifests<M: ShardPart>(dir: &Path) -> Result<Vec<M>> {
     };
     let count = first.spec().count;
     for (path, m) in &found[1..] {
-        if !m.same_run(first) {
+        if let Some(why) = m.difference(first) {
             return Err(Error::format(
                 path,
                 format!(
-                    "shard {}/{} belongs to another run than {} (shard count, seed, sizes or methods differ)",
+                    "shard {}/{} belongs to another run than {} ({why})",
                     m.spec().index,
                     m.spec().count,
                     first_path.display()

@@ -89,6 +89,8 @@ pub struct StageRow {
     pub reused: bool,
     /// Seconds it took when its work was done, if known.
     pub original: Option<f64>,
+    /// What `seconds` is made of when it is not one wall time (a sharded stage's).
+    pub note: Option<String>,
 }
 
 /// Wall time of each stage of a run, for the report.
@@ -143,11 +145,43 @@ impl StageTimes {
             seconds: secs,
             reused,
             original,
+            note: None,
         });
+        self.save()?;
+        Ok(value)
+    }
+
+    /// Records `stage` as done by shards elsewhere, one wall time per shard: the stage's
+    /// time is their sum (what one process would have spent), its row names the shards and
+    /// the longest.
+    pub fn record_shards(&mut self, stage: Stage, shard_seconds: &[f64]) -> Result<()> {
+        let secs: f64 = shard_seconds.iter().sum();
+        let longest = shard_seconds.iter().copied().fold(0.0, f64::max);
+        println!(
+            "== {}: {secs:.1} s in {} shards (longest {longest:.1} s)",
+            stage.label(),
+            shard_seconds.len()
+        );
+        self.computed.insert(stage.label(), secs);
+        self.rows.push(StageRow {
+            stage,
+            seconds: secs,
+            reused: false,
+            original: Some(secs),
+            note: Some(format!(
+                "sum of {} shards' wall times, longest {longest:.1}",
+                shard_seconds.len()
+            )),
+        });
+        self.save()
+    }
+
+    /// Writes the computed times to `stages.json`.
+    fn save(&self) -> Result<()> {
         if let Ok(text) = serde_json::to_string_pretty(&self.computed) {
             write_atomic(&self.file, text.as_bytes())?;
         }
-        Ok(value)
+        Ok(())
     }
 }
 
@@ -182,6 +216,19 @@ mod tests {
         assert_eq!(again.rows[0].original, Some(recorded));
         assert!(again.rows[0].reused);
         assert_eq!(again.rows[1].original, None);
+        // A sharded stage counts the sum of its shards' times, as a later run reads it.
+        again
+            .record_shards(Stage::Evaluate, &[1.5, 4.0, 2.5])
+            .unwrap();
+        let row = &again.rows[2];
+        assert_eq!(
+            (row.seconds, row.reused, row.original),
+            (8.0, false, Some(8.0))
+        );
+        assert!(row.note.as_deref().unwrap().contains("3 shards"));
+        let mut later = StageTimes::load(&dir);
+        later.run(Stage::Evaluate, || Ok(((), true))).unwrap();
+        assert_eq!(later.rows[0].original, Some(8.0));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
