@@ -1,9 +1,12 @@
 //! The evaluation harness and the result tables against hand-computed cases.
 
+use std::path::Path;
 use xembody::data::{Embodiment, Trajectory};
+use xembody::eval::harness::{run_trials, summarise_trials, TrialPart};
 use xembody::eval::metrics::{arm_joints, joint_rmse, smoothness};
 use xembody::eval::tables::{csv_text, success_side_by_side, table_one, table_two, CSV_COLUMNS};
-use xembody::eval::{evaluate_method, Execution, MethodResult, TrialInput};
+use xembody::eval::trial_codec::{Decoder, Encoder};
+use xembody::eval::{evaluate_method, Execution, MethodEvaluation, MethodResult, TrialInput};
 use xembody::sim::{expert, Ball, EpisodeOptions};
 
 /// The expert's first frame held for the whole trajectory (the hand never opens).
@@ -97,6 +100,64 @@ fn harness_counts_known_successes_failures_and_paired_errors() {
     assert_eq!(ok.unwrap().index, 0);
     assert_eq!(failed.unwrap().index, 1);
     assert!(!ok.unwrap().ball_height.is_empty());
+
+    // Parts of the trials (as evaluation shards run them), through their bytes and put
+    // together in trial order, summarise exactly as the whole: every float the same bits.
+    let options = EpisodeOptions::default();
+    let mut whole = TrialPart {
+        facts: vec![],
+        records: vec![vec![]; Execution::ALL.len()],
+    };
+    for range in [0..1, 1..1, 1..3, 3..4] {
+        let part = run_trials(
+            "test",
+            &inputs,
+            range,
+            Ball::Light,
+            &options,
+            &Execution::ALL,
+        )
+        .unwrap();
+        let mut e = Encoder::new();
+        e.put(&part);
+        let bytes = e.into_bytes();
+        let mut d = Decoder::new(&bytes, Path::new("records.bin"));
+        let part: TrialPart = d.get().unwrap();
+        d.finish().unwrap();
+        whole.facts.extend(part.facts);
+        for (all, records) in whole.records.iter_mut().zip(part.records) {
+            all.extend(records);
+        }
+    }
+    let merged =
+        summarise_trials("test", Ball::Light, "cpu, test", &Execution::ALL, whole).unwrap();
+    // (The catch planner's time per update is wall-clock time, measured in each episode.)
+    let timeless = |e: &MethodEvaluation| {
+        let mut e = e.clone();
+        for c in &mut e.conditions {
+            for p in c.trials.iter_mut().filter_map(|t| t.platform.as_mut()) {
+                (p.planner.seconds, p.planner.max_seconds) = (0.0, 0.0);
+            }
+        }
+        format!("{e:?}")
+    };
+    assert_eq!(timeless(&merged), timeless(&ev));
+    // Records that do not cover the trials in order are refused.
+    let mut short = run_trials(
+        "test",
+        &inputs,
+        0..4,
+        Ball::Light,
+        &options,
+        &Execution::ALL,
+    )
+    .unwrap();
+    short.records[1].pop();
+    let err = summarise_trials("test", Ball::Light, "cpu", &Execution::ALL, short).unwrap_err();
+    assert!(
+        err.to_string().contains("do not cover trials 0..4"),
+        "{err}"
+    );
 }
 
 fn row(

@@ -5,8 +5,7 @@ use super::{DeviceArg, Run};
 use crate::error::Result;
 use crate::pipeline::config::{DEFAULT_OUT, DEFAULT_SEED};
 use crate::pipeline::estimate::paper_scale_estimate;
-use crate::pipeline::evaluation_shard::merge_evaluation_shards;
-use crate::pipeline::run::{prepare, run_evaluation_shard};
+use crate::pipeline::run::{merge, prepare, run_evaluation_shard};
 use crate::pipeline::shard::ShardSpec;
 use crate::pipeline::{run, PipelineConfig, Scale};
 use clap::Parser;
@@ -48,8 +47,9 @@ pub struct PipelineArgs {
     #[arg(long, conflicts_with = "merge")]
     pub shard: Option<ShardSpec>,
     /// Combine the evaluation shards in --out/evaluation into the trials.csv an unsharded
-    /// run writes there.
-    #[arg(long)]
+    /// run writes there, then finish the run as it would: results.csv, the figures and
+    /// report.md (give the shards' flags; the stages before the evaluation are reused).
+    #[arg(long, conflicts_with = "fresh")]
     pub merge: bool,
     /// Where models train and generate.
     #[command(flatten)]
@@ -103,11 +103,6 @@ impl PipelineArgs {
 impl Run for PipelineArgs {
     fn run(self) -> Result<()> {
         let cfg = self.config()?;
-        if self.merge {
-            let path = merge_evaluation_shards(&cfg.out)?;
-            println!("merged the evaluation shards into {}", path.display());
-            return Ok(());
-        }
         if let Some(shard) = self.shard {
             return run_evaluation_shard(&cfg, shard);
         }
@@ -116,7 +111,11 @@ impl Run for PipelineArgs {
             println!("stages before the evaluation done in {}", cfg.out.display());
             return Ok(());
         }
-        run(&cfg)?;
+        if self.merge {
+            merge(&cfg)?;
+        } else {
+            run(&cfg)?;
+        }
         if cfg.scale != Scale::Paper {
             // What the paper's scale would cost here, from this run's stage times.
             let estimate = paper_scale_estimate(&cfg, &self.preset(Scale::Paper)?)?;

@@ -305,9 +305,9 @@ struct Condition<'a> {
     records: &'a [TrialRecord],
 }
 
-/// Properties of the generated trajectories, shared by both conditions.
+/// Properties of the generated trajectories, shared by every execution.
 struct Generated<'a> {
-    inputs: &'a [TrialInput],
+    facts: &'a [TrajectoryFacts],
     limit_pass: usize,
     paired: &'a [(f64, f64)],
 }
@@ -321,14 +321,14 @@ fn summarise(
 ) -> Result<MethodResult> {
     let Condition { execution, records } = *condition;
     let Generated {
-        inputs,
+        facts,
         limit_pass,
         paired,
     } = *generated;
     let successes: Vec<bool> = records.iter().map(|r| r.success).collect();
     let s: Vec<f64> = records.iter().filter_map(|r| r.smoothness).collect();
-    let n = inputs.len() as f64;
-    let t_gen = inputs.iter().map(|i| i.gen_seconds).sum::<f64>() / n;
+    let n = facts.len() as f64;
+    let t_gen = facts.iter().map(|f| f.gen_seconds).sum::<f64>() / n;
     let successes_n = successes.iter().filter(|&&x| x).count();
     let (low, high) = wilson_interval(successes_n, records.len())?;
     let mean = |v: &[f64]| {
@@ -362,6 +362,29 @@ fn summarise(
     })
 }
 
+/// What the summary keeps of one generated trajectory, known before it runs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrajectoryFacts {
+    /// Wall time it took to generate the trajectory (or to fail), s.
+    pub gen_seconds: f64,
+    /// Whether the trajectory passes `limits::check` unchanged (false when there is none).
+    pub passes_limits: bool,
+    /// On a paired trial with a trajectory: its joint RMSE (rad) and hand error (m)
+    /// against the expert's.
+    pub paired: Option<(f64, f64)>,
+}
+
+/// A contiguous part of one method's trials on one ball: what [`summarise_trials`] needs
+/// of them. Parts of the trials (as evaluation shards make) concatenated in trial order
+/// summarise exactly as the whole.
+#[derive(Clone, Debug)]
+pub struct TrialPart {
+    /// Each trial's trajectory facts, in trial order.
+    pub facts: Vec<TrajectoryFacts>,
+    /// The trial records under each execution (outer: execution, inner: trial in order).
+    pub records: Vec<Vec<TrialRecord>>,
+}
+
 /// Palm-frame origin of every frame of a robot trajectory, by forward kinematics, m.
 pub fn palm_path(panda: &Panda, trajectory: &Trajectory) -> Result<Vec<[f64; 3]>> {
     Ok(arm_joints(trajectory)?
@@ -373,56 +396,14 @@ pub fn palm_path(panda: &Panda, trajectory: &Trajectory) -> Result<Vec<[f64; 3]>
         .collect())
 }
 
-/// The trial records of trials `range` of `inputs` under each of `executions` (outer:
-/// execution, inner: trial in order), exactly those [`evaluate_method`] makes for them:
-/// each trial's episode depends only on its trajectory, the ball and its index.
-pub fn run_trials(
-    inputs: &[TrialInput],
-    range: std::ops::Range<usize>,
-    ball: Ball,
-    options: &EpisodeOptions,
-    executions: &[Execution],
-) -> Result<Vec<Vec<TrialRecord>>> {
-    if range.end > inputs.len() {
-        return Err(Error::invalid(
-            "run_trials",
-            format!("trials {range:?} of {} inputs", inputs.len()),
-        ));
-    }
-    // Each trajectory's limit check once, shared by its episodes (as evaluate_method).
-    let checks: Vec<Option<LimitReport>> = range
-        .clone()
-        .into_par_iter()
-        .map(|i| match &inputs[i].trajectory {
-            Ok(t) => limits::check(t, ball).map(Some),
-            Err(_) => Ok(None),
-        })
-        .collect::<Result<_>>()?;
-    executions
-        .iter()
-        .map(|&execution| {
-            range
-                .clone()
-                .into_par_iter()
-                .map(|i| {
-                    let check = checks[i - range.start].as_ref();
-                    run_trial(i, &inputs[i].trajectory, check, ball, execution, options)
-                })
-                .collect()
-        })
-        .collect()
-}
-
-/// Evaluates `method`'s trajectories for `ball` (see the module notes for the rules):
-/// every trial in the simulator under each of `executions`, in parallel.
-pub fn evaluate_method(
+/// Refuses what cannot be evaluated: no execution, no trials, a trajectory that is not
+/// the robot's, a generation time that is not a finite, non-negative number of seconds.
+fn check_inputs(
     method: &str,
     ball: Ball,
     inputs: &[TrialInput],
-    device: &str,
-    options: &EpisodeOptions,
     executions: &[Execution],
-) -> Result<MethodEvaluation> {
+) -> Result<()> {
     if executions.is_empty() {
         return Err(Error::invalid(
             "evaluate_method",
@@ -452,10 +433,31 @@ pub fn evaluate_method(
             ));
         }
     }
+    Ok(())
+}
+
+/// Trials `range` of `method`'s `inputs` for `ball` under each of `executions`, in
+/// parallel: exactly the facts and records [`evaluate_method`] makes for them, since each
+/// trial's episode depends only on its trajectory, the ball and its index.
+pub fn run_trials(
+    method: &str,
+    inputs: &[TrialInput],
+    range: std::ops::Range<usize>,
+    ball: Ball,
+    options: &EpisodeOptions,
+    executions: &[Execution],
+) -> Result<TrialPart> {
+    check_inputs(method, ball, inputs, executions)?;
+    if range.start > range.end || range.end > inputs.len() {
+        return Err(Error::invalid(
+            "run_trials",
+            format!("{method}: trials {range:?} of {} inputs", inputs.len()),
+        ));
+    }
     let panda = Panda::shipped()?;
     // Limit check and paired errors are properties of the generated trajectory itself.
     // The check is kept: the episodes of the trajectory reuse it.
-    let checks: Vec<TrajectoryChecks> = inputs
+    let checks: Vec<TrajectoryChecks> = inputs[range.clone()]
         .par_iter()
         .map(|input| {
             let Ok(trajectory) = &input.trajectory else {
@@ -476,36 +478,86 @@ pub fn evaluate_method(
             Ok((Some(check), paired))
         })
         .collect::<Result<_>>()?;
-    let limit_pass = checks
+    let facts = inputs[range.clone()]
         .iter()
-        .filter(|c| c.0.as_ref().is_some_and(LimitReport::ok))
-        .count();
-    let paired: Vec<(f64, f64)> = checks.iter().filter_map(|c| c.1).collect();
+        .zip(&checks)
+        .map(|(input, (check, paired))| TrajectoryFacts {
+            gen_seconds: input.gen_seconds,
+            passes_limits: check.as_ref().is_some_and(LimitReport::ok),
+            paired: *paired,
+        })
+        .collect();
 
-    let jobs: Vec<(usize, Execution)> = (0..inputs.len())
+    let jobs: Vec<(usize, Execution)> = range
+        .clone()
         .flat_map(|i| executions.iter().map(move |e| (i, *e)))
         .collect();
     let mut runs: Vec<Option<TrialRecord>> = jobs
         .par_iter()
         .map(|&(i, execution)| {
-            let check = checks[i].0.as_ref();
+            let check = checks[i - range.start].0.as_ref();
             run_trial(i, &inputs[i].trajectory, check, ball, execution, options).map(Some)
         })
         .collect::<Result<_>>()?;
+    // Job k * executions.len() + c is trial range.start + k under execution c.
+    let records = (0..executions.len())
+        .map(|c| {
+            runs.iter_mut()
+                .skip(c)
+                .step_by(executions.len())
+                .filter_map(Option::take)
+                .collect()
+        })
+        .collect();
+    Ok(TrialPart { facts, records })
+}
+
+/// The evaluation of `method` on `ball` from all of its trials (one part, or the parts
+/// of every shard concatenated in trial order): each execution's metrics with its trial
+/// records.
+pub fn summarise_trials(
+    method: &str,
+    ball: Ball,
+    device: &str,
+    executions: &[Execution],
+    part: TrialPart,
+) -> Result<MethodEvaluation> {
+    let TrialPart { facts, records } = part;
+    if facts.is_empty() || records.len() != executions.len() {
+        return Err(Error::invalid(
+            "summarise_trials",
+            format!(
+                "{method} on the {} ball: {} trials and {} record lists for {} executions",
+                ball.name(),
+                facts.len(),
+                records.len(),
+                executions.len()
+            ),
+        ));
+    }
+    let limit_pass = facts.iter().filter(|f| f.passes_limits).count();
+    let paired: Vec<(f64, f64)> = facts.iter().filter_map(|f| f.paired).collect();
     let generated = Generated {
-        inputs,
+        facts: &facts,
         limit_pass,
         paired: &paired,
     };
     let mut conditions = Vec::with_capacity(executions.len());
-    for (c, &execution) in executions.iter().enumerate() {
-        // Job i * executions.len() + c is trial i under execution c.
-        let records: Vec<TrialRecord> = runs
-            .iter_mut()
-            .skip(c)
-            .step_by(executions.len())
-            .filter_map(Option::take)
-            .collect();
+    for (records, &execution) in records.into_iter().zip(executions) {
+        let in_order =
+            records.len() == facts.len() && records.iter().enumerate().all(|(i, r)| r.index == i);
+        if !in_order {
+            return Err(Error::invalid(
+                "summarise_trials",
+                format!(
+                    "{method} on the {} ball, {}: {} records do not cover trials 0..{} in order",
+                    ball.name(),
+                    execution.name(),
+                    records.len(),
+                    facts.len()
+                ),
+            ));
+        }
         let result = summarise(
             method,
             ball,
@@ -522,4 +574,18 @@ pub fn evaluate_method(
         });
     }
     Ok(MethodEvaluation { conditions })
+}
+
+/// Evaluates `method`'s trajectories for `ball` (see the module notes for the rules):
+/// every trial in the simulator under each of `executions`, in parallel.
+pub fn evaluate_method(
+    method: &str,
+    ball: Ball,
+    inputs: &[TrialInput],
+    device: &str,
+    options: &EpisodeOptions,
+    executions: &[Execution],
+) -> Result<MethodEvaluation> {
+    let part = run_trials(method, inputs, 0..inputs.len(), ball, options, executions)?;
+    summarise_trials(method, ball, device, executions, part)
 }

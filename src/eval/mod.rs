@@ -7,6 +7,7 @@ pub mod harness;
 pub mod metrics;
 pub mod mmd;
 pub mod tables;
+pub mod trial_codec;
 pub mod trial_rows;
 pub mod tsne;
 

@@ -1,10 +1,12 @@
 //! The main job: data, models, every method in the simulator, tables and pictures, in one
-//! run folder. Stages whose outputs exist are reused unless `fresh` is set.
+//! run folder. Stages whose outputs exist are reused unless `fresh` is set. On a cluster
+//! the job splits into [`prepare`], the evaluation shards ([`run_evaluation_shard`]) and
+//! [`merge`], which writes what [`run`] writes.
 
 use super::alignment::{latent_alignment, Alignment};
 use super::datasets::Datasets;
-use super::evaluation::{evaluate_methods, evaluation_dir, trial_table, TRIALS_FILE};
-use super::evaluation_shard::{evaluate_shard, EvaluationJob};
+use super::evaluation::{evaluate_methods, evaluation_dir, trial_table, Evaluated, TRIALS_FILE};
+use super::evaluation_shard::{evaluate_shard, read_evaluation_shards, EvaluationJob, RunFlags};
 use super::methods::pipeline_methods;
 use super::models::{RunFolders, TrainedModels};
 use super::report::{write_report, write_results_and_figures};
@@ -61,15 +63,10 @@ pub fn prepare(cfg: &PipelineConfig) -> Result<Prepared> {
 
 /// Runs the whole experiment, stage by stage (see [`Stage`]).
 pub fn run(cfg: &PipelineConfig) -> Result<()> {
-    let Prepared {
-        mut times,
-        folders,
-        data,
-        models,
-        alignment,
-    } = prepare(cfg)?;
-    let evaluations = times.run(Stage::Evaluate, || {
-        let methods = pipeline_methods(&data, &models, cfg.seed, &cfg.device)?;
+    let mut prepared = prepare(cfg)?;
+    let (data, models) = (&prepared.data, &prepared.models);
+    let evaluations = prepared.times.run(Stage::Evaluate, || {
+        let methods = pipeline_methods(data, models, cfg.seed, &cfg.device)?;
         let options = EpisodeOptions::default();
         let evaluations = evaluate_methods(
             &methods,
@@ -82,11 +79,49 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
         write_atomic(&trials, trial_table(&evaluations).as_bytes())?;
         Ok((evaluations, false))
     })?;
+    write_outputs(cfg, prepared, &evaluations)
+}
+
+/// The report stage, then `report.md`: what the run writes from its evaluation, whether
+/// the evaluation ran here or in shards.
+fn write_outputs(
+    cfg: &PipelineConfig,
+    prepared: Prepared,
+    evaluations: &[Evaluated],
+) -> Result<()> {
+    let Prepared {
+        mut times,
+        folders,
+        data,
+        models,
+        alignment,
+    } = prepared;
     times.run(Stage::Report, || {
-        write_results_and_figures(cfg, &folders, &data, &models, &evaluations)?;
+        write_results_and_figures(cfg, &folders, &data, &models, evaluations)?;
         Ok(((), false))
     })?;
-    write_report(cfg, &evaluations, &alignment, &times, &models)
+    write_report(cfg, evaluations, &alignment, &times, &models)
+}
+
+/// Finishes a run whose evaluation ran in shards: checks the shards in the run folder's
+/// `evaluation/` (one complete run of `cfg`'s flags) and combines them into
+/// `evaluation/trials.csv`, then runs (or reuses) the stages before the evaluation and
+/// writes `results.csv`, the figures and `report.md`, all as the unsharded run writes
+/// them (wall-clock figures aside).
+pub fn merge(cfg: &PipelineConfig) -> Result<()> {
+    let merged = read_evaluation_shards(cfg)?;
+    let trials = evaluation_dir(&cfg.out).join(TRIALS_FILE);
+    write_atomic(&trials, trial_table(&merged.evaluations).as_bytes())?;
+    println!(
+        "merged {} evaluation shards into {}",
+        merged.shard_seconds.len(),
+        trials.display()
+    );
+    let mut prepared = prepare(cfg)?;
+    prepared
+        .times
+        .record_shards(Stage::Evaluate, &merged.shard_seconds)?;
+    write_outputs(cfg, prepared, &merged.evaluations)
 }
 
 /// The stages before the evaluation (reused where their outputs exist), then shard
@@ -100,7 +135,7 @@ pub fn run_evaluation_shard(cfg: &PipelineConfig, shard: ShardSpec) -> Result<()
         paired_robot: &prepared.data.paired_robot,
         options: &EpisodeOptions::default(),
         executions: &Execution::ALL,
-        seed: cfg.seed,
+        run: RunFlags::of(cfg),
     };
     let m = evaluate_shard(&job, shard, &cfg.out)?;
     println!(
