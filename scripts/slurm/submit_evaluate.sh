@@ -1,7 +1,7 @@
 #!/bin/bash
 # Runs the paper-scale evaluation stage as a Slurm job array of SHARDS tasks: a prepare
 # job (data, training, latent alignment; reused where they exist), then the array, then
-# a merge job that starts when every shard succeeded:
+# a merge job that starts when every shard succeeded and finishes the run (report.md):
 #
 #   XEMBODY_RUN=/shared/xembody/run scripts/slurm/submit_evaluate.sh 32
 #
@@ -9,7 +9,8 @@
 # XEMBODY_DATA=$XEMBODY_RUN/data and submit this after its merge job (sbatch's
 # --dependency, or wait). XEMBODY_BIN names the installed binary; XEMBODY_RUN_FLAGS
 # passes extra pipeline flags (e.g. "--seed 3") to every job.
-# The merged evaluation/trials.csv is byte-identical to an unsharded run's.
+# The merge job writes evaluation/trials.csv (byte-identical to an unsharded run's),
+# results.csv, the figures and report.md, as an unsharded run would.
 set -euo pipefail
 shards=${1:?usage: submit_evaluate.sh SHARDS}
 : "${XEMBODY_RUN:?set XEMBODY_RUN to a folder every node can write}"
