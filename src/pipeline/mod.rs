@@ -17,6 +17,7 @@ pub mod methods;
 pub mod models;
 pub mod platform_figures;
 pub mod report;
+pub mod resident_memory;
 pub mod run;
 pub mod shard;
 pub mod stage;

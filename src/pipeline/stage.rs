@@ -3,8 +3,10 @@
 //! that reuses a stage's outputs can still report what the stage originally cost.
 
 use super::cyclevae_stage::VariantId;
+use super::resident_memory;
 use crate::error::Result;
 use crate::fsutil::write_atomic;
+use crate::tensor::Device;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -124,15 +126,27 @@ impl StageTimes {
         let name = stage.label();
         let t = Instant::now();
         println!("== {name}");
+        let peak_resets = resident_memory::reset_peak();
         let (value, reused) = f()?;
         let secs = t.elapsed().as_secs_f64();
+        // The stage's peak, then the pooled buffers it leaves behind are freed: the next
+        // stage works on other shapes and would only add its own (up to 1 GiB each).
+        let peak = resident_memory::peak_resident_bytes();
+        let released = Device::cpu().release_cached_memory()?;
+        let mib = |bytes: u64| bytes as f64 / (1u64 << 20) as f64;
+        let memory = match peak {
+            Some(p) if peak_resets => format!(", peak resident {:.0} MiB", mib(p)),
+            Some(p) => format!(", peak resident of the process so far {:.0} MiB", mib(p)),
+            None => String::new(),
+        };
         println!(
-            "   {name}: {secs:.1} s{}",
+            "   {name}: {secs:.1} s{}{memory}, {:.0} MiB of pooled buffers released",
             if reused {
                 " (reused existing outputs)"
             } else {
                 ""
-            }
+            },
+            mib(released)
         );
         let original = if reused {
             self.computed.get(&name).copied()

@@ -109,6 +109,18 @@ impl Device {
         }
     }
 
+    /// Frees the buffers this device's pools keep for reuse (the host pool always, and a
+    /// GPU's idle device buffers) and returns the bytes freed: for the end of a stage of
+    /// work, whose shapes the next stage will not ask for.
+    pub fn release_cached_memory(&self) -> Result<u64> {
+        let host = crate::backend::cpu::pool::release_all() as u64;
+        let device = match self {
+            Device::Cpu => 0,
+            Device::Gpu(ctx) => ctx.release_cached()?,
+        };
+        Ok(host + device)
+    }
+
     /// How many decode chunks (of [`decode_batch`](Self::decode_batch) sequences) should
     /// run at once: on the CPU one per thread, each thread running its chunk's ops alone;
     /// on a GPU one, whose ops already fill the device.

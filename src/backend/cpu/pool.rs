@@ -64,6 +64,12 @@ pub(crate) fn zeroed(len: usize) -> Vec<f32> {
     vec![0.0; len]
 }
 
+/// Frees every pooled buffer (the end of a stage: the next one has other shapes) and
+/// returns the bytes freed.
+pub(crate) fn release_all() -> usize {
+    with_pool(Pool::clear) * std::mem::size_of::<f32>()
+}
+
 /// Gives a buffer back for reuse (small ones are simply freed).
 pub(crate) fn recycle(v: Vec<f32>) {
     if v.len() >= MIN_POOLED && v.len() <= MAX_POOLED {
@@ -104,6 +110,14 @@ impl Pool {
             .push_back((self.clock, v));
     }
 
+    /// Frees every buffer; returns the elements freed.
+    fn clear(&mut self) -> usize {
+        let held = self.held;
+        self.classes.clear();
+        self.held = 0;
+        held
+    }
+
     /// Frees the buffer given back longest ago; false when the pool is empty.
     fn evict_oldest(&mut self) -> bool {
         self.classes.retain(|_, c| !c.is_empty());
@@ -142,6 +156,17 @@ mod tests {
         let z = zeroed(len);
         assert_eq!(z.as_ptr(), ptr);
         assert!(z.iter().all(|&x| x == 0.0));
+    }
+
+    #[test]
+    fn clear_frees_every_buffer() {
+        // A pool of its own: the process-wide one is shared with concurrent tests.
+        let mut pool = Pool::new(1 << 20);
+        pool.give(vec![1.0; MIN_POOLED + 3]);
+        pool.give(vec![1.0; MIN_POOLED]);
+        assert_eq!(pool.clear(), 2 * MIN_POOLED + 3);
+        assert_eq!(pool.held, 0);
+        assert!(pool.take(MIN_POOLED).is_none());
     }
 
     #[test]

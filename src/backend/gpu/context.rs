@@ -183,6 +183,11 @@ impl GpuContext {
         &self.limits
     }
 
+    /// Frees the pool's idle buffers and returns their bytes.
+    pub fn release_cached(&self) -> Result<u64> {
+        Ok(lock(&self.pool, "buffer pool")?.release_free())
+    }
+
     /// Buffers created so far and idle bytes cached by the pool.
     pub fn pool_stats(&self) -> Result<(u64, u64)> {
         let pool = lock(&self.pool, "buffer pool")?;

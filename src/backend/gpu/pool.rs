@@ -119,6 +119,15 @@ impl BufferPool {
         }
     }
 
+    /// Frees every idle buffer that no command can still reference (the pending ones
+    /// stay until their encoder is submitted) and returns the bytes freed.
+    pub fn release_free(&mut self) -> u64 {
+        let bytes: u64 = self.free.values().flatten().map(|b| b.size()).sum();
+        self.free.clear();
+        self.cached_bytes -= bytes;
+        bytes
+    }
+
     /// Idle bytes held.
     pub fn cached_bytes(&self) -> u64 {
         self.cached_bytes
