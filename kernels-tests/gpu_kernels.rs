@@ -16,6 +16,16 @@ fn gpu() -> Option<Device> {
     gpu_device("model-kernel", &NOTE)
 }
 
+/// How many elements of two same-length tensors differ in their bits.
+fn differing_bits(a: &Tensor, b: &Tensor) -> usize {
+    let (a, b) = (a.to_vec().unwrap(), b.to_vec().unwrap());
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(&b)
+        .filter(|(x, y)| x.to_bits() != y.to_bits())
+        .count()
+}
+
 #[test]
 fn gpu_randn_is_bit_identical_to_cpu() {
     let Some(dev) = gpu() else { return };
@@ -29,19 +39,8 @@ fn gpu_randn_is_bit_identical_to_cpu() {
         (1023, u64::MAX, u64::MAX),
         (100_003, 2026, 3),
     ] {
-        let g = Tensor::randn(&[len], seed, offset, &dev)
-            .unwrap()
-            .to_vec()
-            .unwrap();
-        let c = Tensor::randn(&[len], seed, offset, &cpu)
-            .unwrap()
-            .to_vec()
-            .unwrap();
-        let differing = g
-            .iter()
-            .zip(&c)
-            .filter(|(a, b)| a.to_bits() != b.to_bits())
-            .count();
+        let draw = |d: &Device| Tensor::randn(&[len], seed, offset, d).unwrap();
+        let differing = differing_bits(&draw(&dev), &draw(&cpu));
         assert_eq!(
             differing, 0,
             "len {len} seed {seed:#x} offset {offset:#x}: {differing} draws differ in their bits"
@@ -58,14 +57,8 @@ fn gpu_randn_from_is_bit_identical_to_cpu_at_unaligned_starts() {
     let mut cases = 0;
     for start in [0u64, 1, 2, 3, 5, 31 * 992, (1 << 34) - 1031] {
         for len in [1usize, 2, 3, 4, 6, 31 * 8, 1027] {
-            let g = Tensor::randn_from(&[len], 77, 3, start, &dev).unwrap();
-            let c = Tensor::randn_from(&[len], 77, 3, start, &cpu).unwrap();
-            let (g, c) = (g.to_vec().unwrap(), c.to_vec().unwrap());
-            let differing = g
-                .iter()
-                .zip(&c)
-                .filter(|(a, b)| a.to_bits() != b.to_bits())
-                .count();
+            let draw = |d: &Device| Tensor::randn_from(&[len], 77, 3, start, d).unwrap();
+            let differing = differing_bits(&draw(&dev), &draw(&cpu));
             assert_eq!(
                 differing, 0,
                 "start {start} len {len}: {differing} draws differ"
