@@ -67,7 +67,28 @@ pub(crate) fn zeroed(len: usize) -> Vec<f32> {
 /// Frees every pooled buffer (the end of a stage: the next one has other shapes) and
 /// returns the bytes freed.
 pub(crate) fn release_all() -> usize {
-    with_pool(Pool::clear) * std::mem::size_of::<f32>()
+    let freed = with_pool(Pool::clear) * std::mem::size_of::<f32>();
+    return_free_heap_to_the_system();
+    freed
+}
+
+/// Asks glibc to give the free parts of its heaps back to the kernel.
+///
+/// Why: glibc raises its mmap threshold after large frees (up to 32 MiB), so most pooled
+/// buffers live in the heap, and freeing them there leaves the pages resident (measured:
+/// a pipeline stage after a 1 GiB release still started at 860 MiB resident).
+fn return_free_heap_to_the_system() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        extern "C" {
+            fn malloc_trim(pad: usize) -> i32;
+        }
+        // SAFETY: malloc_trim(3) takes a byte count and only releases free memory; it is
+        // thread-safe (it locks each arena).
+        unsafe {
+            malloc_trim(0);
+        }
+    }
 }
 
 /// Gives a buffer back for reuse (small ones are simply freed).
