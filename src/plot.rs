@@ -136,6 +136,26 @@ const MARKER_ROW_PX: i32 = 18;
 pub const MARKER_COLOUR: RGBColor = RGBColor(90, 90, 90);
 
 /// Draws the mesh, the lines and the markers on a built chart (linear or log y).
+/// A tick label with three significant digits and no trailing zeros ("0.7", "2.5",
+/// "100"), or in exponent form far from 1: the axis's own formatting printed the binary
+/// rounding of log-scale ticks ("0.70000000001") and clipped it at the plot's edge.
+pub fn tick_label(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 || !a.is_finite() {
+        return if a == 0.0 { "0".into() } else { format!("{v}") };
+    }
+    if !(1e-3..1e5).contains(&a) {
+        return format!("{v:.1e}");
+    }
+    let decimals = (2 - a.log10().floor() as i32).clamp(0, 5) as usize;
+    let text = format!("{v:.decimals$}");
+    if text.contains('.') {
+        text.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        text
+    }
+}
+
 fn finish_chart<'a, Y>(
     mut chart: ChartContext<'a, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
     path: &Path,
@@ -153,6 +173,8 @@ where
     if text {
         mesh.x_desc(spec.x_label)
             .y_desc(spec.y_label)
+            .x_label_formatter(&|v| tick_label(*v))
+            .y_label_formatter(&|v| tick_label(*v))
             .label_style((FAMILY, 14));
     } else {
         mesh.disable_x_mesh()
@@ -408,6 +430,26 @@ pub fn scatter_chart(path: &Path, title: &str, groups: &[Series]) -> Result<()> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn tick_labels_are_short() {
+        let cases = [
+            (0.0, "0"),
+            (0.7000000000000001, "0.7"),
+            (2.5, "2.5"),
+            (100.0, "100"),
+            (900.0, "900"),
+            (0.04, "0.04"),
+            (-1.76, "-1.76"),
+            (0.123456, "0.123"),
+            (12345.0, "12345"),
+            (2e-5, "2.0e-5"),
+            (3e6, "3.0e6"),
+        ];
+        for (v, want) in cases {
+            assert_eq!(tick_label(v), want, "{v}");
+        }
+    }
 
     #[test]
     fn line_chart_writes_a_png_and_rejects_empty_input() {
