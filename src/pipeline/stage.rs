@@ -129,8 +129,9 @@ impl StageTimes {
         let peak_resets = resident_memory::reset_peak();
         let (value, reused) = f()?;
         let secs = t.elapsed().as_secs_f64();
-        // The stage's peak, then the pooled buffers it leaves behind are freed: the next
-        // stage works on other shapes and would only add its own (up to 1 GiB each).
+        // The stage's peak, then the host pool's buffers it leaves behind are freed: the
+        // next stage works on other shapes and would only add its own (up to 1 GiB each).
+        // (A GPU's pool is not released here: the stage runner does not hold the device.)
         let peak = resident_memory::peak_resident_bytes();
         let released = Device::cpu().release_cached_memory()?;
         let mib = |bytes: u64| bytes as f64 / (1u64 << 20) as f64;

@@ -121,11 +121,6 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
     let cb = b.chunks_exact(LANES);
     let (ta, tb) = (ca.remainder(), cb.remainder());
     for (x, y) in ca.zip(cb) {
-        let (x, y): (&[f32; LANES], &[f32; LANES]) = match (x.try_into(), y.try_into()) {
-            (Ok(x), Ok(y)) => (x, y),
-            // chunks_exact yields LANES-long chunks only.
-            _ => unreachable!("a chunk of chunks_exact({LANES}) has another length"),
-        };
         for i in 0..LANES {
             acc[i] += x[i] * y[i];
         }
