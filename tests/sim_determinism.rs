@@ -20,7 +20,10 @@ use xembody::sim::{Ball, Episode, EpisodeOptions, EpisodeOutcome, Panda};
 /// hash of its state bits (see [`state_hash`]).
 type Pin = (&'static str, &'static str, u64);
 
-/// Recorded at 87f13e3 (before the simulation speed-up of issue 18 item 3).
+/// Recorded at 87f13e3 (before the simulation speed-up of issue 18 item 3). The two
+/// "limit" episodes were re-recorded when the limit check's inverse dynamics became the
+/// recursive Newton-Euler algorithm: the torque recorded with their abort moved in its
+/// last bits; with that value left out of the hash, all 24 hashes were unchanged.
 const PINNED: [Pin; 24] = [
     (
         "light task0 as planned, open loop",
@@ -40,7 +43,7 @@ const PINNED: [Pin; 24] = [
     (
         "light task0 25-frame moving average, open loop",
         "limit",
-        0x46ec7b108befc071,
+        0xa559325477918812,
     ),
     (
         "light task0 +0.12 rad on every joint, open loop",
@@ -100,7 +103,7 @@ const PINNED: [Pin; 24] = [
     (
         "tennis task0 25-frame moving average, open loop",
         "limit",
-        0x1f35f32775746069,
+        0x70e8f94360c2a07a,
     ),
     (
         "tennis task0 +0.12 rad on every joint, open loop",

@@ -26,6 +26,7 @@
 //! returned as far as it got, and its report says so; nothing is passed off as feasible
 //! that is not.
 
+use super::cholesky::Cholesky;
 use super::interpolate::{validate_robot, ControlSamples, CONTROL_RATE_HZ};
 use super::limits::{self, LimitKind, LimitReport, DDDQ_MAX, DDQ_MAX, DQ_MAX, Q_MAX, Q_MIN};
 use super::panda::DOF;
@@ -33,7 +34,7 @@ use super::spline_operator::SplineOperator;
 use crate::data::Trajectory;
 use crate::error::Result;
 use crate::task::Ball;
-use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
+use nalgebra::{DMatrix, DVector};
 
 /// One tick of the 1 kHz control loop, s.
 const CONTROL_DT: f64 = 1.0 / CONTROL_RATE_HZ;
@@ -255,11 +256,14 @@ impl ProjectionOperator {
         // each Cholesky factor of I + rho A^T A is kept by its power of two (2^k rho_start
         // is exact, so the iterates are those of factoring anew).
         let mut power: i32 = 0;
-        let mut factors: Vec<(i32, Cholesky<f64, Dyn>)> = Vec::new();
+        let mut factors: Vec<(i32, Cholesky)> = Vec::new();
         let factor = |rho: f64| {
-            (DMatrix::identity(n, n) + &ata * rho)
-                .cholesky()
-                .ok_or_else(not_positive)
+            // Symmetric, so nalgebra's column-major storage is also row-major.
+            let mut m: Vec<f64> = ata.as_slice().iter().map(|v| v * rho).collect();
+            for i in 0..n {
+                m[i * n + i] += 1.0;
+            }
+            Cholesky::factor(&m, n, "the limit projection's normal matrix")
         };
         factors.push((power, factor(rho)?));
         let mut current = 0;
@@ -270,32 +274,51 @@ impl ProjectionOperator {
         let mut w = DVector::zeros(z.len());
         let mut at_y = DVector::zeros(n);
         let mut z_old = z.clone();
+        // Scratch of the loop: z - w, and z - z_old.
+        let mut difference = DVector::zeros(z.len());
         let mut iterations = 0;
         // The dual residual rho |A^T (z - z_old)|, which costs one transposed product.
-        let dual = |z: &DVector<f64>, z_old: &DVector<f64>, rho: f64, at_y: &mut DVector<f64>| {
-            rows.apply_transpose(&self.spline, &(z - z_old), at_y);
+        let dual = |z: &DVector<f64>,
+                    z_old: &DVector<f64>,
+                    rho: f64,
+                    difference: &mut DVector<f64>,
+                    at_y: &mut DVector<f64>| {
+            z.sub_to(z_old, difference);
+            rows.apply_transpose(&self.spline, difference, at_y);
             at_y.amax() * rho
         };
         for iteration in 0..options.iterations {
             iterations = iteration + 1;
-            rows.apply_transpose(&self.spline, &(&z - &w), &mut at_y);
+            z.sub_to(&w, &mut difference);
+            rows.apply_transpose(&self.spline, &difference, &mut at_y);
             q.copy_from(&q_hat);
             q.axpy(rho, &at_y, 1.0);
-            factors[current].1.solve_mut(&mut q);
+            factors[current].1.solve_in_place(q.as_mut_slice());
             rows.apply(&self.spline, &q, &mut aq);
-            z_old.copy_from(&z);
-            z = (&aq + &w).zip_zip_map(&rows.lower, &rows.upper, |v, l, u| v.clamp(l, u));
-            w += &aq - &z;
-            let primal = (&aq - &z).amax();
+            std::mem::swap(&mut z, &mut z_old);
+            // z = clamp(A q + w), w += A q - z, and the primal residual |A q - z|, in one pass.
+            let mut primal: f64 = 0.0;
+            for ((((zi, wi), &a), &l), &u) in z
+                .iter_mut()
+                .zip(w.iter_mut())
+                .zip(aq.iter())
+                .zip(rows.lower.iter())
+                .zip(rows.upper.iter())
+            {
+                *zi = (a + *wi).clamp(l, u);
+                let r = a - *zi;
+                *wi += r;
+                primal = primal.max(r.abs());
+            }
             if primal <= options.tolerance
                 && iteration > 0
-                && dual(&z, &z_old, rho, &mut at_y) <= options.tolerance
+                && dual(&z, &z_old, rho, &mut difference, &mut at_y) <= options.tolerance
             {
                 break;
             }
             // Residual balancing (Boyd et al., sec. 3.4.1), every 50 iterations.
             if iteration % 50 == 49 {
-                let dual = dual(&z, &z_old, rho, &mut at_y);
+                let dual = dual(&z, &z_old, rho, &mut difference, &mut at_y);
                 let scale = if primal > 10.0 * dual {
                     2.0
                 } else if dual > 10.0 * primal {
@@ -434,13 +457,6 @@ impl JointRows {
             *o += v * self.block_scales[0];
         }
     }
-}
-
-fn not_positive() -> crate::error::Error {
-    crate::error::Error::invalid(
-        "limit projection",
-        "the projection's normal matrix is not positive definite (invariant: I + rho A^T A)",
-    )
 }
 
 #[cfg(test)]

@@ -1,6 +1,7 @@
 //! Simulation: the Panda arm with a two-synergy hand in rapier, and the toss-and-catch task.
 
 pub mod cartesian_limits;
+pub mod cholesky;
 pub mod display_urdf;
 pub mod dynamics;
 pub mod episode;

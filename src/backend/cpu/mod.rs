@@ -16,7 +16,7 @@ mod matmul;
 pub(crate) mod pool;
 mod rows;
 mod sample;
-mod simd;
+pub(crate) mod simd;
 
 pub use adam::adam_element;
 pub use eigh::{jacobi_eigh, JACOBI_REL_TOL};
