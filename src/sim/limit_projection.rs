@@ -160,6 +160,31 @@ pub fn project(traj: &Trajectory, ball: Ball, options: &ProjectionOptions) -> Re
     })
 }
 
+/// ADMM's z- and scaled dual update, `z = clamp(A q + w, l, u)` and `w += A q - z`, in
+/// one pass over slices (which the compiler vectorises); returns the primal residual
+/// `max |A q - z|`.
+fn z_and_dual_step(z: &mut [f64], w: &mut [f64], aq: &[f64], lower: &[f64], upper: &[f64]) -> f64 {
+    let n = z.len();
+    let (w, aq, lower, upper) = (&mut w[..n], &aq[..n], &lower[..n], &upper[..n]);
+    let mut primal: f64 = 0.0;
+    for i in 0..n {
+        let v = aq[i] + w[i];
+        // f64::clamp without its check that the bounds are ordered (JointRows makes them so).
+        let zi = if v < lower[i] {
+            lower[i]
+        } else if v > upper[i] {
+            upper[i]
+        } else {
+            v
+        };
+        z[i] = zi;
+        let r = aq[i] - zi;
+        w[i] += r;
+        primal = primal.max(r.abs());
+    }
+    primal
+}
+
 /// Whether the spline of every joint of `traj` has (nearly) zero velocity at both ends.
 fn starts_and_ends_at_rest(traj: &Trajectory) -> Result<bool> {
     let samples = ControlSamples::from_trajectory(traj, 1.0 / traj.dt)?;
@@ -297,19 +322,13 @@ impl ProjectionOperator {
             rows.apply(&self.spline, &q, &mut aq);
             std::mem::swap(&mut z, &mut z_old);
             // z = clamp(A q + w), w += A q - z, and the primal residual |A q - z|, in one pass.
-            let mut primal: f64 = 0.0;
-            for ((((zi, wi), &a), &l), &u) in z
-                .iter_mut()
-                .zip(w.iter_mut())
-                .zip(aq.iter())
-                .zip(rows.lower.iter())
-                .zip(rows.upper.iter())
-            {
-                *zi = (a + *wi).clamp(l, u);
-                let r = a - *zi;
-                *wi += r;
-                primal = primal.max(r.abs());
-            }
+            let primal = z_and_dual_step(
+                z.as_mut_slice(),
+                w.as_mut_slice(),
+                aq.as_slice(),
+                rows.lower.as_slice(),
+                rows.upper.as_slice(),
+            );
             if primal <= options.tolerance
                 && iteration > 0
                 && dual(&z, &z_old, rho, &mut difference, &mut at_y) <= options.tolerance
