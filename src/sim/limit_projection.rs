@@ -161,8 +161,7 @@ pub fn project(traj: &Trajectory, ball: Ball, options: &ProjectionOptions) -> Re
 }
 
 /// ADMM's z- and scaled dual update, `z = clamp(A q + w, l, u)` and `w += A q - z`, in
-/// one pass over slices (which the compiler vectorises); returns the primal residual
-/// `max |A q - z|`.
+/// one pass over slices without allocating; returns the primal residual `max |A q - z|`.
 fn z_and_dual_step(z: &mut [f64], w: &mut [f64], aq: &[f64], lower: &[f64], upper: &[f64]) -> f64 {
     let n = z.len();
     let (w, aq, lower, upper) = (&mut w[..n], &aq[..n], &lower[..n], &upper[..n]);
