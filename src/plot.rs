@@ -135,7 +135,6 @@ const MARKER_ROW_PX: i32 = 18;
 /// Colour of [`Marker`] lines and labels.
 pub const MARKER_COLOUR: RGBColor = RGBColor(90, 90, 90);
 
-/// Draws the mesh, the lines and the markers on a built chart (linear or log y).
 /// A tick label with three significant digits and no trailing zeros ("0.7", "2.5",
 /// "100"), or in exponent form far from 1: the axis's own formatting printed the binary
 /// rounding of log-scale ticks ("0.70000000001") and clipped it at the plot's edge.
@@ -156,6 +155,7 @@ pub fn tick_label(v: f64) -> String {
     }
 }
 
+/// Draws the mesh, the lines and the markers on a built chart (linear or log y).
 fn finish_chart<'a, Y>(
     mut chart: ChartContext<'a, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
     path: &Path,

@@ -72,17 +72,26 @@ impl Cholesky {
         self.n
     }
 
-    /// Solves `M x = b` in place; `b` has [`Self::size`] entries (an invariant of the
-    /// callers, checked in debug builds).
-    pub fn solve_in_place(&self, b: &mut [f64]) {
-        debug_assert_eq!(b.len(), self.n);
+    /// Solves `M x = b` in place; fails if `b` does not have [`Self::size`] entries.
+    pub fn solve_in_place(&self, b: &mut [f64]) -> Result<()> {
+        if b.len() != self.n {
+            return Err(Error::invalid(
+                "Cholesky solve",
+                format!(
+                    "the right-hand side has {} entries, the {n} x {n} matrix needs {n}",
+                    b.len(),
+                    n = self.n
+                ),
+            ));
+        }
         #[cfg(target_arch = "x86_64")]
         if has_avx2() {
             // SAFETY: AVX2 was detected on this CPU.
             unsafe { solve_avx2(self, b) };
-            return;
+            return Ok(());
         }
         solve_body(self, b);
+        Ok(())
     }
 }
 
@@ -196,7 +205,7 @@ mod tests {
             }
             let b = DVector::from_fn(n, |i, _| (0.9 * i as f64).cos() + 0.1);
             let mut x = b.as_slice().to_vec();
-            ours.solve_in_place(&mut x);
+            ours.solve_in_place(&mut x).unwrap();
             let want = theirs.solve(&b);
             for (i, (got, want)) in x.iter().zip(want.iter()).enumerate() {
                 assert!(
@@ -219,6 +228,9 @@ mod tests {
         assert!(err.to_string().contains("pivot 1"), "{err}");
         let err = Cholesky::factor(&[1.0; 3], 2, "test matrix").unwrap_err();
         assert!(err.to_string().contains("needs 4 entries"), "{err}");
+        let factor = Cholesky::factor(&[4.0, 0.0, 0.0, 9.0], 2, "test matrix").unwrap();
+        let err = factor.solve_in_place(&mut [1.0; 3]).unwrap_err();
+        assert!(err.to_string().contains("has 3 entries"), "{err}");
     }
 
     #[test]

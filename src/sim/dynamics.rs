@@ -184,9 +184,8 @@ mod tests {
             }
             p
         };
-        // The parts' Jacobians at q and at q +- h qd, part by part, without storing the
-        // parts: the limit check runs this at every 1 kHz tick. The arithmetic is that of
-        // `part_states` (the same expressions in the same order).
+        // The parts' Jacobians at q and at q +- h qd, part by part (the arithmetic of
+        // `part_states`).
         let at = |q: &[f64; DOF]| -> Kinematics {
             let frames = panda.frames(q);
             let axes = panda.axes(&frames);

@@ -317,7 +317,7 @@ impl ProjectionOperator {
             rows.apply_transpose(&self.spline, &difference, &mut at_y);
             q.copy_from(&q_hat);
             q.axpy(rho, &at_y, 1.0);
-            factors[current].1.solve_in_place(q.as_mut_slice());
+            factors[current].1.solve_in_place(q.as_mut_slice())?;
             rows.apply(&self.spline, &q, &mut aq);
             std::mem::swap(&mut z, &mut z_old);
             // z = clamp(A q + w), w += A q - z, and the primal residual |A q - z|, in one pass.
