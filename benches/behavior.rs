@@ -3,7 +3,8 @@
 //! present, beside PyTorch's figure for the same model; and generation throughput
 //! (128-step demonstrations per second at batch 1 and 1,000, time of one demonstration).
 //!
-//! cargo bench --bench behavior [-- --quick] [--train-only | --generate-only]  (XEMBODY_BENCH_DEVICES=cpu: CPU only)
+//! cargo bench --bench behavior [-- --quick] [--train-only | --generate-only]  (XEMBODY_BENCH_DEVICES=cpu: CPU only;
+//! XEMBODY_BENCH_REPS=N: N timed training steps, for a steady-state profile)
 
 use std::time::Instant;
 use xembody::data::{Embodiment, NormStats, Trajectory, DT, HUMAN_DIM, STEPS};
@@ -11,10 +12,6 @@ use xembody::model::{BehaviorConfig, BehaviorTransformer, Sampling};
 use xembody::nn::Optimizer;
 use xembody::rng::Rng;
 use xembody::{Adam, AdamConfig, Device, Result, Tensor};
-
-/// PyTorch 2.15 `nn.TransformerEncoder` with the same sizes, one training step at batch
-/// 64 x 127 on 2 CPU threads of this machine (figure quoted in issue 6), ms.
-const PYTORCH_MS_PER_STEP: f64 = 341.0;
 
 fn unit_stats() -> NormStats {
     NormStats {
@@ -107,11 +104,15 @@ fn report(device: &Device, quick: bool, only: Only, software: bool) -> Result<()
         (false, true) => 2,
         (false, false) => 5,
     };
+    // XEMBODY_BENCH_REPS: more timed steps, so a profile is mostly steady-state steps.
+    let reps = std::env::var("XEMBODY_BENCH_REPS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(reps);
     if only != Only::Generation {
         let (ms, cpu_ms) = train_step_ms(device, reps)?;
         println!(
-        "train step, batch 64 x 127, d_model 128, 4 layers, 4 heads, MLP 512: {ms:.1} ms wall, {cpu_ms:.0} ms CPU time over all threads ({name}); PyTorch nn.TransformerEncoder {PYTORCH_MS_PER_STEP:.0} ms on 2 CPU threads: ratio PyTorch / xembody {:.2}x",
-        PYTORCH_MS_PER_STEP / ms,
+        "train step, batch 64 x 127, d_model 128, 4 layers, 4 heads, MLP 512: {ms:.1} ms wall, {cpu_ms:.0} ms CPU time over all threads ({name}); PyTorch on this machine: benches/compare_pytorch.sh",
         );
     }
     if only == Only::Training {

@@ -1,7 +1,9 @@
 //! CPU matmul throughput (GFLOP/s) on 1 and 2 threads for square sizes and the default
 //! CycleVAE and behavior-transformer layer shapes (forward and the two transposed
-//! products of backward), beside NumPy's `a @ b` on the same shapes and thread counts
-//! when python3 with numpy is available; and the per-op overhead of a 1,000-float add.
+//! products of backward), against the `gemm` crate on the same operands in the same
+//! process (interleaved rep by rep, so a change of the machine's load hits both), beside
+//! NumPy's `a @ b` on the same shapes and thread counts when `$PYTHON` (default python3)
+//! has numpy; and the per-op overhead of a 1,000-float add.
 //!
 //! cargo bench --bench cpu_matmul
 
@@ -94,31 +96,70 @@ fn median(mut xs: Vec<f64>) -> f64 {
     xs[xs.len() / 2]
 }
 
-fn gflops(case: &Case) -> f64 {
+/// GFLOP/s of xembody's matmul and of the `gemm` crate (a row-major output, its own
+/// rayon split over `threads`) on the same operands, timed alternately.
+fn gflops(case: &Case, threads: usize) -> (f64, f64) {
     let dev = Device::cpu();
     let (m, k, n) = (case.m, case.k, case.n);
     let a_shape = if case.lhs_t { [k, m] } else { [m, k] };
     let b_shape = if case.rhs_t { [n, k] } else { [k, n] };
     let a = Tensor::full(0.5, &a_shape, &dev).expect("alloc a");
     let b = Tensor::full(0.25, &b_shape, &dev).expect("alloc b");
+    let (a_host, b_host) = (a.to_vec().expect("read a"), b.to_vec().expect("read b"));
+    let mut c_host = vec![0.0f32; m * n];
+    // Strides of op(a) [m, k] and op(b) [k, n] in their buffers.
+    let (a_rs, a_cs) = if case.lhs_t { (1, m) } else { (k, 1) };
+    let (b_rs, b_cs) = if case.rhs_t { (1, k) } else { (n, 1) };
+    let reference = |c: &mut [f32]| {
+        // SAFETY: a_host, b_host and c hold exactly the [m, k], [k, n] and [m, n] views
+        // addressed by these strides; c is not read (read_dst = false).
+        unsafe {
+            gemm::gemm(
+                m,
+                n,
+                k,
+                c.as_mut_ptr(),
+                1,
+                n as isize,
+                false,
+                a_host.as_ptr(),
+                a_cs as isize,
+                a_rs as isize,
+                b_host.as_ptr(),
+                b_cs as isize,
+                b_rs as isize,
+                0.0,
+                1.0,
+                false,
+                false,
+                false,
+                gemm::Parallelism::Rayon(threads),
+            );
+        }
+    };
     let flops = 2.0 * (m * n * k) as f64;
-    let reps = (2e10 / flops).clamp(3.0, 50.0) as usize;
+    let reps = (2e10 / flops).clamp(5.0, 50.0) as usize;
     let _ = a.matmul_ex(&b, case.lhs_t, case.rhs_t).expect("warm up");
-    let times: Vec<f64> = (0..reps)
-        .map(|_| {
-            let t = Instant::now();
-            let c = a.matmul_ex(&b, case.lhs_t, case.rhs_t).expect("matmul");
-            std::hint::black_box(&c);
-            t.elapsed().as_secs_f64()
-        })
-        .collect();
-    flops / median(times) / 1e9
+    reference(&mut c_host);
+    let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+    for _ in 0..reps {
+        let t = Instant::now();
+        let c = a.matmul_ex(&b, case.lhs_t, case.rhs_t).expect("matmul");
+        std::hint::black_box(&c);
+        ours.push(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        reference(&mut c_host);
+        std::hint::black_box(&c_host);
+        theirs.push(t.elapsed().as_secs_f64());
+    }
+    (flops / median(ours) / 1e9, flops / median(theirs) / 1e9)
 }
 
 /// NumPy GFLOP/s for each case (non-transposed shapes of the same m, k, n), if available.
 fn numpy(threads: usize, cases: &[Case]) -> Option<Vec<f64>> {
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/numpy_matmul.py");
-    let mut cmd = Command::new("python3");
+    let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
+    let mut cmd = Command::new(python);
     cmd.arg(script).arg(threads.to_string());
     for c in cases {
         cmd.args([c.m.to_string(), c.k.to_string(), c.n.to_string()]);
@@ -169,28 +210,33 @@ fn main() {
             .num_threads(threads)
             .build()
             .expect("thread pool");
-        let ours: Vec<f64> = pool.install(|| cases.iter().map(gflops).collect());
+        let pairs: Vec<(f64, f64)> =
+            pool.install(|| cases.iter().map(|c| gflops(c, threads)).collect());
         let reference = numpy(threads, &cases);
-        results.push((threads, ours, reference));
+        results.push((threads, pairs, reference));
     }
-    println!(
-        "| shape | xembody 1 thr | numpy 1 thr | ratio | xembody 2 thr | numpy 2 thr | ratio |"
-    );
-    println!("|---|---|---|---|---|---|---|");
+    let mut header = String::from("| shape |");
+    for (threads, _, _) in &results {
+        header += &format!(
+            " xembody {threads} thr | gemm crate {threads} thr | ratio | numpy {threads} thr | ratio |"
+        );
+    }
+    println!("{header}");
+    println!("|---|{}", "---|---|---|---|---|".repeat(results.len()));
     for (i, c) in cases.iter().enumerate() {
         let mut row = format!("| {} |", c.label);
-        for (_, ours, reference) in &results {
+        for (_, pairs, reference) in &results {
+            let (ours, gemm) = pairs[i];
+            row += &format!(" {ours:.1} | {gemm:.1} | {:.2} |", ours / gemm);
             match reference {
-                Some(r) => {
-                    row += &format!(" {:.1} | {:.1} | {:.2} |", ours[i], r[i], ours[i] / r[i])
-                }
-                None => row += &format!(" {:.1} | n/a | n/a |", ours[i]),
+                Some(r) => row += &format!(" {:.1} | {:.2} |", r[i], ours / r[i]),
+                None => row += " n/a | n/a |",
             }
         }
         println!("{row}");
     }
     if results.iter().any(|r| r.2.is_none()) {
-        println!("(numpy reference unavailable: pip install numpy)");
+        println!("(numpy reference unavailable: set PYTHON to an interpreter with numpy)");
     }
     let dev = Device::cpu();
     println!(

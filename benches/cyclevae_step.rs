@@ -3,7 +3,8 @@
 //! median milliseconds and achieved GFLOP/s (matmul FLOPs counted analytically).
 //!
 //! cargo bench --bench cyclevae_step (XEMBODY_BENCH_THREADS=2 runs only 2 threads;
-//! XEMBODY_BENCH_DEVICES=cpu skips the wgpu device)
+//! XEMBODY_BENCH_DEVICES=cpu skips the wgpu device; XEMBODY_BENCH_REPS=30 times 30 CPU
+//! steps instead of 7, so a profile of the run is mostly steady-state steps)
 
 use std::time::Instant;
 use xembody::data::normalize::NormStats;
@@ -113,6 +114,14 @@ fn thread_counts() -> Vec<usize> {
     }
 }
 
+/// Timed steps: `XEMBODY_BENCH_REPS` when set, else `default`.
+fn bench_reps(default: usize) -> usize {
+    std::env::var("XEMBODY_BENCH_REPS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
 fn main() {
     for threads in thread_counts() {
         let pool = rayon::ThreadPoolBuilder::new()
@@ -120,8 +129,8 @@ fn main() {
             .build()
             .expect("pool");
         let dev = Device::cpu();
-        if let Some((ms, gflops)) = pool.install(|| bench(&dev, 7)) {
-            println!("cyclevae train step, batch 128+128, default model: {ms:.1} ms ({gflops:.1} GFLOP/s), cpu, {threads} threads; ratio PyTorch 2.15 reference (156 ms on 2 threads) / xembody: {:.2}x", 156.0 / ms);
+        if let Some((ms, gflops)) = pool.install(|| bench(&dev, bench_reps(7))) {
+            println!("cyclevae train step, batch 128+128, default model: {ms:.1} ms ({gflops:.1} GFLOP/s), cpu, {threads} threads; PyTorch on this machine: benches/compare_pytorch.sh");
         }
     }
     if std::env::var("XEMBODY_BENCH_DEVICES").as_deref() == Ok("cpu") {
