@@ -79,6 +79,50 @@ fn gpu_matmul_bias_matches_the_cpu() {
     }
 }
 
+/// The product with a block of a fused weight's columns: on the device the block is
+/// copied out, on the CPU read in place; both match, and a block past the weight's
+/// columns is refused on either.
+#[test]
+fn gpu_matmul_bias_columns_matches_the_cpu() {
+    let Some(dev) = gpu() else { return };
+    let cpu = Device::cpu();
+    for (i, &(m, k, n)) in PRODUCTS.iter().enumerate() {
+        // The block is columns n/3.. of a weight with n + n/3 + 2 columns.
+        let (cols, start) = (n + n / 3 + 2, n / 3);
+        let x = random_vec(m * k, -1.0, 1.0, 110 + i as u64);
+        let w = random_vec(k * cols, -1.0, 1.0, 120 + i as u64);
+        let b = random_vec(cols, -2.0, 2.0, 130 + i as u64);
+        let spec = plain(m, n, k, false);
+        let run = |d: &Device| {
+            on(d, &x)
+                .matmul_bias_columns(&on(d, &w), &on(d, &b), &spec, (start, cols))
+                .unwrap()
+                .to_vec()
+                .unwrap()
+        };
+        let (got, want) = (run(&dev), run(&cpu));
+        assert_eq!(got.len(), m * n);
+        assert_close(
+            &format!("matmul_bias_columns {m}x{k}x{n}"),
+            &got,
+            &want,
+            1e-5,
+            1e-4,
+        );
+    }
+    for d in [&dev, &cpu] {
+        let err = on(d, &[1.0; 6])
+            .matmul_bias_columns(
+                &on(d, &[1.0; 12]),
+                &on(d, &[0.0; 4]),
+                &plain(2, 3, 3, false),
+                (2, 4),
+            )
+            .unwrap_err();
+        assert!(err.to_string().contains("columns 2..5"), "{err}");
+    }
+}
+
 #[test]
 fn gpu_add_transposed_product_accumulates_like_the_cpu() {
     let Some(dev) = gpu() else { return };

@@ -250,3 +250,151 @@ fn bad_shapes_and_axes_are_errors_naming_the_op_and_shapes() {
     assert!(a.mse_loss(&b).is_err());
     assert!(Tensor::zeros(&[3], &dev).unwrap().matmul(&a).is_err());
 }
+
+/// The in-place column-block product gives the bits of narrowing the weight first (the
+/// decode path relies on it: generated demonstrations must not move), on shapes that
+/// take each of the CPU matmul's paths (one row, a batch split by threads, the
+/// column-major path for 128-256 rows against a large weight); with gradients it
+/// records and its gradients equal the narrowed form's.
+#[test]
+fn column_block_product_has_the_narrowed_weights_bits_and_gradients() {
+    let dev = Device::cpu();
+    for &(m, k, cols, start, len) in &[
+        (1, 128, 384, 128, 128),
+        (3, 7, 30, 10, 10),
+        (32, 128, 384, 256, 128),
+        (130, 129, 50, 3, 47),
+        (200, 1100, 3000, 1000, 1000),
+        (5, 0, 12, 4, 4),
+    ] {
+        let x = Tensor::from_vec(rand(m * k, 1), &[m, k], &dev).unwrap();
+        let w = Tensor::from_vec(rand(k * cols, 2), &[k, cols], &dev).unwrap();
+        let b = Tensor::from_vec(rand(cols, 3), &[cols], &dev).unwrap();
+        let narrowed = x
+            .matmul_bias(
+                &w.narrow(1, start, len).unwrap(),
+                &b.narrow(0, start, len).unwrap(),
+            )
+            .unwrap();
+        let in_place = x.matmul_bias_columns(&w, &b, start, len).unwrap();
+        assert_eq!(in_place.shape(), &[m, len]);
+        let bits =
+            |t: &Tensor| -> Vec<u32> { t.to_vec().unwrap().iter().map(|v| v.to_bits()).collect() };
+        assert_eq!(
+            bits(&in_place),
+            bits(&narrowed),
+            "[{m}, {k}] @ [{k}, {cols}][:, {start}..]"
+        );
+        if k > 0 {
+            let mut expect = naive_matmul(
+                &x.to_vec().unwrap(),
+                &w.narrow(1, start, len).unwrap().to_vec().unwrap(),
+                m,
+                k,
+                len,
+            );
+            let bias = b.to_vec().unwrap();
+            for (i, e) in expect.iter_mut().enumerate() {
+                *e += bias[start + i % len];
+            }
+            assert_close(
+                &in_place.to_vec().unwrap(),
+                &expect,
+                1e-4,
+                "column block vs loops",
+            );
+        }
+    }
+    // With gradients: recorded, and the same gradients as the narrowed form.
+    let (m, k, cols) = (4, 6, 15);
+    let x = Tensor::var(rand(m * k, 4), &[m, k], &dev).unwrap();
+    let w = Tensor::var(rand(k * cols, 5), &[k, cols], &dev).unwrap();
+    let b = Tensor::var(rand(cols, 6), &[cols], &dev).unwrap();
+    let in_place = x.matmul_bias_columns(&w, &b, 5, 5).unwrap();
+    let narrowed = x
+        .matmul_bias(&w.narrow(1, 5, 5).unwrap(), &b.narrow(0, 5, 5).unwrap())
+        .unwrap();
+    let g1 = in_place
+        .square()
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
+    let g2 = narrowed
+        .square()
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
+    for t in [&x, &w, &b] {
+        let (a, e) = (
+            g1.get(t).unwrap().to_vec().unwrap(),
+            g2.get(t).unwrap().to_vec().unwrap(),
+        );
+        assert_eq!(a, e, "gradient");
+        assert!(a.iter().any(|v| *v != 0.0));
+    }
+    // Bad shapes and ranges are refused, naming them.
+    let err = x
+        .matmul_bias_columns(&w, &b, 12, 5)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("columns 12..17"), "{err}");
+    let short_bias = Tensor::zeros(&[cols - 1], &dev).unwrap();
+    assert!(x.matmul_bias_columns(&w, &short_bias, 0, 5).is_err());
+    assert!(w.matmul_bias_columns(&w, &b, 0, 5).is_err());
+}
+
+/// Element (index) of a row-major shape at a flat position.
+fn unravel(mut flat: usize, shape: &[usize]) -> Vec<usize> {
+    let mut idx = vec![0; shape.len()];
+    for (i, &d) in shape.iter().enumerate().rev() {
+        idx[i] = flat % d;
+        flat /= d;
+    }
+    idx
+}
+
+/// Transposes that move no element (only axes of length 1 change places) share the
+/// buffer; every transpose, sharing or not, puts each element where the index swap says,
+/// and its gradient is the transpose back.
+#[test]
+fn transposes_match_the_index_swap_with_and_without_moving_data() {
+    let dev = Device::cpu();
+    for (shape, a, b) in [
+        (vec![2, 3, 1, 4], 1, 2),
+        (vec![2, 1, 3, 4], 1, 2),
+        (vec![1, 5], 0, 1),
+        (vec![1, 4, 1], 0, 2),
+        (vec![3, 1, 1, 2], 0, 3),
+        (vec![2, 3, 4], 0, 2),
+        (vec![1, 3, 4, 1], 0, 3),
+    ] {
+        let n: usize = shape.iter().product();
+        let values = rand(n, 9);
+        let x = Tensor::var(values.clone(), &shape, &dev).unwrap();
+        let t = x.transpose(a, b).unwrap();
+        let mut out_shape = shape.clone();
+        out_shape.swap(a, b);
+        assert_eq!(t.shape(), &out_shape[..]);
+        let got = t.to_vec().unwrap();
+        for (flat, &v) in got.iter().enumerate() {
+            let mut idx = unravel(flat, &out_shape);
+            idx.swap(a, b);
+            let src = idx.iter().zip(&shape).fold(0, |acc, (&i, &d)| acc * d + i);
+            assert_eq!(v, values[src], "{shape:?} swap({a}, {b}) at {flat}");
+        }
+        // Gradient of sum(w * t) with a distinct weight per element: w transposed back.
+        let w: Vec<f32> = (0..n).map(|i| i as f32 + 1.0).collect();
+        let wt = Tensor::from_vec(w, &out_shape, &dev).unwrap();
+        let grads = t.mul(&wt).unwrap().sum_all().unwrap().backward().unwrap();
+        let expect = wt.transpose(a, b).unwrap().to_vec().unwrap();
+        assert_eq!(
+            grads.get(&x).unwrap().to_vec().unwrap(),
+            expect,
+            "{shape:?} gradient"
+        );
+    }
+}

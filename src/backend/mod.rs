@@ -162,6 +162,59 @@ impl Storage {
         }
     }
 
+    /// [`matmul_bias`](Storage::matmul_bias) against columns `start..start + spec.n` of a
+    /// row-major `[spec.k, cols]` weight and of its `[cols]` bias: read in place on the
+    /// CPU (the bits of a product with a copy of the block), copied out on a GPU.
+    pub fn matmul_bias_columns(
+        &self,
+        rhs: &Storage,
+        bias: &Storage,
+        spec: &MatmulSpec,
+        (start, cols): (usize, usize),
+    ) -> Result<Storage> {
+        const OP: &str = "matmul_bias_columns";
+        if spec.batch != 1
+            || spec.lhs_transposed
+            || spec.rhs_transposed
+            || start + spec.n > cols
+            || rhs.len() != spec.k * cols
+            || bias.len() != cols
+        {
+            return Err(Error::invalid(
+                OP,
+                format!(
+                    "needs one untransposed 2-D product on columns {start}..{} of a [{}, {cols}] weight with {cols} bias values, got {spec:?}, {} weight and {} bias values",
+                    start + spec.n,
+                    spec.k,
+                    rhs.len(),
+                    bias.len()
+                ),
+            ));
+        }
+        match (self, rhs, bias) {
+            (Storage::Cpu(a), Storage::Cpu(b), Storage::Cpu(c)) => Ok(Storage::Cpu(
+                a.matmul_bias_columns(b, c, spec, (start, cols)),
+            )),
+            (Storage::Gpu(_), Storage::Gpu(_), Storage::Gpu(_)) => {
+                // The GPU kernel reads a contiguous weight: copy the block out first (on
+                // the device, the same values as narrowing the tensor).
+                let (k, n) = (spec.k, spec.n);
+                let weight = rhs.copy_strided(&StridedLayout {
+                    shape: vec![k, n],
+                    strides: vec![cols, 1],
+                    offset: start,
+                })?;
+                let bias = bias.copy_strided(&StridedLayout {
+                    shape: vec![n],
+                    strides: vec![1],
+                    offset: start,
+                })?;
+                self.matmul_bias(&weight, &bias, spec)
+            }
+            (a, b, c) => Err(fused::first_mismatch(OP, &[a, b, c])),
+        }
+    }
+
     /// `self += lhs^T @ rhs` in place for 2-D operands (`lhs` `[k, m]`, `rhs` `[k, n]`,
     /// `self` `[m, n]`): the product is added as it is computed, with no product-sized
     /// temporary.

@@ -65,16 +65,13 @@ impl CausalSelfAttention {
         let rows = x.reshape(&[b * t, width])?;
         let (w, bias) = (self.qkv.weight.get(), self.qkv.bias.get());
         // One product per third of the fused weight rather than one product and three
-        // narrows of its output: the weight slices are small, while narrowing the
-        // [b, 3h, t, d] output would copy it and, in backward, pad each third back to the
-        // full size and sum the three.
+        // narrows of its output: narrowing the [b, 3h, t, d] output would copy it and, in
+        // backward, pad each third back to the full size and sum the three. Without
+        // gradients the thirds are read in place (no copy of the weight per decode step).
         let part = |i: usize| -> Result<Tensor> {
-            rows.matmul_bias(
-                &w.narrow(1, i * width, width)?,
-                &bias.narrow(0, i * width, width)?,
-            )?
-            .reshape(&[b, t, h, d])?
-            .transpose(1, 2)
+            rows.matmul_bias_columns(&w, &bias, i * width, width)?
+                .reshape(&[b, t, h, d])?
+                .transpose(1, 2)
         };
         Ok((part(0)?, part(1)?, part(2)?))
     }

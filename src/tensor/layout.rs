@@ -65,6 +65,17 @@ impl Tensor {
         let mut strides = contiguous_strides(self.shape());
         shape.swap(a, b);
         strides.swap(a, b);
+        if swap_keeps_element_order(self.shape(), a, b) {
+            // The same values in the same order: share the buffer, as a reshape does (for
+            // example [b, heads, 1, d] to [b, 1, heads, d] at every decode step).
+            return Ok(Tensor::derived_shared(
+                self.0.storage.clone(),
+                shape,
+                self.device(),
+                &[self],
+                || Op::Transpose(self.clone(), a, b),
+            ));
+        }
         let storage = self.storage().copy_strided(&StridedLayout {
             shape: shape.clone(),
             strides,
@@ -194,4 +205,22 @@ impl Tensor {
             || Op::BroadcastTo(self.clone()),
         ))
     }
+}
+
+/// Whether swapping axes `a` and `b` of a row-major `shape` leaves every element where it
+/// is: true when the axes longer than 1 keep their order (axes of length 1 move freely).
+fn swap_keeps_element_order(shape: &[usize], a: usize, b: usize) -> bool {
+    let swapped = |i: usize| {
+        if i == a {
+            b
+        } else if i == b {
+            a
+        } else {
+            i
+        }
+    };
+    let long_axes = |order: &mut dyn Iterator<Item = usize>| -> Vec<usize> {
+        order.filter(|&i| shape[i] > 1).collect()
+    };
+    long_axes(&mut (0..shape.len())) == long_axes(&mut (0..shape.len()).map(swapped))
 }

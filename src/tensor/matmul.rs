@@ -170,4 +170,67 @@ impl Tensor {
             },
         ))
     }
+
+    /// `self @ weight[:, start..start + len] + bias[start..start + len]`: a linear layer on
+    /// a block of columns of a fused weight (one third of a fused QKV projection).
+    ///
+    /// Without gradients to record it gives the values of [`narrow`](Tensor::narrow)ing
+    /// the weight first, bit for bit, and on the CPU reads the block where it lies in
+    /// `weight` instead of copying it (for a decode step at batch 1 those copies were
+    /// 16 % of the step). With gradients it narrows, and the gradients are those of the
+    /// narrow and of [`matmul_bias`](Tensor::matmul_bias).
+    pub fn matmul_bias_columns(
+        &self,
+        weight: &Tensor,
+        bias: &Tensor,
+        start: usize,
+        len: usize,
+    ) -> Result<Tensor> {
+        const OP: &str = "matmul_bias_columns";
+        self.same_device(OP, weight)?;
+        self.same_device(OP, bias)?;
+        let (xs, ws, bs) = (self.shape(), weight.shape(), bias.shape());
+        if xs.len() != 2 || ws.len() != 2 || bs.len() != 1 || xs[1] != ws[0] || bs[0] != ws[1] {
+            return Err(Error::shape(
+                OP,
+                format!("need [rows, k] @ [k, n] + [n], got {xs:?} @ {ws:?} + {bs:?}"),
+            ));
+        }
+        if start + len > ws[1] {
+            return Err(Error::shape(
+                OP,
+                format!(
+                    "columns {start}..{} outside a weight of {ws:?}",
+                    start + len
+                ),
+            ));
+        }
+        let record = super::grad_enabled() && [self, weight, bias].iter().any(|t| t.tracks_grad());
+        if record {
+            return self.matmul_bias(&weight.narrow(1, start, len)?, &bias.narrow(0, start, len)?);
+        }
+        let spec = MatmulSpec {
+            batch: 1,
+            m: xs[0],
+            n: len,
+            k: xs[1],
+            lhs_batch_stride: 0,
+            rhs_batch_stride: 0,
+            lhs_transposed: false,
+            rhs_transposed: false,
+        };
+        let storage = self.storage().matmul_bias_columns(
+            weight.storage(),
+            bias.storage(),
+            &spec,
+            (start, ws[1]),
+        )?;
+        // Nothing to record (checked above).
+        Ok(Tensor::from_storage(
+            storage,
+            vec![spec.m, spec.n],
+            self.device().clone(),
+            None,
+        ))
+    }
 }

@@ -52,12 +52,41 @@ impl CpuStorage {
         bias: &CpuStorage,
         spec: &MatmulSpec,
     ) -> CpuStorage {
+        self.matmul_bias_block(rhs.as_slice(), spec.n, bias.as_slice(), spec)
+    }
+
+    /// [`matmul_bias`](Self::matmul_bias) against columns `start..start + spec.n` of a
+    /// row-major `[spec.k, cols]` weight (and of its bias), read in place: the same call
+    /// to gemm as on a copy of the block but for the rhs row stride, so the same bits.
+    /// The extents are checked by `Storage::matmul_bias_columns`.
+    pub fn matmul_bias_columns(
+        &self,
+        rhs: &CpuStorage,
+        bias: &CpuStorage,
+        spec: &MatmulSpec,
+        (start, cols): (usize, usize),
+    ) -> CpuStorage {
+        let bias = &bias.as_slice()[start..start + spec.n];
+        // The block's first element; an empty slice when the weight has no rows (k = 0).
+        let rhs = rhs.as_slice().get(start..).unwrap_or(&[]);
+        self.matmul_bias_block(rhs, cols, bias, spec)
+    }
+
+    /// `out = self @ rhs + bias` where `rhs[r * rhs_rs + c]` is element (r, c) of the
+    /// `[k, n]` weight block and `bias` holds its n values.
+    fn matmul_bias_block(
+        &self,
+        rhs: &[f32],
+        rhs_rs: usize,
+        bias: &[f32],
+        spec: &MatmulSpec,
+    ) -> CpuStorage {
         let &MatmulSpec { m, n, k, .. } = spec;
         debug_assert!(spec.batch == 1 && !spec.lhs_transposed && !spec.rhs_transposed);
         let mut out = pool::buffer(m * n);
         if m == 0 || n == 0 || k == 0 {
             for row in out.chunks_mut(n.max(1)) {
-                row.copy_from_slice(bias.as_slice());
+                row.copy_from_slice(bias);
             }
             return CpuStorage::from_vec(out);
         }
@@ -68,19 +97,12 @@ impl CpuStorage {
             cs: 1,
         };
         let rhs = Operand {
-            data: rhs.as_slice(),
-            rs: n,
+            data: rhs,
+            rs: rhs_rs,
             cs: 1,
         };
         if column_major_pays(m, n, k, threads) {
-            column_major_then_transpose(
-                (m, n, k),
-                &mut out,
-                lhs,
-                rhs,
-                Some(bias.as_slice()),
-                threads,
-            );
+            column_major_then_transpose((m, n, k), &mut out, lhs, rhs, Some(bias), threads);
         } else {
             split_gemm(
                 (m, n, k),
@@ -88,7 +110,7 @@ impl CpuStorage {
                 (n, 1),
                 lhs,
                 rhs,
-                Some(bias.as_slice()),
+                Some(bias),
                 threads,
                 Split::Longer,
             );
