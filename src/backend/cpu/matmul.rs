@@ -5,7 +5,7 @@
 //! products of an MLP at batch 128 (measured for 128x3968 @ 3968x1024: 90 GFLOP/s on one
 //! thread, 93 on two with gemm's split), while two column halves run at full speed each.
 
-use super::{pool, CpuStorage};
+use super::{pool, vecmat, CpuStorage};
 use crate::backend::ops::MatmulSpec;
 use gemm::Parallelism;
 use rayon::prelude::*;
@@ -88,6 +88,12 @@ impl CpuStorage {
             for row in out.chunks_mut(n.max(1)) {
                 row.copy_from_slice(bias);
             }
+            return CpuStorage::from_vec(out);
+        }
+        if m == 1 && k <= vecmat::SINGLE_BLOCK_DEPTH {
+            // One row (a decode step at batch 1): stream the weight once, with the bits
+            // gemm gives the same row in a batch (see vecmat).
+            vecmat::vecmat_bias(&self.as_slice()[..k], rhs, rhs_rs, bias, &mut out);
             return CpuStorage::from_vec(out);
         }
         let threads = threads_for(m * n * k);

@@ -17,6 +17,7 @@ pub(crate) mod pool;
 mod rows;
 mod sample;
 pub(crate) mod simd;
+mod vecmat;
 
 pub use adam::adam_element;
 pub use eigh::{jacobi_eigh, JACOBI_REL_TOL};
