@@ -314,20 +314,8 @@ fn column_block_product_has_the_narrowed_weights_bits_and_gradients() {
     let narrowed = x
         .matmul_bias(&w.narrow(1, 5, 5).unwrap(), &b.narrow(0, 5, 5).unwrap())
         .unwrap();
-    let g1 = in_place
-        .square()
-        .unwrap()
-        .sum_all()
-        .unwrap()
-        .backward()
-        .unwrap();
-    let g2 = narrowed
-        .square()
-        .unwrap()
-        .sum_all()
-        .unwrap()
-        .backward()
-        .unwrap();
+    let grads = |y: &Tensor| y.square().unwrap().sum_all().unwrap().backward().unwrap();
+    let (g1, g2) = (grads(&in_place), grads(&narrowed));
     for t in [&x, &w, &b] {
         let (a, e) = (
             g1.get(t).unwrap().to_vec().unwrap(),

@@ -130,21 +130,28 @@ impl Tensor {
         self.accumulate(&lhs.matmul_ex(rhs, true, false)?)
     }
 
+    /// That `self` `[rows, k]`, `weight` `[k, n]` and `bias` `[n]` make a linear layer on
+    /// one device.
+    fn check_linear(&self, op: &'static str, weight: &Tensor, bias: &Tensor) -> Result<()> {
+        self.same_device(op, weight)?;
+        self.same_device(op, bias)?;
+        let (xs, ws, bs) = (self.shape(), weight.shape(), bias.shape());
+        if xs.len() != 2 || ws.len() != 2 || bs.len() != 1 || xs[1] != ws[0] || bs[0] != ws[1] {
+            return Err(Error::shape(
+                op,
+                format!("need [rows, k] @ [k, n] + [n], got {xs:?} @ {ws:?} + {bs:?}"),
+            ));
+        }
+        Ok(())
+    }
+
     /// `self @ weight + bias` for `self` `[rows, k]`, `weight` `[k, n]`, `bias` `[n]`: a
     /// linear layer. The bias is added as the product is stored (on the CPU to each
     /// thread's block while it is still in cache), not in a second pass over the output.
     /// Gradients are those of the product followed by a broadcast add.
     pub fn matmul_bias(&self, weight: &Tensor, bias: &Tensor) -> Result<Tensor> {
-        const OP: &str = "matmul_bias";
-        self.same_device(OP, weight)?;
-        self.same_device(OP, bias)?;
-        let (xs, ws, bs) = (self.shape(), weight.shape(), bias.shape());
-        if xs.len() != 2 || ws.len() != 2 || bs.len() != 1 || xs[1] != ws[0] || bs[0] != ws[1] {
-            return Err(Error::shape(
-                OP,
-                format!("need [rows, k] @ [k, n] + [n], got {xs:?} @ {ws:?} + {bs:?}"),
-            ));
-        }
+        self.check_linear("matmul_bias", weight, bias)?;
+        let (xs, ws) = (self.shape(), weight.shape());
         let spec = MatmulSpec {
             batch: 1,
             m: xs[0],
@@ -187,15 +194,8 @@ impl Tensor {
         len: usize,
     ) -> Result<Tensor> {
         const OP: &str = "matmul_bias_columns";
-        self.same_device(OP, weight)?;
-        self.same_device(OP, bias)?;
-        let (xs, ws, bs) = (self.shape(), weight.shape(), bias.shape());
-        if xs.len() != 2 || ws.len() != 2 || bs.len() != 1 || xs[1] != ws[0] || bs[0] != ws[1] {
-            return Err(Error::shape(
-                OP,
-                format!("need [rows, k] @ [k, n] + [n], got {xs:?} @ {ws:?} + {bs:?}"),
-            ));
-        }
+        self.check_linear(OP, weight, bias)?;
+        let (xs, ws) = (self.shape(), weight.shape());
         if start + len > ws[1] {
             return Err(Error::shape(
                 OP,
