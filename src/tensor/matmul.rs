@@ -205,8 +205,7 @@ impl Tensor {
                 ),
             ));
         }
-        let record = super::grad_enabled() && [self, weight, bias].iter().any(|t| t.tracks_grad());
-        if record {
+        if super::records(&[self, weight, bias]) {
             return self.matmul_bias(&weight.narrow(1, start, len)?, &bias.narrow(0, start, len)?);
         }
         let spec = MatmulSpec {
@@ -225,7 +224,7 @@ impl Tensor {
             &spec,
             (start, ws[1]),
         )?;
-        // Nothing to record (checked above).
+        // Nothing to record (`records` said so above).
         Ok(Tensor::from_storage(
             storage,
             vec![spec.m, spec.n],

@@ -71,6 +71,12 @@ pub fn no_grad<T>(f: impl FnOnce() -> T) -> T {
     f()
 }
 
+/// Whether an op on `inputs` records itself for backward: gradients are enabled on this
+/// thread and some input tracks them.
+fn records(inputs: &[&Tensor]) -> bool {
+    grad_enabled() && inputs.iter().any(|t| t.tracks_grad())
+}
+
 fn grad_enabled() -> bool {
     GRAD_ENABLED.with(|g| g.get())
 }
@@ -132,7 +138,7 @@ impl Tensor {
         inputs: &[&Tensor],
         op: impl FnOnce() -> Op,
     ) -> Self {
-        let record = grad_enabled() && inputs.iter().any(|t| t.tracks_grad());
+        let record = records(inputs);
         Tensor::from_shared(
             storage,
             shape,

@@ -1,4 +1,5 @@
-//! Batched matrix products on the CPU through the `gemm` crate.
+//! Batched matrix products on the CPU through the `gemm` crate (one-row linear layers
+//! through [`super::vecmat`], with the same bits).
 //!
 //! gemm runs each block single-threaded; threads come from splitting the output into
 //! one block per thread here. gemm's own rayon split scales poorly on the short, wide
