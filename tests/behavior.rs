@@ -760,3 +760,43 @@ fn training_resumes_exactly_from_its_checkpoint() {
     assert_eq!(ck.meta("train.step"), Some("6"));
     std::fs::remove_dir_all(&base).unwrap();
 }
+
+/// Layers deeper than one gemm block (an MLP of 1000, a width of 520): a demonstration
+/// still has the same bits alone as in a batch, in either decode chunk of a long call.
+#[test]
+fn wide_models_generate_each_demonstration_as_it_would_alone() {
+    let dev = Device::cpu();
+    for (d_model, mlp_width) in [(16, 1000), (520, 64)] {
+        let config = BehaviorConfig {
+            d_model,
+            layers: 1,
+            heads: 2,
+            mlp_width,
+            context: 6,
+        };
+        let model = BehaviorTransformer::new(config, some_stats(), 4, &dev).unwrap();
+        let many = prefixes(40, 1, 50);
+        let all = model
+            .generate(&many, 5, Sampling::Temperature(1.0), 8)
+            .unwrap();
+        for i in [0usize, 5, 33, 39] {
+            let alone = model
+                .generate_items(&many[i..i + 1], 5, Sampling::Temperature(1.0), 8, i)
+                .unwrap();
+            assert_eq!(
+                alone[0], all[i],
+                "width {d_model}, MLP {mlp_width}: demo {i}"
+            );
+        }
+        let full = model
+            .generate_recomputing(&many[..3], 5, Sampling::Temperature(1.0), 8)
+            .unwrap();
+        for (a, b) in all.iter().zip(&full) {
+            let d = max_abs_diff(&a.values, &b.values);
+            assert!(
+                d < 1e-3,
+                "width {d_model}: cached vs recomputed differ by {d}"
+            );
+        }
+    }
+}

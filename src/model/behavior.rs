@@ -22,7 +22,7 @@ use crate::limits;
 use crate::nn::init::normal;
 use crate::nn::{KvCache, LayerNorm, Linear, Param, TransformerBlock};
 use crate::rng::Rng;
-use crate::tensor::{no_grad, Device, Tensor};
+use crate::tensor::{no_grad, row_independent, Device, Tensor};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -508,30 +508,34 @@ impl BehaviorTransformer {
             values.extend_from_slice(&pre.values);
         }
         self.stats.normalize_in_place(&mut values)?;
-        // no_grad per chunk: the flag is per thread, and chunks may run on worker threads.
-        let frames = no_grad(|| {
-            let prefix = Tensor::from_vec(values, &[chunk.len(), p, HUMAN_DIM], &self.device)?;
-            let n = chunk.len();
-            // Step j draws from the Philox stream (seed, offset j); demonstration `item`
-            // takes row `item` of it, so its noise depends neither on how many are
-            // generated at once nor on how a run is split into calls.
-            let eps = |j: usize| -> Result<Tensor> {
-                match sampling {
-                    Sampling::Mean => Tensor::zeros(&[n, 1, HUMAN_DIM], &self.device),
-                    Sampling::Temperature(_) => Tensor::randn_from(
-                        &[n, 1, HUMAN_DIM],
-                        seed,
-                        j as u64,
-                        (first_item * HUMAN_DIM) as u64,
-                        &self.device,
-                    ),
+        // no_grad and row_independent per chunk: the flags are per thread, and chunks may
+        // run on worker threads. row_independent: a demonstration's bits must not depend
+        // on how many share its chunk, also for layers deeper than gemm's single block.
+        let frames = row_independent(|| {
+            no_grad(|| {
+                let prefix = Tensor::from_vec(values, &[chunk.len(), p, HUMAN_DIM], &self.device)?;
+                let n = chunk.len();
+                // Step j draws from the Philox stream (seed, offset j); demonstration `item`
+                // takes row `item` of it, so its noise depends neither on how many are
+                // generated at once nor on how a run is split into calls.
+                let eps = |j: usize| -> Result<Tensor> {
+                    match sampling {
+                        Sampling::Mean => Tensor::zeros(&[n, 1, HUMAN_DIM], &self.device),
+                        Sampling::Temperature(_) => Tensor::randn_from(
+                            &[n, 1, HUMAN_DIM],
+                            seed,
+                            j as u64,
+                            (first_item * HUMAN_DIM) as u64,
+                            &self.device,
+                        ),
+                    }
+                };
+                if cached {
+                    self.rollout_cached(&prefix, steps, sampling, eps)
+                } else {
+                    self.rollout_recomputing(&prefix, steps, sampling, eps)
                 }
-            };
-            if cached {
-                self.rollout_cached(&prefix, steps, sampling, eps)
-            } else {
-                self.rollout_recomputing(&prefix, steps, sampling, eps)
-            }
+            })
         })?;
         let mut values = frames.to_vec()?;
         self.stats.denormalize_in_place(&mut values)?;

@@ -59,6 +59,9 @@ thread_local! {
     static GRAD_ENABLED: Cell<bool> = const { Cell::new(true) };
 }
 
+// Generation's product mode, next to no_grad (the flag belongs to the CPU matmul).
+pub use crate::backend::cpu::row_independent;
+
 /// Runs `f` without recording the autograd graph (used by backward and optimisers).
 pub fn no_grad<T>(f: impl FnOnce() -> T) -> T {
     struct Restore(bool);

@@ -1,12 +1,13 @@
 //! Batched matrix products on the CPU through the `gemm` crate (one-row linear layers
-//! through [`super::vecmat`], with the same bits).
+//! through [`super::vecmat`], with the same bits; generation's deep linear layers by
+//! depth slices, see [`super::row_independent`]).
 //!
 //! gemm runs each block single-threaded; threads come from splitting the output into
 //! one block per thread here. gemm's own rayon split scales poorly on the short, wide
 //! products of an MLP at batch 128 (measured for 128x3968 @ 3968x1024: 90 GFLOP/s on one
 //! thread, 93 on two with gemm's split), while two column halves run at full speed each.
 
-use super::{pool, vecmat, CpuStorage};
+use super::{pool, row_independent, vecmat, CpuStorage};
 use crate::backend::ops::MatmulSpec;
 use gemm::Parallelism;
 use rayon::prelude::*;
@@ -94,10 +95,21 @@ impl CpuStorage {
         if m == 1 && k <= vecmat::SINGLE_BLOCK_DEPTH {
             // One row (a decode step at batch 1): stream the weight once, with the bits
             // gemm gives the same row in a batch (see vecmat).
-            vecmat::vecmat_bias(&self.as_slice()[..k], rhs, rhs_rs, bias, &mut out);
+            vecmat::vecmat(&self.as_slice()[..k], rhs, rhs_rs, Some(bias), &mut out);
             return CpuStorage::from_vec(out);
         }
         let threads = threads_for(m * n * k);
+        if k > vecmat::SINGLE_BLOCK_DEPTH && row_independent::enabled() {
+            row_independent::matmul_bias_by_depth_slices(
+                self.as_slice(),
+                (m, n, k),
+                (rhs, rhs_rs),
+                bias,
+                threads,
+                &mut out,
+            );
+            return CpuStorage::from_vec(out);
+        }
         let lhs = Operand {
             data: self.as_slice(),
             rs: k,
@@ -346,7 +358,7 @@ fn product(spec: &MatmulSpec, lhs: &[f32], rhs: &[f32], b: usize, dst: &mut [f32
 
 /// Which dimension of the output [`split_gemm`] divides among threads.
 #[derive(Clone, Copy)]
-enum Split {
+pub(super) enum Split {
     Rows,
     /// The longer of rows and columns.
     Longer,
@@ -354,10 +366,10 @@ enum Split {
 
 /// A matrix operand: its buffer and the strides of its rows and columns in it.
 #[derive(Clone, Copy)]
-struct Operand<'a> {
-    data: &'a [f32],
-    rs: usize,
-    cs: usize,
+pub(super) struct Operand<'a> {
+    pub(super) data: &'a [f32],
+    pub(super) rs: usize,
+    pub(super) cs: usize,
 }
 
 impl Operand<'_> {
@@ -390,7 +402,7 @@ impl OutPtr {
 /// depend on how many rows share the product: generation checks batched against
 /// one-by-one.)
 #[allow(clippy::too_many_arguments)]
-fn split_gemm(
+pub(super) fn split_gemm(
     shape: (usize, usize, usize),
     dst: &mut [f32],
     dst_strides: (usize, usize),

@@ -14,6 +14,7 @@ pub(crate) mod fast_math;
 mod layer_norm;
 mod matmul;
 pub(crate) mod pool;
+mod row_independent;
 mod rows;
 mod sample;
 pub(crate) mod simd;
@@ -21,6 +22,7 @@ mod vecmat;
 
 pub use adam::adam_element;
 pub use eigh::{jacobi_eigh, JACOBI_REL_TOL};
+pub use row_independent::row_independent;
 
 use super::ops::{BlockCopy, StridedLayout};
 

@@ -17,18 +17,20 @@ const BLOCK: usize = 64;
 /// Lanes of one AVX2 register.
 const LANES: usize = 8;
 
-/// `out[j] = bias[j] + sum_p x[p] * w[p * w_rs + j]` (one FMA chain per output) for
-/// `j < out.len()`; `w` holds `x.len()` rows of at least `out.len()` values at stride
-/// `w_rs`.
-pub(crate) fn vecmat_bias(x: &[f32], w: &[f32], w_rs: usize, bias: &[f32], out: &mut [f32]) {
+/// `out[j] = sum_p x[p] * w[p * w_rs + j]` (one FMA chain per output), `+ bias[j]`
+/// when a bias is given, for `j < out.len()`; `w` holds `x.len()` rows of at least
+/// `out.len()` values at stride `w_rs`.
+pub(crate) fn vecmat(x: &[f32], w: &[f32], w_rs: usize, bias: Option<&[f32]>, out: &mut [f32]) {
     let (k, n) = (x.len(), out.len());
     // The kernels below read exactly these elements (checked once here, so the loops
     // index without bounds checks in the AVX2 copy).
-    assert!(
-        bias.len() == n,
-        "bias of {} values for {n} outputs",
-        bias.len()
-    );
+    if let Some(bias) = bias {
+        assert!(
+            bias.len() == n,
+            "bias of {} values for {n} outputs",
+            bias.len()
+        );
+    }
     assert!(
         k == 0 || n == 0 || (k - 1) * w_rs + n <= w.len(),
         "weight of {} values for [{k}, {n}] at row stride {w_rs}",
@@ -37,7 +39,7 @@ pub(crate) fn vecmat_bias(x: &[f32], w: &[f32], w_rs: usize, bias: &[f32], out: 
     #[cfg(target_arch = "x86_64")]
     if super::simd::has_avx2() && std::arch::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU has AVX2 and FMA; the extents are asserted above.
-        unsafe { avx2::vecmat_bias(x, w, w_rs, bias, out) };
+        unsafe { avx2::vecmat(x, w, w_rs, bias, out) };
         return;
     }
     portable(x, w, w_rs, bias, out, 0);
@@ -45,13 +47,16 @@ pub(crate) fn vecmat_bias(x: &[f32], w: &[f32], w_rs: usize, bias: &[f32], out: 
 
 /// Outputs `from..` one at a time, with `f32::mul_add` (a fused multiply-add, the AVX2
 /// copy's bits).
-fn portable(x: &[f32], w: &[f32], w_rs: usize, bias: &[f32], out: &mut [f32], from: usize) {
+fn portable(x: &[f32], w: &[f32], w_rs: usize, bias: Option<&[f32]>, out: &mut [f32], from: usize) {
     for j in from..out.len() {
         let mut acc = 0.0f32;
         for (p, &xp) in x.iter().enumerate() {
             acc = xp.mul_add(w[p * w_rs + j], acc);
         }
-        out[j] = acc + bias[j];
+        out[j] = match bias {
+            Some(bias) => acc + bias[j],
+            None => acc,
+        };
     }
 }
 
@@ -63,14 +68,14 @@ mod avx2 {
     /// Blocks of 64 columns, then of 8, in registers; the last `n % 8` columns portably.
     ///
     /// # Safety
-    /// AVX2 and FMA; `w` holds `(x.len() - 1) * w_rs + out.len()` values, `bias`
+    /// AVX2 and FMA; `w` holds `(x.len() - 1) * w_rs + out.len()` values, a bias
     /// `out.len()`.
     #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn vecmat_bias(
+    pub(super) unsafe fn vecmat(
         x: &[f32],
         w: &[f32],
         w_rs: usize,
-        bias: &[f32],
+        bias: Option<&[f32]>,
         out: &mut [f32],
     ) {
         let n = out.len();
@@ -94,14 +99,14 @@ mod avx2 {
     /// Columns `j0..j0 + 8 R`: R accumulators, one chain per lane.
     ///
     /// # Safety
-    /// As for `vecmat_bias`, with `j0 + 8 R <= out.len()`.
+    /// As for `vecmat`, with `j0 + 8 R <= out.len()`.
     #[target_feature(enable = "avx2,fma")]
     #[inline]
     unsafe fn columns<const R: usize>(
         x: &[f32],
         w: &[f32],
         w_rs: usize,
-        bias: &[f32],
+        bias: Option<&[f32]>,
         out: &mut [f32],
         j0: usize,
     ) {
@@ -118,8 +123,11 @@ mod avx2 {
             }
             for (r, a) in acc.iter().enumerate() {
                 let at = j0 + r * LANES;
-                let b = _mm256_loadu_ps(bias.as_ptr().add(at));
-                _mm256_storeu_ps(out.as_mut_ptr().add(at), _mm256_add_ps(*a, b));
+                let y = match bias {
+                    Some(bias) => _mm256_add_ps(*a, _mm256_loadu_ps(bias.as_ptr().add(at))),
+                    None => *a,
+                };
+                _mm256_storeu_ps(out.as_mut_ptr().add(at), y);
             }
         }
     }
@@ -195,9 +203,14 @@ mod tests {
             let batched = gemm_rows(&a, m, &w, w_rs, n, &bias);
             for row in 0..m {
                 let mut out = vec![f32::NAN; n];
-                vecmat_bias(&a[row * k..][..k], &w, w_rs, &bias, &mut out);
+                vecmat(&a[row * k..][..k], &w, w_rs, Some(&bias), &mut out);
                 let mut alone = vec![f32::NAN; n];
-                portable(&a[row * k..][..k], &w, w_rs, &bias, &mut alone, 0);
+                portable(&a[row * k..][..k], &w, w_rs, Some(&bias), &mut alone, 0);
+                // Without a bias: the bare chains, to which the bias is added last.
+                let mut bare = vec![f32::NAN; n];
+                vecmat(&a[row * k..][..k], &w, w_rs, None, &mut bare);
+                let mut bare_portable = vec![f32::NAN; n];
+                portable(&a[row * k..][..k], &w, w_rs, None, &mut bare_portable, 0);
                 let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 let want = &batched[row * n..][..n];
                 assert_eq!(bits(&out), bits(want), "k {k}, n {n}, row {row}: vs gemm");
@@ -205,6 +218,13 @@ mod tests {
                     bits(&alone),
                     bits(want),
                     "k {k}, n {n}, row {row}: portable"
+                );
+                assert_eq!(bits(&bare), bits(&bare_portable), "k {k}, n {n}: bare");
+                let biased: Vec<f32> = bare.iter().zip(&bias).map(|(y, b)| y + b).collect();
+                assert_eq!(
+                    bits(&biased),
+                    bits(want),
+                    "k {k}, n {n}, row {row}: bare + bias"
                 );
                 // And the values are the product: against an f64 sum.
                 for (j, &y) in out.iter().enumerate() {
@@ -221,11 +241,11 @@ mod tests {
     #[test]
     fn an_empty_depth_gives_the_bias_and_bad_extents_are_refused() {
         let mut out = vec![f32::NAN; 3];
-        vecmat_bias(&[], &[], 3, &[1.0, 2.0, 3.0], &mut out);
+        vecmat(&[], &[], 3, Some(&[1.0, 2.0, 3.0]), &mut out);
         assert_eq!(out, [1.0, 2.0, 3.0]);
         let short = std::panic::catch_unwind(|| {
             let mut out = vec![0.0; 4];
-            vecmat_bias(&[1.0, 1.0], &[0.0; 7], 4, &[0.0; 4], &mut out);
+            vecmat(&[1.0, 1.0], &[0.0; 7], 4, Some(&[0.0; 4]), &mut out);
         });
         assert!(
             short.is_err(),
