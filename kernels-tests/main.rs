@@ -6,6 +6,7 @@ mod attention;
 mod common;
 mod eigh;
 mod fused_ops;
+mod generation;
 mod gpu_kernels;
 mod gpu_ops;
 mod gradcheck;
