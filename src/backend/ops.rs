@@ -395,8 +395,7 @@ impl MatmulSpec {
 
 /// A block of rows written into a buffer in place: row `r`, column `c` of the block is
 /// `src[src_offset + r * src_stride + c]` and goes to `dst[dst_offset + r * dst_stride +
-/// c]`, either replacing the value there ([`BlockCopy::copy`]) or added onto it
-/// (a running sum). A KV-cache append, a column concatenation and an in-place gradient
+/// c]`, either replacing the value there or added onto it (`add`: a running sum). A KV-cache append, a column concatenation and an in-place gradient
 /// sum are all one of these.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct BlockCopy {

@@ -8,7 +8,7 @@
 //!   whose camera noise depends only on the ball and the trial's index;
 //! - in every execution a command that breaks a joint limit aborts the trial at that tick
 //!   (failure "limit"), as libfranka does;
-//! - S_r ([`metrics::smoothness`]) is computed on the EXECUTED joint trajectory (the
+//! - S_r ([`super::metrics::smoothness`]) is computed on the EXECUTED joint trajectory (the
 //!   measured arm angles at the input's 128 frame times, see `EpisodeOutcome::executed`),
 //!   summing the 7-joint Euclidean step over consecutive frames, rad;
 //! - T_gen is the caller's measured wall time per trajectory (input to a trajectory ready

@@ -6,7 +6,7 @@
 //! Exactness rests on every item depending only on `(seed, index)`: human demo `i` draws
 //! from `Rng::for_item(seed + 1, i)`, expert attempt `j` from `Rng::for_item(seed, j)`.
 //! The unsharded expert keeps the first `robot` accepted attempts of its first batch
-//! ([`expert::first_batch`]); the shards split that batch, and the merge keeps the first
+//! ([`crate::sim::expert::first_batch`]); the shards split that batch, and the merge keeps the first
 //! `robot` accepted in attempt order. Were fewer accepted (an acceptance below 80 %), the
 //! unsharded run would continue with more attempts, so the merge refuses instead of
 //! writing something else. The paired evaluation set is small and is made by the merge.

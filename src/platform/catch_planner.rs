@@ -20,7 +20,7 @@
 //!    included). If it breaks one, smaller fractions of the correction are tried; if none
 //!    passes, the previous plan stays. So the planner never commands a breach.
 //! 5. **The hand**: from the first plan on the planner owns the closure s1: open until
-//!    [`hand::FINGER_REACH_TIME`] + [`CatchPlannerConfig::close_early`] before the
+//!    [`FINGER_REACH_TIME`] + [`CatchPlannerConfig::close_early`] before the
 //!    predicted catch, then closing, so that the fingers can enclose the ball from just
 //!    before it lands (the hand still grasps only on contact, see `sim::hand`).
 

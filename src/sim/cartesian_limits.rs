@@ -1,7 +1,7 @@
 //! libfranka's Cartesian limits of the flange, and a trajectory's peak use of them.
 //!
 //! Values from Franka's "Robot and interface specifications"
-//! (https://frankaemika.github.io/docs/control_parameters.html): the flange (panda_link8)
+//! (<https://frankaemika.github.io/docs/control_parameters.html>): the flange (panda_link8)
 //! may translate at most 1.7 m/s, 13 m/s^2, 6500 m/s^3 and rotate at most 2.5 rad/s,
 //! 25 rad/s^2, 12500 rad/s^3. libfranka enforces them on Cartesian commands; a joint
 //! command is not checked against them, but a motion that exceeds them is one Franka

@@ -1,7 +1,7 @@
 //! The Panda's joint-space limits and a check of robot trajectories against them.
 //!
 //! Values from Franka's datasheet / "Robot and interface specifications"
-//! (https://frankaemika.github.io/docs/control_parameters.html): what libfranka's
+//! (<https://frankaemika.github.io/docs/control_parameters.html>): what libfranka's
 //! 1 kHz controller refuses when a commanded joint signal exceeds them. Torque is the
 //! inverse dynamics of the commanded motion ([`Panda::inverse_dynamics`]) with the ball
 //! counted as resting in the palm throughout, an upper bound during the flight; torque

@@ -1,7 +1,7 @@
 //! The Franka Panda's published joint-space limits: what libfranka's 1 kHz controller
 //! refuses when a commanded joint signal exceeds them. Values from Franka's
 //! "Robot and interface specifications"
-//! (https://frankaemika.github.io/docs/control_parameters.html). The check of
+//! (<https://frankaemika.github.io/docs/control_parameters.html>). The check of
 //! trajectories against them is `sim::limits`.
 
 /// Number of actuated arm joints.

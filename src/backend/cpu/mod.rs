@@ -29,7 +29,7 @@ use super::ops::{BlockCopy, StridedLayout};
 /// Below this many elements an op runs on the calling thread (a rayon fork costs ~µs).
 pub(crate) const PARALLEL_THRESHOLD: usize = 1 << 15;
 
-/// Dense f32 values in host memory (large buffers return to [`pool`] when dropped).
+/// Dense f32 values in host memory (large buffers return to the recycling pool, `pool.rs`, when dropped).
 #[derive(Debug, PartialEq)]
 pub struct CpuStorage {
     data: Vec<f32>,

@@ -22,7 +22,7 @@ thread_local! {
 
 /// Runs `f` with this thread's CPU linear layers computing every output row with the
 /// same arithmetic whatever the number of rows in the product (at every depth, not only
-/// up to [`SINGLE_BLOCK_DEPTH`], where that holds anyway).
+/// up to gemm's single block of 512, where that holds anyway).
 pub fn row_independent<T>(f: impl FnOnce() -> T) -> T {
     struct Restore(bool);
     impl Drop for Restore {

@@ -24,7 +24,7 @@
 //!   output is resampled to 50 Hz ([`resample`]).
 //!
 //! Steps: per camera frame, the ten arm points ([`ArmPoints`]) in the camera frame, then
-//! the world ([`camera_pose`]); the ball's flights found and smoothed through the EKF
+//! the world (`camera_pose.json`); the ball's flights found and smoothed through the EKF
 //! ([`ball_flight`]); each flight cut into a demonstration ([`segment`]); per 50 Hz frame
 //! the seven keypoints, the seven angles (`human::arm::angles_from_keypoints`, as the
 //! synthetic data defines them) and the ball.

@@ -1,4 +1,4 @@
-//! One [`Method`](super::method::Method) implementation per method and baseline of the
+//! One [`super::method::Method`] implementation per method and baseline of the
 //! experiment, and the list the main job evaluates ([`pipeline_methods`]).
 
 pub mod behavior_demos;
