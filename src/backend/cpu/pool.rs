@@ -10,6 +10,13 @@
 //! The pool keeps at most [`MAX_POOLED`] elements; past that the buffers given back
 //! longest ago are freed first, so a change of workload (training, then generation of
 //! other shapes) does not pin stale memory.
+//!
+//! A length's class keeps no more buffers than the pool has lent out of it: a tensor
+//! made from a fresh `Vec` (a training batch, built every step) is freed when dropped,
+//! not kept. Why: every such drop used to add a buffer that nothing took again, so the
+//! pool grew by the batches' size each step until it reached its cap (measured: a
+//! CycleVAE training holding 64 spare batch buffers of each embodiment after 60 steps,
+//! and its process at 2.0 GiB after 300 steps at the paper's scale).
 
 use std::collections::{HashMap, VecDeque};
 use std::sync::Mutex;
@@ -19,9 +26,19 @@ pub(crate) const MIN_POOLED: usize = 1 << 14;
 /// Most elements (1 GiB of f32) the pool holds.
 const MAX_POOLED: usize = 1 << 28;
 
-/// Free buffers by exact length, each class oldest first, with a give-back stamp.
+/// The buffers of one length.
+#[derive(Default)]
+struct Class {
+    /// Free buffers, oldest first, each with its give-back stamp.
+    free: VecDeque<(u64, Vec<f32>)>,
+    /// Buffers handed out by [`buffer`] or [`zeroed`] (recycled or fresh) not given back
+    /// yet: how many gives the class accepts.
+    lent: usize,
+}
+
+/// Free buffers by exact length.
 struct Pool {
-    classes: HashMap<usize, VecDeque<(u64, Vec<f32>)>>,
+    classes: HashMap<usize, Class>,
     /// Elements held.
     held: usize,
     /// Most elements held.
@@ -108,16 +125,24 @@ impl Pool {
         }
     }
 
+    /// A free buffer of `len` elements, if any; either way one more buffer of this
+    /// length is out (the caller allocates a fresh one when none is free).
     fn take(&mut self, len: usize) -> Option<Vec<f32>> {
-        let class = self.classes.get_mut(&len)?;
+        let class = self.classes.entry(len).or_default();
+        class.lent += 1;
         // The most recently given back is the likeliest to still be in cache.
-        let (_, v) = class.pop_back()?;
+        let (_, v) = class.free.pop_back()?;
         self.held -= len;
         Some(v)
     }
 
+    /// Keeps `v` for reuse when its class has buffers out, else frees it.
     fn give(&mut self, v: Vec<f32>) {
         let len = v.len();
+        match self.classes.get_mut(&len) {
+            Some(class) if class.lent > 0 => class.lent -= 1,
+            _ => return,
+        }
         while self.held + len > self.cap {
             if !self.evict_oldest() {
                 break;
@@ -128,30 +153,34 @@ impl Pool {
         self.classes
             .entry(len)
             .or_default()
+            .free
             .push_back((self.clock, v));
     }
 
     /// Frees every buffer; returns the elements freed.
     fn clear(&mut self) -> usize {
         let held = self.held;
-        self.classes.clear();
+        // The counts of buffers out stay: those come back after the clear.
+        self.classes.retain(|_, c| {
+            c.free.clear();
+            c.lent > 0
+        });
         self.held = 0;
         held
     }
 
     /// Frees the buffer given back longest ago; false when the pool is empty.
     fn evict_oldest(&mut self) -> bool {
-        self.classes.retain(|_, c| !c.is_empty());
         let oldest = self
             .classes
             .iter()
-            .filter_map(|(&len, c)| c.front().map(|(stamp, _)| (*stamp, len)))
+            .filter_map(|(&len, c)| c.free.front().map(|(stamp, _)| (*stamp, len)))
             .min();
         let Some((_, len)) = oldest else {
             return false;
         };
         if let Some(class) = self.classes.get_mut(&len) {
-            class.pop_front();
+            class.free.pop_front();
             self.held -= len;
         }
         true
@@ -179,26 +208,61 @@ mod tests {
         assert!(z.iter().all(|&x| x == 0.0));
     }
 
+    /// `len` elements taken from `pool` (fresh when none is free), as [`buffer`] does.
+    fn lend(pool: &mut Pool, len: usize, value: f32) -> Vec<f32> {
+        let mut v = pool.take(len).unwrap_or_else(|| vec![0.0; len]);
+        v.fill(value);
+        v
+    }
+
     #[test]
     fn clear_frees_every_buffer() {
         // A pool of its own: the process-wide one is shared with concurrent tests.
         let mut pool = Pool::new(1 << 20);
-        pool.give(vec![1.0; MIN_POOLED + 3]);
-        pool.give(vec![1.0; MIN_POOLED]);
+        let (a, b) = (
+            lend(&mut pool, MIN_POOLED + 3, 1.0),
+            lend(&mut pool, MIN_POOLED, 1.0),
+        );
+        let out = lend(&mut pool, MIN_POOLED, 2.0);
+        pool.give(a);
+        pool.give(b);
         assert_eq!(pool.clear(), 2 * MIN_POOLED + 3);
         assert_eq!(pool.held, 0);
         assert!(pool.take(MIN_POOLED).is_none());
+        // A buffer still out at the clear is kept when it comes back.
+        pool.give(out);
+        assert_eq!(pool.held, MIN_POOLED);
+    }
+
+    #[test]
+    fn keeps_no_more_buffers_of_a_length_than_it_lent() {
+        let mut pool = Pool::new(1 << 20);
+        // A step: two buffers lent and given back, and a fresh one (a batch made from a
+        // Vec) dropped beside them, step after step.
+        for _ in 0..10 {
+            let (a, b) = (lend(&mut pool, 100, 1.0), lend(&mut pool, 100, 2.0));
+            pool.give(a);
+            pool.give(vec![3.0; 100]);
+            pool.give(b);
+        }
+        assert_eq!(pool.held, 200, "two buffers kept, not one more per step");
+        // A length never lent is freed at once.
+        pool.give(vec![4.0; 300]);
+        assert_eq!(pool.held, 200);
+        assert!(pool.take(300).is_none());
     }
 
     #[test]
     fn evicts_the_oldest_buffers_beyond_the_cap() {
         let mut p = Pool::new(20);
-        p.give(vec![1.0; 4]);
-        p.give(vec![2.0; 8]);
-        p.give(vec![3.0; 4]);
+        let bufs = [(4, 1.0), (8, 2.0), (4, 3.0), (10, 4.0)].map(|(n, x)| lend(&mut p, n, x));
+        let [a, b, c, d] = bufs;
+        p.give(a);
+        p.give(b);
+        p.give(c);
         assert_eq!(p.held, 16);
         // 10 more exceed the cap of 20: the oldest (the first 4) goes, then the 8.
-        p.give(vec![4.0; 10]);
+        p.give(d);
         assert_eq!(p.held, 14);
         assert!(p.take(8).is_none());
         assert_eq!(p.take(4).map(|v| v[0]), Some(3.0));
