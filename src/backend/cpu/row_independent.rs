@@ -4,8 +4,8 @@
 //!
 //! Why a mode: for a depth above [`SINGLE_BLOCK_DEPTH`] the `gemm` crate cuts the depth
 //! into blocks and sums their partial products, and how it does that differs between
-//! one row (its one-row path) and several (measured: at depth 1000, 120 of 128 outputs
-//! of a row differ in the last bit between one row alone and two rows). Here the depth
+//! one row (its one-row path) and several (the tests below find a row alone and the same
+//! row among 33 differing in the last bits at depths 513, 1000 and 1537). Here the depth
 //! is cut into slices of at most [`SINGLE_BLOCK_DEPTH`], where each output is one
 //! fused multiply-add chain for any number of rows (see `vecmat`), and the slices are
 //! summed in order by this code. Training keeps gemm's own blocking: changing it would
