@@ -142,10 +142,11 @@ pub fn project(traj: &Trajectory, ball: Ball, options: &ProjectionOptions) -> Re
             }
         }
         if torque_rate_excess > 1.0 {
+            let peaks = peak_jerks(&out)?;
             for (joint, bound) in jerk_bound.iter_mut().enumerate() {
                 // Floored: a joint that does not jerk at all would get a zero bound.
                 let floor = 1e-3 * DDDQ_MAX[joint];
-                *bound = bound.min(peak_jerk(&out, joint)?).max(floor) / torque_rate_excess;
+                *bound = bound.min(peaks[joint]).max(floor) / torque_rate_excess;
                 dirty[joint] = true;
             }
         }
@@ -165,7 +166,9 @@ pub fn project(traj: &Trajectory, ball: Ball, options: &ProjectionOptions) -> Re
 fn z_and_dual_step(z: &mut [f64], w: &mut [f64], aq: &[f64], lower: &[f64], upper: &[f64]) -> f64 {
     let n = z.len();
     let (w, aq, lower, upper) = (&mut w[..n], &aq[..n], &lower[..n], &upper[..n]);
-    let mut primal: f64 = 0.0;
+    // Four running maxima, not one: a single one is a chain of dependent max operations
+    // that the loop waits on. A maximum is exact in any order, so the result is the same.
+    let mut primal = [0.0f64; 4];
     for i in 0..n {
         let v = aq[i] + w[i];
         // f64::clamp without its check that the bounds are ordered (JointRows makes them so).
@@ -179,9 +182,9 @@ fn z_and_dual_step(z: &mut [f64], w: &mut [f64], aq: &[f64], lower: &[f64], uppe
         z[i] = zi;
         let r = aq[i] - zi;
         w[i] += r;
-        primal = primal.max(r.abs());
+        primal[i % 4] = primal[i % 4].max(r.abs());
     }
-    primal
+    primal[0].max(primal[1]).max(primal[2].max(primal[3]))
 }
 
 /// Whether the spline of every joint of `traj` has (nearly) zero velocity at both ends.
@@ -194,15 +197,17 @@ fn starts_and_ends_at_rest(traj: &Trajectory) -> Result<bool> {
     Ok((0..DOF).all(|j| first[j].abs().max(last[j].abs()) <= 1e-3 * DQ_MAX[j]))
 }
 
-/// Largest |jerk| of joint `joint` in `traj`'s spline at the 1 kHz ticks, rad/s^3 (not at
+/// Largest |jerk| of each joint in `traj`'s spline at the 1 kHz ticks, rad/s^3 (not at
 /// the frames alone, where rounding may pick the same interval twice).
-fn peak_jerk(traj: &Trajectory, joint: usize) -> Result<f64> {
+fn peak_jerks(traj: &Trajectory) -> Result<[f64; DOF]> {
     let samples = ControlSamples::from_trajectory(traj, CONTROL_RATE_HZ)?;
-    Ok(samples
-        .qddd
-        .iter()
-        .map(|j| j[joint].abs())
-        .fold(0.0, f64::max))
+    let mut peaks = [0.0f64; DOF];
+    for tick in &samples.qddd {
+        for (peak, jerk) in peaks.iter_mut().zip(tick) {
+            *peak = peak.max(jerk.abs());
+        }
+    }
+    Ok(peaks)
 }
 
 fn joint_rms_difference(a: &Trajectory, b: &Trajectory) -> f64 {
