@@ -23,127 +23,130 @@ type Pin = (&'static str, &'static str, u64);
 /// Recorded at 87f13e3 (before the simulation speed-up of issue 18 item 3). The two
 /// "limit" episodes were re-recorded when the limit check's inverse dynamics became the
 /// recursive Newton-Euler algorithm: the torque recorded with their abort moved in its
-/// last bits; with that value left out of the hash, all 24 hashes were unchanged.
+/// last bits; with that value left out of the hash, all 24 hashes were unchanged. All 24
+/// were re-recorded when the flange and the hand were folded into link 7's rigid body
+/// (`sim::fold_fixed`: the same rigid assembly in fewer multibody links, so rounding
+/// moved every state's bits); every outcome stayed the one recorded here.
 const PINNED: [Pin; 24] = [
     (
         "light task0 as planned, open loop",
         "success",
-        0x749f4337ddc8ee5d,
+        0x035b7c7a22b4ba84,
     ),
     (
         "light task1 as planned, open loop",
         "success",
-        0x6d0d0807d74b73be,
+        0x15175539174af45d,
     ),
     (
         "light task2 as planned, open loop",
         "success",
-        0x4bc117a59897d9ef,
+        0x5c26a7d085c06394,
     ),
     (
         "light task0 25-frame moving average, open loop",
         "limit",
-        0xa559325477918812,
+        0x9f44cadfb4f9631c,
     ),
     (
         "light task0 +0.12 rad on every joint, open loop",
         "touched something else",
-        0xa63d4e3ae6adf6bc,
+        0x744b1565df339d41,
     ),
     (
         "light task0 10-frame delay, open loop",
         "success",
-        0x542bc242f9f4ebb8,
+        0xf2cf3bdeba948d5d,
     ),
     (
         "light task0 +0.5 rad on every joint, open loop",
         "touched something else",
-        0xe5a8b58ff1421c16,
+        0x8801c3f2df85aa5f,
     ),
     (
         "light task2 hand never opens, open loop",
         "not released",
-        0x5fdc28549748a0e5,
+        0xcb55f3a006da3fb8,
     ),
     (
         "light task2 hand never closes again, open loop",
         "touched something else",
-        0x0b78eb066d3f4412,
+        0x4050b0752103f707,
     ),
     (
         "light task1 as planned, rate limiter",
         "success",
-        0x0329d28c7007ce21,
+        0x613dcaf7db6da899,
     ),
     (
         "light task0 as planned, adaptive catch",
         "success",
-        0xb0851a0cc61beb90,
+        0x265164f14c7e3311,
     ),
     (
         "light task0 10-frame delay, adaptive catch",
         "success",
-        0xd8b3b90268e04ab7,
+        0x58b99418c790114a,
     ),
     (
         "tennis task0 as planned, open loop",
         "success",
-        0x7d426c7b90fcbe7a,
+        0x7c69ff729c6a81f7,
     ),
     (
         "tennis task1 as planned, open loop",
         "success",
-        0x54bc61653ad2f137,
+        0x4c5c8e3551317a8c,
     ),
     (
         "tennis task2 as planned, open loop",
         "success",
-        0xef14545fb70630e5,
+        0x3c4ab1f9562f39f3,
     ),
     (
         "tennis task0 25-frame moving average, open loop",
         "limit",
-        0x70e8f94360c2a07a,
+        0x15c0b7a985518095,
     ),
     (
         "tennis task0 +0.12 rad on every joint, open loop",
         "success",
-        0x88a14f839c0a768a,
+        0x3ee723a11c32b7a8,
     ),
     (
         "tennis task0 10-frame delay, open loop",
         "success",
-        0xc5dd6fb3b98f6d45,
+        0x1c28a1dcbc656dca,
     ),
     (
         "tennis task0 +0.5 rad on every joint, open loop",
         "touched something else",
-        0x3234b61339742cea,
+        0x0485d0c37be9aa1a,
     ),
     (
         "tennis task2 hand never opens, open loop",
         "not released",
-        0x8f871a217af1e663,
+        0xf4e7e6e0ff71aa98,
     ),
     (
         "tennis task2 hand never closes again, open loop",
         "touched something else",
-        0x260ea00130242117,
+        0x65d66b6b4bf0bd87,
     ),
     (
         "tennis task1 as planned, rate limiter",
         "success",
-        0xb6a1d54266a182f7,
+        0xd4d5bb5742f33d93,
     ),
     (
         "tennis task0 as planned, adaptive catch",
         "success",
-        0xf0c18eace0f59fb9,
+        0x5991ddee4744aba1,
     ),
     (
         "tennis task0 10-frame delay, adaptive catch",
         "success",
-        0xa53c9f841c698e97,
+        0xea8ab405583d229b,
     ),
 ];
 

@@ -7,6 +7,7 @@ pub mod dynamics;
 pub mod episode;
 pub mod episode_replay;
 pub mod expert;
+pub mod fold_fixed;
 pub mod hand;
 pub mod ik;
 pub mod interpolate;

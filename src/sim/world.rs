@@ -1,13 +1,14 @@
 //! The rapier world: the Panda + hand as a fixed-base multibody on a table, a ball, and the
 //! PD joint motors.
 
+use super::fold_fixed::fold_fixed_links;
 use super::hand::capture_center;
 use super::panda::{Panda, DOF, GRAVITY, PALM_LINK};
 use crate::error::{Error, Result};
 use crate::task::Ball;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
-use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
+use rapier3d_urdf::{urdf_rs, UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
 use std::path::Path;
 
 /// Joint stiffness of the PD motors, Nm/rad (franka_ros joint impedance example gains).
@@ -28,6 +29,9 @@ pub const TOUCH_DISTANCE: f64 = 1e-3;
 /// times within 1 ms, catch positions within 5.5 mm (4 iterations: 3.3 mm), 2.5x faster
 /// than 4 (docs/solver-convergence.md).
 pub const SOLVER_ITERATIONS: usize = 1;
+
+/// The links on fixed joints that the simulator folds into link 7 (see `fold_fixed`).
+const FOLDED_LINKS: [&str; 2] = ["panda_link8", PALM_LINK];
 
 /// Height of the floor below the table top (the robot base stands on the table at z = 0), m.
 pub const FLOOR_DEPTH: f64 = 0.75;
@@ -62,11 +66,14 @@ pub struct SimWorld {
     joints: [MultibodyJointHandle; DOF],
     /// Multibody link id of each arm joint's child link.
     link_ids: [usize; DOF],
-    /// Rigid body of panda_link0..8 and the palm, in that order.
-    links: Vec<RigidBodyHandle>,
+    /// Rigid body of panda_link0..8 and the palm, in that order, and the link's pose in
+    /// that body (the flange and the palm are folded into link 7's body).
+    links: Vec<(RigidBodyHandle, Isometry3<f64>)>,
     /// Colliders of the robot other than the palm.
     arm_colliders: Vec<ColliderHandle>,
+    /// The body the palm rides on (link 7's) and the palm frame's pose in it.
     palm_body: RigidBodyHandle,
+    palm_offset: Isometry3<f64>,
     palm_collider: ColliderHandle,
     ball_body: RigidBodyHandle,
     ball_collider: ColliderHandle,
@@ -123,8 +130,13 @@ impl SimWorld {
             make_roots_fixed: true,
             ..Default::default()
         };
-        let (robot, urdf) = UrdfRobot::from_str(panda.urdf_text(), options, Path::new("."))
-            .map_err(|e| Error::Robot(format!("rapier3d-urdf could not load the URDF: {e}")))?;
+        let parsed = urdf_rs::read_from_string(panda.urdf_text())
+            .map_err(|e| Error::Robot(format!("the Panda's URDF is not readable: {e}")))?;
+        // The flange and the hand ride rigidly on link 7: one rapier link instead of
+        // three (the same rigid assembly, 20 % less multibody work per step).
+        let folded = fold_fixed_links(&parsed, &FOLDED_LINKS)?;
+        let urdf = &folded.robot;
+        let robot = UrdfRobot::from_robot(urdf, options, Path::new("."));
         let link_names: Vec<String> = robot
             .links
             .iter()
@@ -167,29 +179,36 @@ impl SimWorld {
                 .map(|(_, l)| l)
                 .ok_or_else(|| Error::Robot("multibody joint handle without a multibody".into()))?;
         }
+        // Each named frame: the body it rides on and its pose in that body.
+        let body_of = |name: &str| -> Result<(usize, Isometry3<f64>)> {
+            let (carrier, pose) = folded
+                .frame_of(name)
+                .ok_or_else(|| Error::Robot(format!("the URDF lacks link {name}")))?;
+            let k = link_names
+                .iter()
+                .position(|n| n == carrier)
+                .ok_or_else(|| Error::Robot(format!("rapier model lacks link {carrier}")))?;
+            Ok((k, pose))
+        };
         let mut links = Vec::new();
         let mut want: Vec<String> = (0..=8).map(|i| format!("panda_link{i}")).collect();
         want.push(PALM_LINK.to_string());
         for name in &want {
-            let k = link_names
-                .iter()
-                .position(|n| n == name)
-                .ok_or_else(|| Error::Robot(format!("rapier model lacks link {name}")))?;
-            links.push(handles.links[k].body);
+            let (k, pose) = body_of(name)?;
+            links.push((handles.links[k].body, pose));
         }
-        let palm_index = link_names.iter().position(|n| n == PALM_LINK).unwrap_or(0);
-        let palm_body = links[9];
-        let palm_collider = *handles.links[palm_index]
-            .colliders
-            .first()
-            .map(|c| &c.handle)
+        let (palm_body, palm_offset) = links[9];
+        let (palm_carrier, _) = body_of(PALM_LINK)?;
+        let palm_collider = folded
+            .collision_from(&link_names[palm_carrier], PALM_LINK)
+            .and_then(|c| handles.links[palm_carrier].colliders.get(c))
+            .map(|c| c.handle)
             .ok_or_else(|| Error::Robot(format!("{PALM_LINK} has no collision shape")))?;
         let arm_colliders: Vec<ColliderHandle> = handles
             .links
             .iter()
-            .enumerate()
-            .filter(|(k, _)| *k != palm_index)
-            .flat_map(|(_, l)| l.colliders.iter().map(|c| c.handle))
+            .flat_map(|l| l.colliders.iter().map(|c| c.handle))
+            .filter(|h| *h != palm_collider)
             .collect();
         // The palm is soft: restitution 0 and the Min rule, so a ball does not bounce off it.
         if let Some(c) = world.colliders.get_mut(palm_collider) {
@@ -243,6 +262,7 @@ impl SimWorld {
             links,
             arm_colliders,
             palm_body,
+            palm_offset,
             palm_collider,
             ball_body,
             ball_collider,
@@ -311,7 +331,7 @@ impl SimWorld {
             .ok_or_else(|| Error::Sim("the arm multibody vanished".into()))?;
         mb.forward_kinematics(bodies, false);
         mb.update_rigid_bodies(bodies, true);
-        let palm = to_isometry(self.world.bodies[self.palm_body].position());
+        let palm = self.palm_pose();
         let c = palm * nalgebra::Point3::from(capture_center(self.ball));
         let ball = &mut self.world.bodies[self.ball_body];
         ball.set_translation(Vector::new(c.x as f32, c.y as f32, c.z as f32), true);
@@ -369,14 +389,14 @@ impl SimWorld {
 
     /// Pose of the palm frame in the world (= panda_link0) frame.
     pub fn palm_pose(&self) -> Isometry3<f64> {
-        to_isometry(self.world.bodies[self.palm_body].position())
+        to_isometry(self.world.bodies[self.palm_body].position()) * self.palm_offset
     }
 
     /// Pose of link `k` (0..=8 panda_link0..8, 9 the palm) in the world frame.
     pub fn link_pose(&self, k: usize) -> Option<Isometry3<f64>> {
         self.links
             .get(k)
-            .map(|h| to_isometry(self.world.bodies[*h].position()))
+            .map(|(h, pose)| to_isometry(self.world.bodies[*h].position()) * pose)
     }
 
     /// Ball centre position, m.
@@ -437,6 +457,7 @@ impl SimWorld {
         if self.grasp.is_some() {
             return;
         }
+        // The ball's pose in the palm's body (link 7's), where the joint holds it.
         let palm = *self.world.bodies[self.palm_body].position();
         let ball = *self.world.bodies[self.ball_body].position();
         let rel = palm.inv_mul(&ball);
