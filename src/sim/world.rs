@@ -133,7 +133,7 @@ impl SimWorld {
         let parsed = urdf_rs::read_from_string(panda.urdf_text())
             .map_err(|e| Error::Robot(format!("the Panda's URDF is not readable: {e}")))?;
         // The flange and the hand ride rigidly on link 7: one rapier link instead of
-        // three (the same rigid assembly, 20 % less multibody work per step).
+        // three (the same rigid assembly; 10.7 % fewer instructions per episode).
         let folded = fold_fixed_links(&parsed, &FOLDED_LINKS)?;
         let urdf = &folded.robot;
         let robot = UrdfRobot::from_robot(urdf, options, Path::new("."));
