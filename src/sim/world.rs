@@ -197,8 +197,8 @@ impl SimWorld {
             let (k, pose) = body_of(name)?;
             links.push((handles.links[k].body, pose));
         }
-        let (palm_body, palm_offset) = links[9];
-        let (palm_carrier, _) = body_of(PALM_LINK)?;
+        let (palm_carrier, palm_offset) = body_of(PALM_LINK)?;
+        let palm_body = handles.links[palm_carrier].body;
         let palm_collider = folded
             .collision_from(&link_names[palm_carrier], PALM_LINK)
             .and_then(|c| handles.links[palm_carrier].colliders.get(c))

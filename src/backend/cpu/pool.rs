@@ -182,6 +182,11 @@ impl Pool {
         if let Some(class) = self.classes.get_mut(&len) {
             class.free.pop_front();
             self.held -= len;
+            // A class with nothing free and nothing out is forgotten, so the map stays
+            // the size of the lengths in use (every length ever lent would stay otherwise).
+            if class.free.is_empty() && class.lent == 0 {
+                self.classes.remove(&len);
+            }
         }
         true
     }
@@ -250,6 +255,18 @@ mod tests {
         pool.give(vec![4.0; 300]);
         assert_eq!(pool.held, 200);
         assert!(pool.take(300).is_none());
+    }
+
+    #[test]
+    fn an_evicted_length_with_nothing_out_is_forgotten() {
+        let mut p = Pool::new(10);
+        let (a, b) = (lend(&mut p, 6, 1.0), lend(&mut p, 7, 2.0));
+        p.give(a);
+        // 7 more exceed the cap of 10: the 6 goes, and with none out its class too.
+        p.give(b);
+        assert_eq!(p.held, 7);
+        assert!(!p.classes.contains_key(&6));
+        assert_eq!(p.classes.len(), 1);
     }
 
     #[test]
