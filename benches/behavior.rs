@@ -78,12 +78,26 @@ fn train_step_ms(device: &Device, reps: usize) -> Result<(f64, f64)> {
 }
 
 /// Seconds to generate `n` demos of 128 steps from one-frame prefixes (median of `reps`).
-fn generation_s(device: &Device, n: usize, reps: usize) -> Result<f64> {
+/// FNV-1a over the bits of every generated value: two builds that print the same hash
+/// generated the same demonstrations, so a speed-up can be checked to change nothing.
+fn bits_hash(demos: &[Trajectory]) -> u64 {
+    demos
+        .iter()
+        .flat_map(|d| &d.values)
+        .fold(0xcbf2_9ce4_8422_2325, |h, v| {
+            (h ^ u64::from(v.to_bits())).wrapping_mul(0x0100_0000_01b3)
+        })
+}
+
+/// Median seconds to generate `n` demonstrations (after one warm-up run when `reps` > 0)
+/// and the bits hash of the first run's output.
+fn generation_s(device: &Device, n: usize, reps: usize) -> Result<(f64, u64)> {
     let model = BehaviorTransformer::new(BehaviorConfig::default(), unit_stats(), 0, device)?;
     let prefixes: Vec<Trajectory> = (0..n)
         .map(|i| Trajectory::new(Embodiment::Human, DT, randn(HUMAN_DIM, 10 + i as u64)))
         .collect::<Result<_>>()?;
     let mut times = Vec::new();
+    let mut hash = 0;
     for rep in 0..=reps {
         let start = Instant::now();
         let out = model.generate(&prefixes, STEPS - 1, Sampling::Temperature(1.0), rep as u64)?;
@@ -91,8 +105,11 @@ fn generation_s(device: &Device, n: usize, reps: usize) -> Result<f64> {
         if rep > 0 || reps == 0 {
             times.push(start.elapsed().as_secs_f64());
         }
+        if rep == 0 {
+            hash = bits_hash(&out);
+        }
     }
-    Ok(median(times))
+    Ok((median(times), hash))
 }
 
 /// Prints the training step and generation figures on `device`; `software` (a CPU-backed
@@ -118,9 +135,9 @@ fn report(device: &Device, quick: bool, only: Only, software: bool) -> Result<()
     if only == Only::Training {
         return Ok(());
     }
-    let one = generation_s(device, 1, if quick || software { 0 } else { 3 })?;
+    let (one, one_bits) = generation_s(device, 1, if quick || software { 0 } else { 3 })?;
     println!(
-        "generation, batch 1: {:.1} ms per 128-step demo, {:.1} demos/s ({name})",
+        "generation, batch 1: {:.1} ms per 128-step demo, {:.1} demos/s ({name}); bits {one_bits:016x}",
         one * 1e3,
         1.0 / one
     );
@@ -128,9 +145,9 @@ fn report(device: &Device, quick: bool, only: Only, software: bool) -> Result<()
         return Ok(());
     }
     let n = 1000;
-    let many = generation_s(device, n, if quick { 0 } else { 1 })?;
+    let (many, many_bits) = generation_s(device, n, if quick { 0 } else { 1 })?;
     println!(
-        "generation, batch {n}: {many:.2} s, {:.0} demos/s, {:.2} ms per demo ({name}); a person takes {:.2} s per demo",
+        "generation, batch {n}: {many:.2} s, {:.0} demos/s, {:.2} ms per demo ({name}); a person takes {:.2} s per demo; bits {many_bits:016x}",
         n as f64 / many,
         many * 1e3 / n as f64,
         (STEPS - 1) as f64 * DT

@@ -97,14 +97,16 @@ impl Device {
     ///
     /// CPU: small, because the chunks run side by side (one per thread, see
     /// [`decode_streams`](Self::decode_streams)) and each step re-reads a chunk's whole
-    /// key/value cache, which should stay in the last-level cache: 1,000 demos of 128
-    /// steps on 2 threads took 4.4-5.4 s at 8, 16 or 32 per chunk alike (32 MiB L3 AMD
-    /// EPYC); one chunk of 1,000 would stream its 0.5 GB of caches from memory every
-    /// step (10 s on 2 threads before chunks ran side by side). GPU: a batch costs one dispatch per op however large it is, so
-    /// the chunk is large.
+    /// key/value cache (512 KiB per demo at 128 steps), which should stay in the
+    /// last-level cache: one chunk of 1,000 would stream its 0.5 GB of caches from memory
+    /// every step (10 s on 2 threads before chunks ran side by side). 8, 16 and 32 per
+    /// chunk took 4.4-5.4 s alike for 1,000 demos of 128 steps on a Zen 3 EPYC; on a Zen 5
+    /// EPYC (1 MiB L2 per core, 32 MiB L3), with the attention row kernel prefetching,
+    /// 16 took 2.12 s against 2.43 s at 32 (medians of 7 interleaved runs, 2 threads).
+    /// GPU: a batch costs one dispatch per op however large it is, so the chunk is large.
     pub fn decode_batch(&self) -> usize {
         match self {
-            Device::Cpu => 32,
+            Device::Cpu => 16,
             Device::Gpu(_) => 1024,
         }
     }

@@ -391,10 +391,15 @@ fn forward_rows_into(
         for (h, l_head) in l_heads.chunks_mut(q_len).enumerate() {
             let bh = task * HEADS_PER_TASK + h;
             for (i, l) in l_head.iter_mut().enumerate() {
+                // After a head's last row comes the next head's first, whose keys are
+                // elsewhere in the cache: the row kernel asks for them early.
+                let last_of_head = i + 1 == q_len;
                 let row = RowQuery {
                     q: layout.q.row(q, bh, i, d),
                     keys: spec.keys_for(i),
                     bh,
+                    next_head: (last_of_head && bh + 1 < spec.batch_heads)
+                        .then(|| (bh + 1, spec.keys_for(0))),
                 };
                 *l = attend_row(row, (k, v), layout, spec, &mut scores, &mut row_out);
                 // SAFETY: row i of head bh belongs to this task alone (tasks own disjoint
@@ -417,6 +422,9 @@ struct RowQuery<'a> {
     q: &'a [f32],
     keys: usize,
     bh: usize,
+    /// The head and visible keys of the row computed next when that is another head's
+    /// (a hint for prefetching only).
+    next_head: Option<(usize, usize)>,
 }
 
 /// Attention of one query row over its visible keys into `row_out` (`head_dim` values);
@@ -515,6 +523,21 @@ mod avx2 {
         out
     }
 
+    /// Key rows the score loop asks the cache for ahead of their use: 8 rows of 32
+    /// values are 1 KiB, about a DRAM latency's worth of the loop's reads.
+    const PREFETCH_AHEAD: usize = 16;
+
+    /// Asks for every cache line of `row` into L1 (a hint: no fault, no effect on values).
+    #[inline(always)]
+    fn prefetch_row(row: &[f32]) {
+        const LINE_FLOATS: usize = 16;
+        for c in (0..row.len()).step_by(LINE_FLOATS) {
+            // SAFETY: c < row.len(), so the address lies inside the row; a prefetch reads
+            // nothing into the program's values in any case.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(row.as_ptr().add(c).cast()) };
+        }
+    }
+
     /// [`super::attend_row_body`] with the dot products and the value accumulation in
     /// 8-lane registers.
     #[target_feature(enable = "avx2")]
@@ -528,10 +551,24 @@ mod avx2 {
     ) -> f32 {
         let d = spec.head_dim;
         let key = |j: usize| layout.k.row(k, row.bh, j, d);
+        let value = |j: usize| layout.v.row(v, row.bh, j, d);
         let s = &mut scores_buf[..row.keys];
+        for r in 0..PREFETCH_AHEAD.min(row.keys) {
+            prefetch_row(key(r));
+        }
         let mut quads = s.chunks_exact_mut(4);
         for (n, quad) in (&mut quads).enumerate() {
             let j = 4 * n;
+            // A decode step reads each (demo, head)'s keys and values once, a few KiB
+            // each, from a cache too large for L2: the hardware prefetcher barely ramps
+            // up on so short a stream, so ask for the keys PREFETCH_AHEAD rows ahead and
+            // for this quad's values, which the weighted sum below then finds in L1.
+            for r in j..(j + 4).min(row.keys) {
+                prefetch_row(value(r));
+                if r + PREFETCH_AHEAD < row.keys {
+                    prefetch_row(key(r + PREFETCH_AHEAD));
+                }
+            }
             let got = scores(
                 row.q,
                 [key(j), key(j + 1), key(j + 2), key(j + 3)],
@@ -543,6 +580,11 @@ mod avx2 {
         for (i, sj) in quads.into_remainder().iter_mut().enumerate() {
             *sj = scores(row.q, [key(done + i)], spec.scale)[0];
         }
+        if let Some((bh, keys)) = row.next_head {
+            for r in 0..PREFETCH_AHEAD.min(keys) {
+                prefetch_row(layout.k.row(k, bh, r, d));
+            }
+        }
         let max = row_max(s);
         for x in s.iter_mut() {
             *x = fast_math::exp(*x - max);
@@ -551,7 +593,6 @@ mod avx2 {
         let out = &mut row_out[..d];
         // Each output element is ((0 + p0 x0) + p1 x1) + ... in key order, as in the
         // portable body, with up to four registers of columns held across all keys.
-        let value = |j: usize| layout.v.row(v, row.bh, j, d);
         let mut c = 0;
         while c + 4 * LANES <= d {
             let mut acc = [_mm256_setzero_ps(); 4];
@@ -861,7 +902,12 @@ mod tests {
                     values(keys * d, 2 + d as u32),
                     values(keys * d, 3 + keys as u32),
                 );
-                let row = RowQuery { q: &q, keys, bh: 0 };
+                let row = RowQuery {
+                    q: &q,
+                    keys,
+                    bh: 0,
+                    next_head: None,
+                };
                 let (mut s1, mut o1) = (vec![0.0; keys], vec![0.0; d]);
                 let (mut s2, mut o2) = (vec![0.0; keys], vec![0.0; d]);
                 let l1 = attend_row_body(row, (&k, &v), &layout, &spec, &mut s1, &mut o1);
