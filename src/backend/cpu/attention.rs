@@ -523,6 +523,37 @@ mod avx2 {
         out
     }
 
+    /// [`scores`] for four keys of a head dimension that is a multiple of 8, written to
+    /// `out`: the four lane sums are formed together in registers by pairwise horizontal
+    /// adds, which add the lanes in `lane_sum`'s order, `((0+1)+(2+3))+((4+5)+(6+7))`.
+    #[target_feature(enable = "avx2")]
+    unsafe fn scores4_into(q: &[f32], keys: [&[f32]; 4], scale: f32, out: &mut [f32]) {
+        let d = q.len();
+        let mut acc = [_mm256_setzero_ps(); 4];
+        let mut c = 0;
+        while c < d {
+            // SAFETY: c + 8 <= d (d is a multiple of 8), the length of q and every key.
+            let x = _mm256_loadu_ps(q.as_ptr().add(c));
+            for (a, key) in acc.iter_mut().zip(&keys) {
+                *a = _mm256_add_ps(*a, _mm256_mul_ps(x, _mm256_loadu_ps(key.as_ptr().add(c))));
+            }
+            c += LANES;
+        }
+        // hadd(a, b) = [a0+a1, a2+a3, b0+b1, b2+b3 | a4+a5, a6+a7, b4+b5, b6+b7].
+        let pairs01 = _mm256_hadd_ps(acc[0], acc[1]);
+        let pairs23 = _mm256_hadd_ps(acc[2], acc[3]);
+        // [k0 (0+1)+(2+3), k1 .., k2 .., k3 .. | k0 (4+5)+(6+7), k1 .., k2 .., k3 ..]
+        let quads = _mm256_hadd_ps(pairs01, pairs23);
+        let sums = _mm_add_ps(
+            _mm256_castps256_ps128(quads),
+            _mm256_extractf128_ps::<1>(quads),
+        );
+        let scaled = _mm_mul_ps(_mm_set1_ps(scale), sums);
+        debug_assert!(out.len() == 4);
+        // SAFETY: out holds the quad's four scores.
+        _mm_storeu_ps(out.as_mut_ptr(), scaled);
+    }
+
     /// Key rows the score loop asks the cache for ahead of their use: 8 rows of 32
     /// values are 1 KiB, about a DRAM latency's worth of the loop's reads.
     const PREFETCH_AHEAD: usize = 16;
@@ -569,12 +600,12 @@ mod avx2 {
                     prefetch_row(key(r + PREFETCH_AHEAD));
                 }
             }
-            let got = scores(
-                row.q,
-                [key(j), key(j + 1), key(j + 2), key(j + 3)],
-                spec.scale,
-            );
-            quad.copy_from_slice(&got);
+            let keys = [key(j), key(j + 1), key(j + 2), key(j + 3)];
+            if d % LANES == 0 {
+                scores4_into(row.q, keys, spec.scale, quad);
+            } else {
+                quad.copy_from_slice(&scores(row.q, keys, spec.scale));
+            }
         }
         let done = row.keys / 4 * 4;
         for (i, sj) in quads.into_remainder().iter_mut().enumerate() {
