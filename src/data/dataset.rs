@@ -258,7 +258,7 @@ impl Dataset {
         batch: &[f32],
     ) -> Result<Vec<Trajectory>> {
         let width = STEPS * embodiment.dim();
-        if batch.is_empty() || batch.len() % width != 0 {
+        if batch.is_empty() || !batch.len().is_multiple_of(width) {
             return Err(Error::shape(
                 "Dataset::trajectories_from_batch",
                 format!(

@@ -143,7 +143,7 @@ impl NormStats {
     }
 
     fn check_len(&self, len: usize, op: &'static str) -> Result<()> {
-        if len % self.dim() != 0 {
+        if !len.is_multiple_of(self.dim()) {
             return Err(Error::shape(
                 op,
                 format!("{len} values are not whole {}-channel frames", self.dim()),

@@ -18,7 +18,7 @@ impl Trajectory {
     /// Builds a trajectory, checking that `values` holds whole frames and is finite.
     pub fn new(embodiment: Embodiment, dt: f64, values: Vec<f32>) -> Result<Self> {
         let dim = embodiment.dim();
-        if values.is_empty() || values.len() % dim != 0 {
+        if values.is_empty() || !values.len().is_multiple_of(dim) {
             return Err(Error::shape(
                 "Trajectory::new",
                 format!(

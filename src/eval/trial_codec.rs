@@ -281,7 +281,7 @@ impl Codec for Trajectory {
         let embodiment: Embodiment = d.get()?;
         let dt = d.get()?;
         let values: Vec<f32> = d.get()?;
-        if values.len() % embodiment.dim() != 0 {
+        if !values.len().is_multiple_of(embodiment.dim()) {
             return Err(d.error(format!(
                 "{} values do not make whole {}-channel frames",
                 values.len(),

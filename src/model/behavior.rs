@@ -99,7 +99,7 @@ impl BehaviorConfig {
         )?;
         bound("layers", self.layers, limits::MAX_LAYERS, "MAX_LAYERS")?;
         bound("context", self.context, limits::MAX_FRAMES, "MAX_FRAMES")?;
-        if self.d_model % self.heads != 0 {
+        if !self.d_model.is_multiple_of(self.heads) {
             return Err(Error::invalid(
                 what,
                 format!(

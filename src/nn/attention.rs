@@ -30,7 +30,7 @@ impl CausalSelfAttention {
         rng: &mut Rng,
         device: &Device,
     ) -> Result<CausalSelfAttention> {
-        if heads == 0 || width % heads != 0 {
+        if heads == 0 || !width.is_multiple_of(heads) {
             return Err(Error::invalid(
                 format!("CausalSelfAttention {name}"),
                 format!("width {width} is not a positive multiple of {heads} heads"),

@@ -36,7 +36,7 @@ impl Conv1d {
         rng: &mut Rng,
         device: &Device,
     ) -> Result<Conv1d> {
-        if kernel % 2 == 0 || inputs == 0 || outputs == 0 {
+        if kernel.is_multiple_of(2) || inputs == 0 || outputs == 0 {
             return Err(Error::invalid(
                 format!("Conv1d {name}"),
                 format!("needs an odd kernel and non-zero widths, got kernel {kernel}, {inputs} -> {outputs}"),

@@ -20,7 +20,7 @@ pub fn validate_robot(traj: &Trajectory, what: &str) -> Result<()> {
             ),
         ));
     }
-    if traj.values.len() % ROBOT_DIM != 0 || traj.values.len() / ROBOT_DIM < 2 {
+    if !traj.values.len().is_multiple_of(ROBOT_DIM) || traj.values.len() / ROBOT_DIM < 2 {
         return Err(Error::shape(
             "robot trajectory",
             format!(

@@ -70,7 +70,7 @@ fn robot(traj: &Trajectory, what: &str) -> Result<()> {
 /// the joint and synergy channels.
 pub fn moving_average(traj: &Trajectory, frames: usize) -> Result<Trajectory> {
     robot(traj, "moving_average")?;
-    if frames == 0 || frames % 2 == 0 {
+    if frames == 0 || frames.is_multiple_of(2) {
         return Err(Error::invalid(
             "moving_average",
             format!("window must be odd and positive, got {frames} frames"),

@@ -37,7 +37,7 @@ impl Tensor {
     pub fn causal_attention_packed(&self, heads: usize, scale: f32) -> Result<Tensor> {
         const OP: &str = "causal_attention_packed";
         let s = self.shape();
-        if s.len() != 3 || heads == 0 || s[2] % (3 * heads) != 0 {
+        if s.len() != 3 || heads == 0 || !s[2].is_multiple_of(3 * heads) {
             return Err(Error::shape(
                 OP,
                 format!("need [batch, time, 3 * heads * head_dim] with {heads} heads, got {s:?}"),

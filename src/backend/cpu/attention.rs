@@ -601,7 +601,7 @@ mod avx2 {
                 }
             }
             let keys = [key(j), key(j + 1), key(j + 2), key(j + 3)];
-            if d % LANES == 0 {
+            if d.is_multiple_of(LANES) {
                 scores4_into(row.q, keys, spec.scale, quad);
             } else {
                 quad.copy_from_slice(&scores(row.q, keys, spec.scale));

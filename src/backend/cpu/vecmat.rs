@@ -37,9 +37,15 @@ pub(crate) fn vecmat(x: &[f32], w: &[f32], w_rs: usize, bias: Option<&[f32]>, ou
         w.len()
     );
     #[cfg(target_arch = "x86_64")]
+    if super::simd::has_avx512() {
+        // SAFETY: the CPU has AVX-512F, AVX2 and FMA; the extents are asserted above.
+        unsafe { avx512::vecmat(x, w, w_rs, bias, out) };
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
     if super::simd::has_avx2() && std::arch::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU has AVX2 and FMA; the extents are asserted above.
-        unsafe { avx2::vecmat(x, w, w_rs, bias, out) };
+        unsafe { avx2::vecmat_from(x, w, w_rs, bias, out, 0) };
         return;
     }
     portable(x, w, w_rs, bias, out, 0);
@@ -65,21 +71,23 @@ mod avx2 {
     use super::{portable, BLOCK, LANES};
     use std::arch::x86_64::*;
 
-    /// Blocks of 64 columns, then of 8, in registers; the last `n % 8` columns portably.
+    /// Columns `from..` in blocks of 64, then of 8, in registers; the last `n % 8`
+    /// columns portably.
     ///
     /// # Safety
     /// AVX2 and FMA; `w` holds `(x.len() - 1) * w_rs + out.len()` values, a bias
     /// `out.len()`.
     #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn vecmat(
+    pub(super) unsafe fn vecmat_from(
         x: &[f32],
         w: &[f32],
         w_rs: usize,
         bias: Option<&[f32]>,
         out: &mut [f32],
+        from: usize,
     ) {
         let n = out.len();
-        let mut j0 = 0;
+        let mut j0 = from;
         // SAFETY (both loops): columns j0..j0 + width lie below n, so every row p < k
         // reads w[p * w_rs + j0 .. + width] inside the asserted extent; out and bias hold
         // n values.
@@ -128,6 +136,84 @@ mod avx2 {
                     None => *a,
                 };
                 _mm256_storeu_ps(out.as_mut_ptr().add(at), y);
+            }
+        }
+    }
+}
+
+/// The AVX-512 copy: the same chains on 16-lane registers (a lane is a column, so the
+/// register width changes no output's arithmetic), half the instructions of AVX2's.
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::*;
+
+    /// Lanes of one AVX-512 register.
+    const WIDE: usize = 16;
+    /// Columns per block: eight 16-lane accumulators held across the whole depth.
+    const WIDE_BLOCK: usize = 128;
+
+    /// Blocks of 128 columns, then of 16, in registers; the last `n % 16` columns by the
+    /// AVX2 copy.
+    ///
+    /// # Safety
+    /// AVX-512F, AVX2 and FMA; `w` holds `(x.len() - 1) * w_rs + out.len()` values, a
+    /// bias `out.len()`.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub(super) unsafe fn vecmat(
+        x: &[f32],
+        w: &[f32],
+        w_rs: usize,
+        bias: Option<&[f32]>,
+        out: &mut [f32],
+    ) {
+        let n = out.len();
+        let mut j0 = 0;
+        // SAFETY: as in the AVX2 copy, columns j0..j0 + width lie below n.
+        unsafe {
+            while j0 + WIDE_BLOCK <= n {
+                columns::<{ WIDE_BLOCK / WIDE }>(x, w, w_rs, bias, out, j0);
+                j0 += WIDE_BLOCK;
+            }
+            while j0 + WIDE <= n {
+                columns::<1>(x, w, w_rs, bias, out, j0);
+                j0 += WIDE;
+            }
+            super::avx2::vecmat_from(x, w, w_rs, bias, out, j0);
+        }
+    }
+
+    /// Columns `j0..j0 + 16 R`: R accumulators, one chain per lane.
+    ///
+    /// # Safety
+    /// As for `vecmat`, with `j0 + 16 R <= out.len()`.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[inline]
+    unsafe fn columns<const R: usize>(
+        x: &[f32],
+        w: &[f32],
+        w_rs: usize,
+        bias: Option<&[f32]>,
+        out: &mut [f32],
+        j0: usize,
+    ) {
+        let mut acc = [_mm512_setzero_ps(); R];
+        let wp = w.as_ptr();
+        // SAFETY: the caller's extent covers rows p < x.len(), columns j0..j0 + 16 R.
+        unsafe {
+            for (p, &xp) in x.iter().enumerate() {
+                let xv = _mm512_set1_ps(xp);
+                let row = wp.add(p * w_rs + j0);
+                for (r, a) in acc.iter_mut().enumerate() {
+                    *a = _mm512_fmadd_ps(xv, _mm512_loadu_ps(row.add(r * WIDE)), *a);
+                }
+            }
+            for (r, a) in acc.iter().enumerate() {
+                let at = j0 + r * WIDE;
+                let y = match bias {
+                    Some(bias) => _mm512_add_ps(*a, _mm512_loadu_ps(bias.as_ptr().add(at))),
+                    None => *a,
+                };
+                _mm512_storeu_ps(out.as_mut_ptr().add(at), y);
             }
         }
     }
@@ -195,6 +281,8 @@ mod tests {
             (129, 71, 200),
             (SINGLE_BLOCK_DEPTH, 8 * 9 + 5, 100),
             (7, 3, 3),
+            // Ragged against AVX-512's 16 and 128: a block, one register, 8 and 3 more.
+            (40, 128 + 16 + 8 + 3, 160),
         ] {
             let m = 5;
             let a = random(m * k, k as u64);
@@ -220,6 +308,18 @@ mod tests {
                     "k {k}, n {n}, row {row}: portable"
                 );
                 assert_eq!(bits(&bare), bits(&bare_portable), "k {k}, n {n}: bare");
+                // The AVX2 copy as well where the dispatch above took AVX-512.
+                #[cfg(target_arch = "x86_64")]
+                if crate::backend::cpu::simd::has_avx2()
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    let mut narrow = vec![f32::NAN; n];
+                    // SAFETY: AVX2 and FMA checked; the extents are those vecmat asserts.
+                    unsafe {
+                        avx2::vecmat_from(&a[row * k..][..k], &w, w_rs, Some(&bias), &mut narrow, 0)
+                    };
+                    assert_eq!(bits(&narrow), bits(want), "k {k}, n {n}, row {row}: AVX2");
+                }
                 let biased: Vec<f32> = bare.iter().zip(&bias).map(|(y, b)| y + b).collect();
                 assert_eq!(
                     bits(&biased),

@@ -299,7 +299,7 @@ impl GpuContext {
                 key.entry
             )));
         }
-        if params.len() as u64 > self.param_slot || params.len() % 16 != 0 {
+        if params.len() as u64 > self.param_slot || !params.len().is_multiple_of(16) {
             return Err(Error::Gpu(format!(
                 "{}: parameter block of {} bytes must be a multiple of 16 and at most {}",
                 key.entry,

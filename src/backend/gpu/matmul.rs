@@ -204,8 +204,8 @@ impl GpuStorage {
         // of 4 (then every vec4 is aligned and wholly in or out of range).
         let lhs_contiguous = if spec.lhs_transposed { m } else { k };
         let rhs_contiguous = if spec.rhs_transposed { k } else { n };
-        let vec_a = lhs_contiguous % 4 == 0 && spec.lhs_batch_stride % 4 == 0;
-        let vec_b = rhs_contiguous % 4 == 0 && spec.rhs_batch_stride % 4 == 0;
+        let vec_a = lhs_contiguous % 4 == 0 && spec.lhs_batch_stride.is_multiple_of(4);
+        let vec_b = rhs_contiguous % 4 == 0 && spec.rhs_batch_stride.is_multiple_of(4);
         let key = KernelKey {
             shader: Shader::Matmul,
             entry: "matmul",

@@ -147,7 +147,7 @@ mod tests {
         assert_eq!(size_class(4097), 5120);
         for bytes in (1..200_000u64).step_by(37) {
             let c = size_class(bytes);
-            assert!(c >= bytes && c % 16 == 0, "{bytes} -> {c}");
+            assert!(c >= bytes && c.is_multiple_of(16), "{bytes} -> {c}");
             assert!(
                 c <= 256 || (c as f64) < bytes as f64 * 1.25 + 1.0,
                 "{bytes} -> {c}"

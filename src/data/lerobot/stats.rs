@@ -46,7 +46,7 @@ impl FeatureStats {
     /// Statistics of `values`, `dim` values per frame, frame after frame; `what` names the
     /// feature in errors (no frames, a non-finite value).
     pub fn of(values: &[f64], dim: usize, what: &str) -> Result<Self> {
-        if dim == 0 || values.is_empty() || values.len() % dim != 0 {
+        if dim == 0 || values.is_empty() || !values.len().is_multiple_of(dim) {
             return Err(Error::invalid(
                 what,
                 format!(
