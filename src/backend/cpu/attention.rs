@@ -526,6 +526,10 @@ mod avx2 {
     /// [`scores`] for four keys of a head dimension that is a multiple of 8, written to
     /// `out`: the four lane sums are formed together in registers by pairwise horizontal
     /// adds, which add the lanes in `lane_sum`'s order, `((0+1)+(2+3))+((4+5)+(6+7))`.
+    ///
+    /// # Safety
+    /// AVX2; `q.len()` is a multiple of 8, every key holds at least `q.len()` values and
+    /// `out` four.
     #[target_feature(enable = "avx2")]
     unsafe fn scores4_into(q: &[f32], keys: [&[f32]; 4], scale: f32, out: &mut [f32]) {
         let d = q.len();
@@ -549,13 +553,14 @@ mod avx2 {
             _mm256_extractf128_ps::<1>(quads),
         );
         let scaled = _mm_mul_ps(_mm_set1_ps(scale), sums);
-        debug_assert!(out.len() == 4);
-        // SAFETY: out holds the quad's four scores.
+        assert!(out.len() == 4, "a quad has four scores");
+        // SAFETY: out holds the quad's four scores (asserted).
         _mm_storeu_ps(out.as_mut_ptr(), scaled);
     }
 
-    /// Key rows the score loop asks the cache for ahead of their use: 8 rows of 32
-    /// values are 1 KiB, about a DRAM latency's worth of the loop's reads.
+    /// Key rows the score loop asks the cache for ahead of their use: 16 rows of 32
+    /// values are 2 KiB (batch-1,000 generation on a Zen 5 EPYC: 8 was slower, 32 slower
+    /// still).
     const PREFETCH_AHEAD: usize = 16;
 
     /// Asks for every cache line of `row` into L1 (a hint: no fault, no effect on values).
