@@ -196,12 +196,17 @@ mod tests {
 
     #[test]
     fn subcommands_parse_with_their_defaults() {
-        let cli =
-            Cli::try_parse_from(["xembody", "pipeline", "--tiny", "--out", "/tmp/x"]).unwrap();
+        // --device cpu: the defaults under test do not depend on the machine's adapters
+        // (without it the device comes from XEMBODY_DEVICE, which may name a GPU).
+        let cli = Cli::try_parse_from([
+            "xembody", "pipeline", "--tiny", "--out", "/tmp/x", "--device", "cpu",
+        ])
+        .unwrap();
         let Command::Pipeline(p) = cli.command else {
             panic!("not the pipeline: {cli:?}");
         };
         let cfg = p.config().unwrap();
+        assert!(cfg.device.is_cpu());
         assert_eq!(cfg.scale, crate::pipeline::Scale::Tiny);
         assert_eq!(cfg.out, std::path::PathBuf::from("/tmp/x"));
         assert_eq!(cfg.seed, crate::pipeline::config::DEFAULT_SEED);
