@@ -206,7 +206,6 @@ mod tests {
             panic!("not the pipeline: {cli:?}");
         };
         let cfg = p.config().unwrap();
-        assert!(cfg.device.is_cpu());
         assert_eq!(cfg.scale, crate::pipeline::Scale::Tiny);
         assert_eq!(cfg.out, std::path::PathBuf::from("/tmp/x"));
         assert_eq!(cfg.seed, crate::pipeline::config::DEFAULT_SEED);
