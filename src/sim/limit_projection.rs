@@ -104,6 +104,8 @@ pub fn project(traj: &Trajectory, ball: Ball, options: &ProjectionOptions) -> Re
     let mut rounds = 0;
     let mut iterations = 0;
     let mut dirty = [true; DOF];
+    // Factors and the matrix buffer, handed from joint to joint and round to round.
+    let mut workspace = FactorWorkspace::default();
     while rounds < options.rounds && dirty.iter().any(|d| *d) {
         rounds += 1;
         for joint in (0..DOF).filter(|&j| dirty[j]) {
@@ -115,7 +117,7 @@ pub fn project(traj: &Trajectory, ball: Ball, options: &ProjectionOptions) -> Re
                 acceleration: acceleration_bound[joint],
                 jerk: jerk_bound[joint],
             };
-            let (q, used) = operator.project(&target, &bounds, options)?;
+            let (q, used) = operator.project(&target, &bounds, options, &mut workspace)?;
             iterations += used;
             for (frame, v) in out.values.chunks_mut(traj.dim()).zip(&q) {
                 frame[joint] = *v as f32;
@@ -164,27 +166,44 @@ pub fn project(traj: &Trajectory, ball: Ball, options: &ProjectionOptions) -> Re
 /// ADMM's z- and scaled dual update, `z = clamp(A q + w, l, u)` and `w += A q - z`, in
 /// one pass over slices without allocating; returns the primal residual `max |A q - z|`.
 fn z_and_dual_step(z: &mut [f64], w: &mut [f64], aq: &[f64], lower: &[f64], upper: &[f64]) -> f64 {
+    /// Rows per chunk, each with its own running maximum: one maximum would be a chain of
+    /// dependent operations that the loop waits on, and a fixed-size chunk lets the
+    /// compiler keep the maxima in one register. A maximum is exact in any order.
+    const LANES: usize = 8;
     let n = z.len();
     let (w, aq, lower, upper) = (&mut w[..n], &aq[..n], &lower[..n], &upper[..n]);
-    // Four running maxima, not one: a single one is a chain of dependent max operations
-    // that the loop waits on. A maximum is exact in any order, so the result is the same.
-    let mut primal = [0.0f64; 4];
-    for i in 0..n {
+    let mut primal = [0.0f64; LANES];
+    let row = |i: usize, z: &mut [f64], w: &mut [f64]| -> f64 {
         let v = aq[i] + w[i];
-        // f64::clamp without its check that the bounds are ordered (JointRows makes them so).
-        let zi = if v < lower[i] {
-            lower[i]
-        } else if v > upper[i] {
+        // f64::clamp without its check that the bounds are ordered (JointRows makes them
+        // so), as two selects rather than branches: which bound is hit changes from row to
+        // row. (The same result as `if v < l { l } else if v > u { u } else { v }` for
+        // l <= u, NaN included.)
+        let above_lower = if v < lower[i] { lower[i] } else { v };
+        let zi = if above_lower > upper[i] {
             upper[i]
         } else {
-            v
+            above_lower
         };
         z[i] = zi;
         let r = aq[i] - zi;
         w[i] += r;
-        primal[i % 4] = primal[i % 4].max(r.abs());
+        r.abs()
+    };
+    let whole = n - n % LANES;
+    for start in (0..whole).step_by(LANES) {
+        for (lane, max) in primal.iter_mut().enumerate() {
+            let r = row(start + lane, z, w);
+            // A select, not f64::max: the same for a maximum that starts at 0 and so is
+            // never NaN, and without f64::max's NaN handling in the loop.
+            *max = if r > *max { r } else { *max };
+        }
     }
-    primal[0].max(primal[1]).max(primal[2].max(primal[3]))
+    for i in whole..n {
+        let r = row(i, z, w);
+        primal[0] = if r > primal[0] { r } else { primal[0] };
+    }
+    primal.iter().fold(0.0, |m, &r| if r > m { r } else { m })
 }
 
 /// Whether the spline of every joint of `traj` has (nearly) zero velocity at both ends.
@@ -220,6 +239,17 @@ fn joint_rms_difference(a: &Trajectory, b: &Trajectory) -> f64 {
         }
     }
     (sum / n.max(1) as f64).sqrt()
+}
+
+/// Buffers of the ADMM's factors, kept from one joint's programme to the next: each
+/// programme factors several matrices of `frames x frames`, and fresh buffers of that size
+/// are fresh pages every time.
+#[derive(Default)]
+struct FactorWorkspace {
+    /// Factors no programme holds now, to refactor.
+    spare: Vec<Cholesky>,
+    /// The matrix being factored.
+    matrix: Vec<f64>,
 }
 
 /// Bounds of one joint.
@@ -272,6 +302,7 @@ impl ProjectionOperator {
         target: &[f64],
         bounds: &JointBounds,
         options: &ProjectionOptions,
+        workspace: &mut FactorWorkspace,
     ) -> Result<(Vec<f64>, usize)> {
         let n = target.len();
         let rows = JointRows::new(&self.spline, bounds);
@@ -286,13 +317,19 @@ impl ProjectionOperator {
         // is exact, so the iterates are those of factoring anew).
         let mut power: i32 = 0;
         let mut factors: Vec<(i32, Cholesky)> = Vec::new();
-        let factor = |rho: f64| {
+        let FactorWorkspace { spare, matrix } = workspace;
+        let mut factor = |rho: f64| {
             // Symmetric, so nalgebra's column-major storage is also row-major.
-            let mut m: Vec<f64> = ata.as_slice().iter().map(|v| v * rho).collect();
+            matrix.clear();
+            matrix.extend(ata.as_slice().iter().map(|v| v * rho));
             for i in 0..n {
-                m[i * n + i] += 1.0;
+                matrix[i * n + i] += 1.0;
             }
-            Cholesky::factor(&m, n, "the limit projection's normal matrix")
+            let what = "the limit projection's normal matrix";
+            match spare.pop() {
+                Some(mut reused) => reused.refactor(matrix, n, what).map(|()| reused),
+                None => Cholesky::factor(matrix, n, what),
+            }
         };
         factors.push((power, factor(rho)?));
         let mut current = 0;
@@ -369,6 +406,7 @@ impl ProjectionOperator {
                 }
             }
         }
+        workspace.spare.extend(factors.into_iter().map(|(_, f)| f));
         // The last z-step's violation is within the tolerance; a final clamp keeps the
         // hard joint range, 1 urad inside so that rounding to the f32 frames stays in.
         let inside = 1e-6;
@@ -470,13 +508,9 @@ impl JointRows {
     /// `out = A^T y`.
     fn apply_transpose(&self, spline: &SplineOperator, y: &DVector<f64>, out: &mut DVector<f64>) {
         let n = out.len();
-        let scaled: Vec<f64> = y.as_slice()[n..]
-            .iter()
-            .zip(&self.spline_scales)
-            .map(|(v, s)| v * s)
-            .collect();
-        spline.apply_transpose(&scaled, out.as_mut_slice());
-        for (o, v) in out.iter_mut().zip(&y.as_slice()[..n]) {
+        let (angle, rest) = y.as_slice().split_at(n);
+        spline.apply_transpose_of(|r| rest[r] * self.spline_scales[r], out.as_mut_slice());
+        for (o, v) in out.iter_mut().zip(angle) {
             *o += v * self.block_scales[0];
         }
     }

@@ -98,29 +98,37 @@ impl SplineOperator {
 
     /// `out = A^T y` (`y` has [`Self::rows`] entries, `out` has `n`).
     pub fn apply_transpose(&self, y: &[f64], out: &mut [f64]) {
+        self.apply_transpose_of(|r| y[r], out);
+    }
+
+    /// `out = A^T y` for the `y` whose row `r` is `y(r)` (the limit projection scales
+    /// each row to its bound on the way in, without a scaled copy).
+    #[inline]
+    pub fn apply_transpose_of(&self, y: impl Fn(usize) -> f64, out: &mut [f64]) {
         let (n, h) = (self.n, self.h);
         let [kv, mv, ka, kj] = self.offsets();
         out.fill(0.0);
         // The adjoint of each row formula of `apply`, into the samples and into M.
         let mut gm = vec![0.0; n];
         for i in 0..n - 1 {
-            let slope = (y[kv + i] + y[mv + i]) / h;
+            let (knot, mid, jerk) = (y(kv + i), y(mv + i), y(kj + i));
+            let slope = (knot + mid) / h;
             out[i + 1] += slope;
             out[i] -= slope;
-            gm[i] -= h * y[kv + i] / 3.0;
-            gm[i + 1] -= h * y[kv + i] / 6.0;
-            gm[i + 1] -= h * y[mv + i] / 24.0;
-            gm[i] += h * y[mv + i] / 24.0;
-            gm[i + 1] += y[kj + i] / h;
-            gm[i] -= y[kj + i] / h;
+            gm[i] -= h * knot / 3.0;
+            gm[i + 1] -= h * knot / 6.0;
+            gm[i + 1] -= h * mid / 24.0;
+            gm[i] += h * mid / 24.0;
+            gm[i + 1] += jerk / h;
+            gm[i] -= jerk / h;
         }
-        let last = y[kv + n - 1];
+        let last = y(kv + n - 1);
         out[n - 1] += last / h;
         out[n - 2] -= last / h;
         gm[n - 2] += h * last / 6.0;
         gm[n - 1] += h * last / 3.0;
-        for (g, a) in gm.iter_mut().zip(&y[ka..ka + n]) {
-            *g += a;
+        for (k, g) in gm.iter_mut().enumerate() {
+            *g += y(ka + k);
         }
         // M = T^-1 (6/h^2 D2 q) on the interior (M[0] and M[n-1] are fixed at 0), so the
         // samples receive 6/h^2 D2^T T^-1 gm.
