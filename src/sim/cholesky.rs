@@ -152,11 +152,7 @@ fn factor_body(m: &[f64], n: usize, upper: &mut [f64]) -> Option<usize> {
                 return Some(row);
             }
             for r in k + 1..end {
-                let (above, below) = upper.split_at_mut(r * n);
-                let x = above[k * n + r];
-                for (a, p) in below[r..n].iter_mut().zip(&above[k * n + r..(k + 1) * n]) {
-                    *a -= x * p;
-                }
+                subtract_pivot_row(upper, n, k, r);
             }
         }
         for r in end..n {
@@ -172,14 +168,20 @@ fn factor_body(m: &[f64], n: usize, upper: &mut [f64]) -> Option<usize> {
             return Some(row);
         }
         for r in k + 1..n {
-            let (above, below) = upper.split_at_mut(r * n);
-            let x = above[k * n + r];
-            for (a, p) in below[r..n].iter_mut().zip(&above[k * n + r..(k + 1) * n]) {
-                *a -= x * p;
-            }
+            subtract_pivot_row(upper, n, k, r);
         }
     }
     None
+}
+
+/// Row `r` of `L^T`, from column `r` on, minus `L[r, k]` times row `k` (`k < r`).
+#[inline(always)]
+fn subtract_pivot_row(upper: &mut [f64], n: usize, k: usize, r: usize) {
+    let (above, below) = upper.split_at_mut(r * n);
+    let x = above[k * n + r];
+    for (a, p) in below[r..n].iter_mut().zip(&above[k * n + r..(k + 1) * n]) {
+        *a -= x * p;
+    }
 }
 
 /// Takes the root of pivot `k` and divides the rest of row `k` of `L^T` by it; `Err(k)`

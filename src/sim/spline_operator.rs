@@ -107,21 +107,32 @@ impl SplineOperator {
     pub fn apply_transpose_of(&self, y: impl Fn(usize) -> f64, out: &mut [f64]) {
         let (n, h) = (self.n, self.h);
         let [kv, mv, ka, kj] = self.offsets();
-        out.fill(0.0);
-        // The adjoint of each row formula of `apply`, into the samples and into M.
+        let out = &mut out[..n];
+        // The adjoint of each row formula of `apply`, into the samples and into M. Interval
+        // i adds into entries i and i + 1 of both; entry i + 1's partial sums are carried
+        // to the next interval in registers rather than stored and loaded back (each add
+        // would wait on the store before it). Every entry receives the same terms in the
+        // same order as when accumulated in place from zero (`scattered_transpose` in the
+        // tests), so the same bits.
         let mut gm = vec![0.0; n];
+        let (mut out_next, mut gm_next) = (0.0, 0.0);
         for i in 0..n - 1 {
             let (knot, mid, jerk) = (y(kv + i), y(mv + i), y(kj + i));
             let slope = (knot + mid) / h;
-            out[i + 1] += slope;
-            out[i] -= slope;
-            gm[i] -= h * knot / 3.0;
-            gm[i + 1] -= h * knot / 6.0;
-            gm[i + 1] -= h * mid / 24.0;
-            gm[i] += h * mid / 24.0;
-            gm[i + 1] += jerk / h;
-            gm[i] -= jerk / h;
+            let (mut o, mut g) = (out_next, gm_next);
+            let (mut o1, mut g1) = (0.0, 0.0);
+            o1 += slope;
+            o -= slope;
+            g -= h * knot / 3.0;
+            g1 -= h * knot / 6.0;
+            g1 -= h * mid / 24.0;
+            g += h * mid / 24.0;
+            g1 += jerk / h;
+            g -= jerk / h;
+            (out[i], gm[i]) = (o, g);
+            (out_next, gm_next) = (o1, g1);
         }
+        (out[n - 1], gm[n - 1]) = (out_next, gm_next);
         let last = y(kv + n - 1);
         out[n - 1] += last / h;
         out[n - 2] -= last / h;
@@ -136,11 +147,16 @@ impl SplineOperator {
             let w = &mut gm[1..n - 1];
             self.solve_interior(w);
             let s = 6.0 / (h * h);
+            // w[j] adds into out[j], out[j + 1] and out[j + 2]; the partial sums of the
+            // next two are carried in registers, as above.
+            let (mut here, mut next) = (out[0], out[1]);
             for (j, wj) in w.iter().enumerate() {
-                out[j] += s * wj;
-                out[j + 1] -= 2.0 * s * wj;
-                out[j + 2] += s * wj;
+                here += s * wj;
+                out[j] = here;
+                next -= 2.0 * s * wj;
+                (here, next) = (next, out[j + 2] + s * wj);
             }
+            (out[n - 2], out[n - 1]) = (here, next);
         }
     }
 
@@ -203,6 +219,59 @@ mod tests {
                     "jerk {k}"
                 );
             }
+        }
+    }
+
+    /// The adjoint accumulated in place, row by row, from zero: the order of operations
+    /// `apply_transpose` keeps.
+    fn scattered_transpose(op: &SplineOperator, y: &[f64]) -> Vec<f64> {
+        let (n, h) = (op.n, op.h);
+        let [kv, mv, ka, kj] = op.offsets();
+        let (mut out, mut gm) = (vec![0.0; n], vec![0.0; n]);
+        for i in 0..n - 1 {
+            let slope = (y[kv + i] + y[mv + i]) / h;
+            out[i + 1] += slope;
+            out[i] -= slope;
+            gm[i] -= h * y[kv + i] / 3.0;
+            gm[i + 1] -= h * y[kv + i] / 6.0;
+            gm[i + 1] -= h * y[mv + i] / 24.0;
+            gm[i] += h * y[mv + i] / 24.0;
+            gm[i + 1] += y[kj + i] / h;
+            gm[i] -= y[kj + i] / h;
+        }
+        let last = y[kv + n - 1];
+        out[n - 1] += last / h;
+        out[n - 2] -= last / h;
+        gm[n - 2] += h * last / 6.0;
+        gm[n - 1] += h * last / 3.0;
+        for (g, a) in gm.iter_mut().zip(&y[ka..ka + n]) {
+            *g += a;
+        }
+        let w = &mut gm[1..n - 1];
+        op.solve_interior(w);
+        let s = 6.0 / (h * h);
+        for (j, wj) in w.iter().enumerate() {
+            out[j] += s * wj;
+            out[j + 1] -= 2.0 * s * wj;
+            out[j + 2] += s * wj;
+        }
+        out
+    }
+
+    #[test]
+    fn the_carried_transpose_gives_the_bits_of_the_scattered_one() {
+        // Sizes at the edges of the carries (3, 4) and the projection's 128; inputs of
+        // mixed sign and scale, so that a reordered sum would round differently.
+        for n in [3, 4, 5, 17, 128] {
+            let op = SplineOperator::new(n, 0.02);
+            let y: Vec<f64> = (0..op.rows())
+                .map(|r| (1.3 * r as f64).cos() * 10f64.powi((r % 5) as i32 - 2))
+                .collect();
+            let mut got = vec![f64::NAN; n];
+            op.apply_transpose(&y, &mut got);
+            let want = scattered_transpose(&op, &y);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&got), bits(&want), "n {n}");
         }
     }
 
