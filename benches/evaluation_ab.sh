@@ -46,7 +46,8 @@ for round in $(seq "$rounds"); do
         TIMEFORMAT='%U %S %R'
         times=$( { time "$bin" "${flags[@]}" --out "$run" > "$log" 2>&1; } 2>&1 ) \
             || { echo "$name failed, see $log" >&2; exit 1; }
-        eval_s=$(grep -E '^   evaluate methods[^:]*: [0-9.]+ s' "$log" | sed -E 's/.*: ([0-9.]+) s.*/\1/')
+        # `|| true`: a binary that words its stage line otherwise prints "?", not nothing.
+        eval_s=$(grep -E '^   evaluate methods[^:]*: [0-9.]+ s' "$log" | sed -E 's/.*: ([0-9.]+) s.*/\1/' || true)
         cp "$run/results.csv" "$run.$name.results.csv"
         printf 'round %s  %-10s evaluation %7s s   load %s   user/sys/wall %s s\n' \
             "$round" "$name" "${eval_s:-?}" "$load" "$times"

@@ -38,7 +38,8 @@ impl Cholesky {
 
     /// [`Self::factor`] into this factor's buffers, which are kept (the limit projection
     /// factors a hundred matrices per trajectory; fresh buffers of this size cost page
-    /// faults every time). On an error this factor is left unusable until a later
+    /// faults every time). A matrix of the wrong size leaves this factor as it was; one
+    /// that is not positive definite leaves it unusable (size 0) until a later
     /// `refactor` succeeds.
     pub fn refactor(&mut self, m: &[f64], n: usize, what: &str) -> Result<()> {
         if m.len() != n * n {
