@@ -135,7 +135,8 @@ fn report(device: &Device, quick: bool, only: Only, software: bool) -> Result<()
     if only == Only::Training {
         return Ok(());
     }
-    let (one, one_bits) = generation_s(device, 1, if quick || software { 0 } else { 3 })?;
+    let batch_1_reps = if quick || software { 0 } else { reps.max(3) };
+    let (one, one_bits) = generation_s(device, 1, batch_1_reps)?;
     println!(
         "generation, batch 1: {:.1} ms per 128-step demo, {:.1} demos/s ({name}); bits {one_bits:016x}",
         one * 1e3,

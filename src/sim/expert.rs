@@ -143,10 +143,19 @@ fn ramp_crossing(law: &TimeLaw, level: f64) -> Option<f64> {
     Some(0.5 * (lo + hi))
 }
 
+/// The toss stroke of one release speed: its pieces and the time into them at which the
+/// ball separates from the palm.
+#[derive(Clone, Debug)]
+struct Stroke {
+    pieces: Vec<Piece>,
+    /// Separation time from the stroke's start, s.
+    separation: f64,
+}
+
 /// The stroke whose ball leaves the palm at `speed` m/s: the hold of the upward
 /// acceleration on the frame grid (the shortest that keeps the level at or below 10.5
-/// m/s^2), the level by bisection. Returns the pieces and the separation time and state.
-fn stroke_for_speed(speed: f64) -> Result<(Vec<Piece>, f64)> {
+/// m/s^2), the level by bisection.
+fn stroke_for_speed(speed: f64) -> Result<Stroke> {
     let separation_speed = |a_up: f64, hold: f64| -> Option<f64> {
         let law = TimeLaw::new(0.0, 0.0, &stroke_pieces(a_up, hold));
         ramp_crossing(&law, -GRAVITY).map(|t| law.eval(t)[1])
@@ -168,9 +177,9 @@ fn stroke_for_speed(speed: f64) -> Result<(Vec<Piece>, f64)> {
         }
         let pieces = stroke_pieces(hi, hold);
         let law = TimeLaw::new(0.0, 0.0, &pieces);
-        let t_sep = ramp_crossing(&law, -GRAVITY)
+        let separation = ramp_crossing(&law, -GRAVITY)
             .ok_or_else(|| Error::invalid("expert", "stroke without separation"))?;
-        return Ok((pieces, t_sep));
+        return Ok(Stroke { pieces, separation });
     }
     Err(Error::invalid(
         "expert task",
@@ -244,6 +253,10 @@ pub fn expert_line(panda: &Panda) -> Result<&'static TossLine> {
 /// task, where the planned landing is closest to the cup: a scan of
 /// [`RELEASE_PLACEMENTS`] then a golden-section refinement around the best.
 pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
+    check_task(task)?;
+    // The stroke depends on the release speed alone: found once, not at every release
+    // position the search below tries (it was a third of planning).
+    let stroke = stroke_for_speed(task.release_speed)?;
     // The golden-section search below meets some release positions again, bit for bit
     // (about a quarter of its points): each is planned once. Only identical inputs are
     // reused, so the plan is the one without the memo.
@@ -252,7 +265,7 @@ pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
         if let Some(&(_, o)) = memo.borrow().iter().find(|(bits, _)| *bits == r.to_bits()) {
             return Ok(o);
         }
-        let o = plan_with_release_at(panda, task, r)?.catch_offset;
+        let o = plan_with_release_at(panda, task, &stroke, r)?.catch_offset;
         memo.borrow_mut().push((r.to_bits(), o));
         Ok(o)
     };
@@ -294,16 +307,11 @@ pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
     } else {
         r0
     };
-    plan_with_release_at(panda, task, r)
+    plan_with_release_at(panda, task, &stroke, r)
 }
 
-/// The plan of `task` with the release `release_above_anchor` m above the line's anchor.
-fn plan_with_release_at(
-    panda: &Panda,
-    task: &TaskParams,
-    release_above_anchor: f64,
-) -> Result<ExpertPlan> {
-    let duration = (STEPS - 1) as f64 * FRAME_DT;
+/// Checks that `task`'s parameters are finite and usable by the planner.
+fn check_task(task: &TaskParams) -> Result<()> {
     let params = [
         task.release_speed,
         task.release_lift,
@@ -319,8 +327,23 @@ fn plan_with_release_at(
             format!("unusable parameters {task:?}"),
         ));
     }
+    Ok(())
+}
+
+/// The plan of `task`, whose stroke is `stroke` (of the task's release speed), with the
+/// release `release_above_anchor` m above the line's anchor.
+fn plan_with_release_at(
+    panda: &Panda,
+    task: &TaskParams,
+    stroke: &Stroke,
+    release_above_anchor: f64,
+) -> Result<ExpertPlan> {
+    let duration = (STEPS - 1) as f64 * FRAME_DT;
     let line = expert_line(panda)?;
-    let (stroke, sep_in_stroke) = stroke_for_speed(task.release_speed)?;
+    let Stroke {
+        pieces: stroke,
+        separation: sep_in_stroke,
+    } = stroke.clone();
     let stroke_law = TimeLaw::new(0.0, 0.0, &stroke);
     let rise_to_release = stroke_law.eval(sep_in_stroke)[0];
     // Positions on the line (m of cup travel from the anchor).

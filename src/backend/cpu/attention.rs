@@ -17,11 +17,14 @@
 //! wants: no per-head transposes either way.
 
 use super::rows::sum_contiguous;
-use super::simd::{apply_serial, has_avx2};
+use super::simd::apply_serial;
 use super::{fast_math, pool, CpuStorage};
 use crate::backend::fused::{AttentionLayout, AttentionSpec, HeadRows};
 use gemm::Parallelism;
 use rayon::prelude::*;
+
+mod decode_rows;
+use decode_rows::forward_rows_into;
 
 /// Rows per query or key block.
 const BLOCK: usize = 64;
@@ -267,8 +270,6 @@ fn backward_tile(
     }
 }
 
-/// Causal attention forward with operands at `layout`: writes `out` (at `layout.out`)
-/// and the log-sum-exp `lse` `[bh, q_len]`.
 /// Query rows per head up to which [`forward_into`] attends row by row
 /// ([`forward_rows_into`]) instead of in tiles through gemm.
 ///
@@ -278,6 +279,8 @@ fn backward_tile(
 /// tile code, 2 threads).
 const ROW_BY_ROW_MAX_QUERIES: usize = 4;
 
+/// Causal attention forward with operands at `layout`: writes `out` (at `layout.out`)
+/// and the log-sum-exp `lse` `[bh, q_len]`.
 fn forward_into(
     (q, k, v): (&[f32], &[f32], &[f32]),
     layout: &AttentionLayout,
@@ -366,310 +369,6 @@ fn forward_into(
 
 /// Causal attention backward with operands at `layout`: writes dq, dk, dv at the q, k
 /// and v layouts of `grads` (one buffer for a packed projection, three for dense ones).
-/// [`forward_into`] for few query rows per head: each row's scores are dot products
-/// straight over its visible keys, one softmax pass, then the weighted sum of the value
-/// rows; no tiles, no gemm, one score buffer per task.
-fn forward_rows_into(
-    (q, k, v): (&[f32], &[f32], &[f32]),
-    layout: &AttentionLayout,
-    spec: &AttentionSpec,
-    out: &mut [f32],
-    lse: &mut [f32],
-) {
-    let &AttentionSpec {
-        q_len,
-        kv_len,
-        head_dim: d,
-        ..
-    } = spec;
-    // Heads per task: enough work per task to pay rayon's hand-off.
-    const HEADS_PER_TASK: usize = 16;
-    let shared = SharedOut::new(out);
-    let run = |(task, l_heads): (usize, &mut [f32])| {
-        let mut scores = vec![0.0f32; kv_len];
-        let mut row_out = vec![0.0f32; d];
-        for (h, l_head) in l_heads.chunks_mut(q_len).enumerate() {
-            let bh = task * HEADS_PER_TASK + h;
-            for (i, l) in l_head.iter_mut().enumerate() {
-                // After a head's last row comes the next head's first, whose keys are
-                // elsewhere in the cache: the row kernel asks for them early.
-                let last_of_head = i + 1 == q_len;
-                let row = RowQuery {
-                    q: layout.q.row(q, bh, i, d),
-                    keys: spec.keys_for(i),
-                    bh,
-                    next_head: (last_of_head && bh + 1 < spec.batch_heads)
-                        .then(|| (bh + 1, spec.keys_for(0))),
-                };
-                *l = attend_row(row, (k, v), layout, spec, &mut scores, &mut row_out);
-                // SAFETY: row i of head bh belongs to this task alone (tasks own disjoint
-                // heads; layouts map distinct (head, row) pairs to disjoint spans).
-                unsafe { shared.write(layout.out.at(bh, i), &row_out) };
-            }
-        }
-    };
-    let per_task = HEADS_PER_TASK * q_len;
-    if spec.batch_heads > HEADS_PER_TASK && spec.batch_heads * q_len * kv_len * d >= 1 << 16 {
-        lse.par_chunks_mut(per_task).enumerate().for_each(run);
-    } else {
-        lse.chunks_mut(per_task).enumerate().for_each(run);
-    }
-}
-
-/// One query row of [`forward_rows_into`]: its values, head and number of visible keys.
-#[derive(Clone, Copy)]
-struct RowQuery<'a> {
-    q: &'a [f32],
-    keys: usize,
-    bh: usize,
-    /// The head and visible keys of the row computed next when that is another head's
-    /// (a hint for prefetching only).
-    next_head: Option<(usize, usize)>,
-}
-
-/// Attention of one query row over its visible keys into `row_out` (`head_dim` values);
-/// returns the row's log-sum-exp. `scores` holds at least `row.keys` values. Runs the
-/// AVX2 copy where the CPU has it: the same operations in the same order on 8-lane
-/// registers, so the same bits as the portable body.
-fn attend_row(
-    row: RowQuery,
-    kv: (&[f32], &[f32]),
-    layout: &AttentionLayout,
-    spec: &AttentionSpec,
-    scores: &mut [f32],
-    row_out: &mut [f32],
-) -> f32 {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU supports AVX2, the only feature the copy uses.
-        return unsafe { avx2::attend_row(row, kv, layout, spec, scores, row_out) };
-    }
-    attend_row_body(row, kv, layout, spec, scores, row_out)
-}
-
-#[inline(always)]
-fn attend_row_body(
-    row: RowQuery,
-    (k, v): (&[f32], &[f32]),
-    layout: &AttentionLayout,
-    spec: &AttentionSpec,
-    scores: &mut [f32],
-    row_out: &mut [f32],
-) -> f32 {
-    let d = spec.head_dim;
-    let s = &mut scores[..row.keys];
-    for (j, sj) in s.iter_mut().enumerate() {
-        *sj = spec.scale * dot(row.q, layout.k.row(k, row.bh, j, d));
-    }
-    let max = row_max(s);
-    for x in s.iter_mut() {
-        *x = fast_math::exp(*x - max);
-    }
-    let sum = sum_contiguous(s);
-    row_out.fill(0.0);
-    for (j, &p) in s.iter().enumerate() {
-        let v_row = layout.v.row(v, row.bh, j, d);
-        row_out
-            .iter_mut()
-            .zip(v_row)
-            .for_each(|(o, &x)| *o += p * x);
-    }
-    let inv = 1.0 / sum;
-    row_out.iter_mut().for_each(|x| *x *= inv);
-    max + sum.ln()
-}
-
-/// The AVX2 copy of [`attend_row_body`] in explicit 8-lane intrinsics (the compiler's
-/// own vectorisation of the 8-accumulator dot product shuffled lanes through 4-wide
-/// registers and ran slower than the scalar-looking code promised).
-#[cfg(target_arch = "x86_64")]
-mod avx2 {
-    use super::LANES;
-    use super::{fast_math, row_max, sum_contiguous, AttentionLayout, AttentionSpec, RowQuery};
-    use std::arch::x86_64::*;
-
-    /// The lanes of `acc` summed as [`super::dot`] sums its accumulators.
-    #[target_feature(enable = "avx2")]
-    unsafe fn lane_sum(acc: __m256) -> f32 {
-        let mut l = [0.0f32; LANES];
-        _mm256_storeu_ps(l.as_mut_ptr(), acc);
-        ((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7]))
-    }
-
-    /// `scale * dot(q, key)` for `N` keys at once, each exactly as [`super::dot`] computes
-    /// it: `N` independent accumulator chains hide the latency of the additions.
-    #[target_feature(enable = "avx2")]
-    unsafe fn scores<const N: usize>(q: &[f32], keys: [&[f32]; N], scale: f32) -> [f32; N] {
-        let d = q.len();
-        let full = d / LANES * LANES;
-        let mut acc = [_mm256_setzero_ps(); N];
-        let mut c = 0;
-        while c < full {
-            // SAFETY: c + 8 <= full <= d, the length of q and of every key row.
-            let x = _mm256_loadu_ps(q.as_ptr().add(c));
-            for (a, key) in acc.iter_mut().zip(&keys) {
-                *a = _mm256_add_ps(*a, _mm256_mul_ps(x, _mm256_loadu_ps(key.as_ptr().add(c))));
-            }
-            c += LANES;
-        }
-        let mut out = [0.0f32; N];
-        for ((o, a), key) in out.iter_mut().zip(acc).zip(&keys) {
-            let mut s = lane_sum(a);
-            for i in full..d {
-                s += q[i] * key[i];
-            }
-            *o = scale * s;
-        }
-        out
-    }
-
-    /// [`scores`] for four keys of a head dimension that is a multiple of 8, written to
-    /// `out`: the four lane sums are formed together in registers by pairwise horizontal
-    /// adds, which add the lanes in `lane_sum`'s order, `((0+1)+(2+3))+((4+5)+(6+7))`.
-    ///
-    /// # Safety
-    /// AVX2; `q.len()` is a multiple of 8, every key holds at least `q.len()` values and
-    /// `out` four.
-    #[target_feature(enable = "avx2")]
-    unsafe fn scores4_into(q: &[f32], keys: [&[f32]; 4], scale: f32, out: &mut [f32]) {
-        let d = q.len();
-        let mut acc = [_mm256_setzero_ps(); 4];
-        let mut c = 0;
-        while c < d {
-            // SAFETY: c + 8 <= d (d is a multiple of 8), the length of q and every key.
-            let x = _mm256_loadu_ps(q.as_ptr().add(c));
-            for (a, key) in acc.iter_mut().zip(&keys) {
-                *a = _mm256_add_ps(*a, _mm256_mul_ps(x, _mm256_loadu_ps(key.as_ptr().add(c))));
-            }
-            c += LANES;
-        }
-        // hadd(a, b) = [a0+a1, a2+a3, b0+b1, b2+b3 | a4+a5, a6+a7, b4+b5, b6+b7].
-        let pairs01 = _mm256_hadd_ps(acc[0], acc[1]);
-        let pairs23 = _mm256_hadd_ps(acc[2], acc[3]);
-        // [k0 (0+1)+(2+3), k1 .., k2 .., k3 .. | k0 (4+5)+(6+7), k1 .., k2 .., k3 ..]
-        let quads = _mm256_hadd_ps(pairs01, pairs23);
-        let sums = _mm_add_ps(
-            _mm256_castps256_ps128(quads),
-            _mm256_extractf128_ps::<1>(quads),
-        );
-        let scaled = _mm_mul_ps(_mm_set1_ps(scale), sums);
-        assert!(out.len() == 4, "a quad has four scores");
-        // SAFETY: out holds the quad's four scores (asserted).
-        _mm_storeu_ps(out.as_mut_ptr(), scaled);
-    }
-
-    /// Key rows the score loop asks the cache for ahead of their use: 16 rows of 32
-    /// values are 2 KiB (batch-1,000 generation on a Zen 5 EPYC: 8 was slower, 32 slower
-    /// still).
-    const PREFETCH_AHEAD: usize = 16;
-
-    /// Asks for every cache line of `row` into L1 (a hint: no fault, no effect on values).
-    #[inline(always)]
-    fn prefetch_row(row: &[f32]) {
-        const LINE_FLOATS: usize = 16;
-        for c in (0..row.len()).step_by(LINE_FLOATS) {
-            // SAFETY: c < row.len(), so the address lies inside the row; a prefetch reads
-            // nothing into the program's values in any case.
-            unsafe { _mm_prefetch::<_MM_HINT_T0>(row.as_ptr().add(c).cast()) };
-        }
-    }
-
-    /// [`super::attend_row_body`] with the dot products and the value accumulation in
-    /// 8-lane registers.
-    #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn attend_row(
-        row: RowQuery,
-        (k, v): (&[f32], &[f32]),
-        layout: &AttentionLayout,
-        spec: &AttentionSpec,
-        scores_buf: &mut [f32],
-        row_out: &mut [f32],
-    ) -> f32 {
-        let d = spec.head_dim;
-        let key = |j: usize| layout.k.row(k, row.bh, j, d);
-        let value = |j: usize| layout.v.row(v, row.bh, j, d);
-        let s = &mut scores_buf[..row.keys];
-        for r in 0..PREFETCH_AHEAD.min(row.keys) {
-            prefetch_row(key(r));
-        }
-        let mut quads = s.chunks_exact_mut(4);
-        for (n, quad) in (&mut quads).enumerate() {
-            let j = 4 * n;
-            // A decode step reads each (demo, head)'s keys and values once, a few KiB
-            // each, from a cache too large for L2: the hardware prefetcher barely ramps
-            // up on so short a stream, so ask for the keys PREFETCH_AHEAD rows ahead and
-            // for this quad's values, which the weighted sum below then finds in L1.
-            for r in j..(j + 4).min(row.keys) {
-                prefetch_row(value(r));
-                if r + PREFETCH_AHEAD < row.keys {
-                    prefetch_row(key(r + PREFETCH_AHEAD));
-                }
-            }
-            let keys = [key(j), key(j + 1), key(j + 2), key(j + 3)];
-            if d.is_multiple_of(LANES) {
-                scores4_into(row.q, keys, spec.scale, quad);
-            } else {
-                quad.copy_from_slice(&scores(row.q, keys, spec.scale));
-            }
-        }
-        let done = row.keys / 4 * 4;
-        for (i, sj) in quads.into_remainder().iter_mut().enumerate() {
-            *sj = scores(row.q, [key(done + i)], spec.scale)[0];
-        }
-        if let Some((bh, keys)) = row.next_head {
-            for r in 0..PREFETCH_AHEAD.min(keys) {
-                prefetch_row(layout.k.row(k, bh, r, d));
-            }
-        }
-        let max = row_max(s);
-        for x in s.iter_mut() {
-            *x = fast_math::exp(*x - max);
-        }
-        let sum = sum_contiguous(s);
-        let out = &mut row_out[..d];
-        // Each output element is ((0 + p0 x0) + p1 x1) + ... in key order, as in the
-        // portable body, with up to four registers of columns held across all keys.
-        let mut c = 0;
-        while c + 4 * LANES <= d {
-            let mut acc = [_mm256_setzero_ps(); 4];
-            for (j, &p) in s.iter().enumerate() {
-                let pv = _mm256_set1_ps(p);
-                let x = value(j).as_ptr().add(c);
-                for (r, a) in acc.iter_mut().enumerate() {
-                    // SAFETY: c + 32 <= d, the length of the value row.
-                    *a = _mm256_add_ps(*a, _mm256_mul_ps(pv, _mm256_loadu_ps(x.add(r * LANES))));
-                }
-            }
-            for (r, a) in acc.into_iter().enumerate() {
-                // SAFETY: c + 32 <= d = out.len().
-                _mm256_storeu_ps(out.as_mut_ptr().add(c + r * LANES), a);
-            }
-            c += 4 * LANES;
-        }
-        while c + LANES <= d {
-            let mut a = _mm256_setzero_ps();
-            for (j, &p) in s.iter().enumerate() {
-                // SAFETY: c + 8 <= d, the length of the value row.
-                let x = _mm256_loadu_ps(value(j).as_ptr().add(c));
-                a = _mm256_add_ps(a, _mm256_mul_ps(_mm256_set1_ps(p), x));
-            }
-            // SAFETY: c + 8 <= d = out.len().
-            _mm256_storeu_ps(out.as_mut_ptr().add(c), a);
-            c += LANES;
-        }
-        for (i, o) in out.iter_mut().enumerate().skip(c) {
-            let mut a = 0.0f32;
-            for (j, &p) in s.iter().enumerate() {
-                a += p * value(j)[i];
-            }
-            *o = a;
-        }
-        let inv = 1.0 / sum;
-        out.iter_mut().for_each(|x| *x *= inv);
-        max + sum.ln()
-    }
-}
-
 fn backward_into(
     x: &BackwardInputs,
     spec: &AttentionSpec,
@@ -895,66 +594,5 @@ impl CpuStorage {
             (shared, shared, shared),
         );
         CpuStorage::from_vec(d_qkv)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// Values in [-1, 1) from a fixed linear congruential sequence.
-    fn values(n: usize, seed: u32) -> Vec<f32> {
-        let mut x = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
-        (0..n)
-            .map(|_| {
-                x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                (x >> 8) as f32 / (1u32 << 23) as f32 - 1.0
-            })
-            .collect()
-    }
-
-    #[test]
-    fn the_avx2_row_kernel_gives_the_portable_bits() {
-        if !has_avx2() {
-            println!("no AVX2 on this CPU: only the portable row kernel runs here");
-            return;
-        }
-        // Head sizes around the 8-lane and 32-column register blocks, key counts around
-        // the 4-key score groups.
-        for d in [1usize, 5, 8, 31, 32, 33, 64, 100] {
-            for keys in [1usize, 3, 4, 5, 17, 128] {
-                let spec = AttentionSpec {
-                    batch_heads: 1,
-                    q_len: 1,
-                    kv_len: keys,
-                    head_dim: d,
-                    scale: 1.0 / (d as f32).sqrt(),
-                    query_offset: keys - 1,
-                    kv_stride: keys,
-                };
-                let layout = AttentionLayout::dense(&spec);
-                let (q, k, v) = (
-                    values(d, 1),
-                    values(keys * d, 2 + d as u32),
-                    values(keys * d, 3 + keys as u32),
-                );
-                let row = RowQuery {
-                    q: &q,
-                    keys,
-                    bh: 0,
-                    next_head: None,
-                };
-                let (mut s1, mut o1) = (vec![0.0; keys], vec![0.0; d]);
-                let (mut s2, mut o2) = (vec![0.0; keys], vec![0.0; d]);
-                let l1 = attend_row_body(row, (&k, &v), &layout, &spec, &mut s1, &mut o1);
-                // SAFETY: the CPU has AVX2 (checked above).
-                let l2 =
-                    unsafe { avx2::attend_row(row, (&k, &v), &layout, &spec, &mut s2, &mut o2) };
-                assert_eq!(l1.to_bits(), l2.to_bits(), "lse, d {d} keys {keys}");
-                for (c, (a, b)) in o1.iter().zip(&o2).enumerate() {
-                    assert_eq!(a.to_bits(), b.to_bits(), "d {d} keys {keys} column {c}");
-                }
-            }
-        }
     }
 }
