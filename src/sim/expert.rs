@@ -403,12 +403,19 @@ fn plan_with_release_at(
         let qd = nalgebra::SVector::<f64, DOF>::from_column_slice(&qd);
         (p, (jac * qd).fixed_rows::<3>(0).into_owned())
     };
+    // The position alone (the landing search's hundreds of calls need no velocity and so
+    // no Jacobian): the same operations as cup_at's, so the same point.
+    let cup_point_at = |t: f64| -> Vector3<f64> {
+        (panda.forward_kinematics(&line.at(law.eval(t)[0])) * tool)
+            .translation
+            .vector
+    };
     let t_r = t_stroke + sep_in_stroke;
     let (release_point, release_velocity) = cup_at(t_r);
     let ball_at = |t: f64| super::episode::ballistic(&release_point, &release_velocity, t - t_r);
     // Landing: the first time after the apex at which the ball is back at the cup point's
     // height (1 ms steps, then bisection).
-    let gap = |t: f64| ball_at(t).z - cup_at(t).0.z;
+    let gap = |t: f64| ball_at(t).z - cup_point_at(t).z;
     let mut t_c = t_r + release_velocity.z / GRAVITY;
     while gap(t_c) > 0.0 {
         t_c += 1e-3;
@@ -430,7 +437,7 @@ fn plan_with_release_at(
     }
     let t_c = hi;
     let catch_point = ball_at(t_c);
-    let catch_offset = (catch_point - cup_at(t_c).0).xy().norm();
+    let catch_offset = (catch_point - cup_point_at(t_c)).xy().norm();
 
     // Synergy 1: through S_OPEN where the stroke's acceleration crosses zero (the ball is
     // pressed on the palm until then), through S_CLOSE CLOSE_LEAD before the landing.
@@ -447,7 +454,7 @@ fn plan_with_release_at(
         let ball = if t > t_r && t < t_c {
             ball_at(t)
         } else {
-            cup_at(t).0
+            cup_point_at(t)
         };
         values.extend(q.iter().map(|v| *v as f32));
         values.push(s1_at(t) as f32);

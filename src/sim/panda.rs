@@ -49,6 +49,9 @@ pub(super) struct Inertial {
 #[derive(Clone, Debug)]
 pub struct Panda {
     urdf_text: String,
+    /// The URDF, parsed (every episode's rapier world is built from it: parsing the text
+    /// again per episode was 2 % of an evaluation).
+    urdf: urdf_rs::Robot,
     /// Origin of joint i (panda_link{i} -> joint frame), i = 0..7.
     joint_origins: [Isometry3<f64>; DOF],
     /// Axis of joint i in its joint frame.
@@ -185,18 +188,26 @@ impl Panda {
         }
         inertials.push(inertial_of(find_link("panda_link8")?, 8));
         inertials.push(inertial_of(find_link(PALM_LINK)?, 9));
+        let flange = urdf_pose(&flange_joint.origin);
+        let hand_mount = urdf_pose(&hand_joint.origin);
         Ok(Panda {
             urdf_text: text.to_string(),
+            urdf: robot,
             joint_origins,
             joint_axes,
             limits,
-            flange: urdf_pose(&flange_joint.origin),
-            hand_mount: urdf_pose(&hand_joint.origin),
+            flange,
+            hand_mount,
             inertials,
         })
     }
 
-    /// The URDF text this model was read from (the rapier world is built from it).
+    /// The URDF this model was read from, parsed (the rapier world is built from it).
+    pub fn urdf(&self) -> &urdf_rs::Robot {
+        &self.urdf
+    }
+
+    /// The URDF text this model was read from.
     pub fn urdf_text(&self) -> &str {
         &self.urdf_text
     }

@@ -8,7 +8,7 @@ use crate::error::{Error, Result};
 use crate::task::Ball;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
-use rapier3d_urdf::{urdf_rs, UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
+use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
 use std::path::Path;
 
 /// Joint stiffness of the PD motors, Nm/rad (franka_ros joint impedance example gains).
@@ -130,11 +130,9 @@ impl SimWorld {
             make_roots_fixed: true,
             ..Default::default()
         };
-        let parsed = urdf_rs::read_from_string(panda.urdf_text())
-            .map_err(|e| Error::Robot(format!("the Panda's URDF is not readable: {e}")))?;
         // The flange and the hand ride rigidly on link 7: one rapier link instead of
         // three (the same rigid assembly; 10.7 % fewer instructions per episode).
-        let folded = fold_fixed_links(&parsed, &FOLDED_LINKS)?;
+        let folded = fold_fixed_links(panda.urdf(), &FOLDED_LINKS)?;
         let urdf = &folded.robot;
         let robot = UrdfRobot::from_robot(urdf, options, Path::new("."));
         let link_names: Vec<String> = robot
