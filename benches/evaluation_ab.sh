@@ -10,8 +10,8 @@
 # binary once: it deletes RUN's evaluation outputs, runs `BINARY FLAGS --out RUN` (which
 # reuses the stages before the evaluation) and prints the evaluation stage's time, the
 # load average and the process's user, system and wall seconds. Each binary's last
-# results.csv is kept as RUN.NAME.results.csv, and at the end every binary's results are
-# compared with the first one's in every column but t_gen_s (wall-clock). A binary of an
+# results.csv is kept as RUN.NAME.results.csv, and at the end every two binaries' results are
+# compared in every column but t_gen_s (wall-clock). A binary of an
 # older commit works as long as it reads RUN's files.
 set -euo pipefail
 
@@ -65,12 +65,23 @@ for row in rows:
     print(",".join(v for i, v in enumerate(row) if i != skip))
 ' "$1"
 }
-first=${binaries[0]%%=*}
-for b in "${binaries[@]:1}"; do
+# Every pair of binaries, so that with an old binary first (whose physics may differ) the
+# newer ones are still compared with each other. Tables go through files: cmp stops at
+# the first difference, which would break a pipe under python.
+names=()
+for b in "${binaries[@]}"; do
     name=${b%%=*}
-    if cmp -s <(without_timing "$run.$first.results.csv") <(without_timing "$run.$name.results.csv"); then
-        echo "results: $name = $first in every column but t_gen_s"
-    else
-        echo "results: $name differs from $first in $(diff <(without_timing "$run.$first.results.csv") <(without_timing "$run.$name.results.csv") | grep -c '^>') rows"
-    fi
+    names+=("$name")
+    without_timing "$run.$name.results.csv" > "$run.$name.results-untimed.csv"
+done
+for ((i = 0; i < ${#names[@]}; i++)); do
+    for ((j = i + 1; j < ${#names[@]}; j++)); do
+        a="$run.${names[i]}.results-untimed.csv"
+        b="$run.${names[j]}.results-untimed.csv"
+        if cmp -s "$a" "$b"; then
+            echo "results: ${names[j]} = ${names[i]} in every column but t_gen_s"
+        else
+            echo "results: ${names[j]} differs from ${names[i]} in $(diff "$a" "$b" | grep -c '^>' || true) rows"
+        fi
+    done
 done

@@ -7,7 +7,7 @@ use xembody::eval::metrics::{arm_joints, joint_rmse, smoothness};
 use xembody::eval::tables::{csv_text, success_side_by_side, table_one, table_two, CSV_COLUMNS};
 use xembody::eval::trial_codec::{Decoder, Encoder};
 use xembody::eval::{evaluate_method, Execution, MethodEvaluation, MethodResult, TrialInput};
-use xembody::sim::{expert, Ball, EpisodeOptions};
+use xembody::sim::{expert, Ball, EpisodeOptions, LimitKind, LimitReport, LimitViolation};
 
 /// The expert's first frame held for the whole trajectory (the hand never opens).
 fn frozen(expert: &Trajectory) -> Trajectory {
@@ -255,4 +255,52 @@ fn tables_and_csv_have_the_papers_layout_and_values() {
     xembody::eval::tables::write_csv(&path, &results).unwrap();
     assert_eq!(std::fs::read_to_string(&path).unwrap(), csv);
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A limit check carried by the input stands in for the harness's own, for the ball it
+/// was made for only.
+#[test]
+fn the_harness_uses_a_carried_limit_check_for_its_ball_only() {
+    let (items, _) = expert::generate(1, &[Ball::Light], 7).unwrap();
+    let still = frozen(&items[0].trajectory);
+    // A report the trajectory does not deserve (it is at rest within every limit): had
+    // the harness checked again, the trial would pass.
+    let breach = LimitViolation {
+        joint: 3,
+        kind: LimitKind::Velocity,
+        start: 0.5,
+        time: 0.5,
+        duration: 0.1,
+        value: 9.0,
+        limit: 2.175,
+    };
+    let carried = LimitReport {
+        violations: vec![breach],
+        ..LimitReport::default()
+    };
+    let inputs = vec![TrialInput::new(still, None, 0.1).with_limit_check(Ball::Light, carried)];
+    let options = EpisodeOptions::default();
+    let run = |ball| {
+        run_trials(
+            "test",
+            &inputs,
+            0..1,
+            ball,
+            &options,
+            &[Execution::OpenLoop],
+        )
+    };
+    let light = run(Ball::Light).unwrap();
+    assert!(!light.facts[0].passes_limits);
+    let aborted = light.records[0][0]
+        .aborted
+        .as_ref()
+        .expect("aborted by the carried breach");
+    assert_eq!((aborted.joint, aborted.start), (3, 0.5));
+    let tennis = run(Ball::Tennis).unwrap();
+    assert!(
+        tennis.facts[0].passes_limits,
+        "checked afresh for another ball"
+    );
+    assert!(tennis.records[0][0].aborted.is_none());
 }

@@ -53,6 +53,10 @@ pub struct TrialInput {
     pub expert: Option<Trajectory>,
     /// Wall time it took to generate this trajectory (or to fail), s.
     pub gen_seconds: f64,
+    /// `limits::check(trajectory, ball)` with the ball it was made for, when the method
+    /// has it already (the limit projection ends with it): the harness then uses it for
+    /// that ball instead of checking again.
+    pub limit_check: Option<(Ball, LimitReport)>,
 }
 
 impl TrialInput {
@@ -62,6 +66,16 @@ impl TrialInput {
             trajectory: Ok(trajectory),
             expert,
             gen_seconds,
+            limit_check: None,
+        }
+    }
+
+    /// This input with its trajectory's limit check for `ball`, which must be
+    /// `limits::check(trajectory, ball)`.
+    pub fn with_limit_check(self, ball: Ball, report: LimitReport) -> Self {
+        Self {
+            limit_check: Some((ball, report)),
+            ..self
         }
     }
 
@@ -73,6 +87,7 @@ impl TrialInput {
             }),
             expert,
             gen_seconds,
+            limit_check: None,
         }
     }
 }
@@ -463,7 +478,10 @@ pub fn run_trials(
             let Ok(trajectory) = &input.trajectory else {
                 return Ok((None, None));
             };
-            let check = limits::check(trajectory, ball)?;
+            let check = match &input.limit_check {
+                Some((made_for, report)) if *made_for == ball => report.clone(),
+                _ => limits::check(trajectory, ball)?,
+            };
             let paired = match &input.expert {
                 None => None,
                 Some(expert) => {

@@ -60,7 +60,9 @@ impl Method for ProjectedMethod<'_> {
                 let projected = project(trajectory, ball, options);
                 let secs = input.gen_seconds + t.elapsed().as_secs_f64();
                 match projected {
-                    Ok(p) => TrialInput::new(p.trajectory, input.expert, secs),
+                    // The projection's report is the check of what it returns.
+                    Ok(p) => TrialInput::new(p.trajectory, input.expert, secs)
+                        .with_limit_check(ball, p.report),
                     Err(e) => TrialInput::failed(e.to_string(), input.expert, secs),
                 }
             })
@@ -125,7 +127,10 @@ mod tests {
         for (trial, ball) in trials.iter().zip(&tasks.balls) {
             let t = trial.trajectory.as_ref().unwrap();
             assert_eq!(t.steps(), 60);
-            assert!(limits::check(t, *ball).unwrap().ok());
+            let check = limits::check(t, *ball).unwrap();
+            assert!(check.ok());
+            // The report the harness will use instead of checking again is that check.
+            assert_eq!(trial.limit_check, Some((*ball, check)));
             assert!(trial.gen_seconds > 1e-3);
         }
     }
