@@ -339,8 +339,12 @@ fn a_fixed_batch_of_episodes_keeps_its_outcomes_and_state_bits() {
         let out = Episode::run_with(panda, &traj, ball, &options).unwrap();
         // The evaluation's path, with the limit check computed once per trajectory,
         // computes the same episode.
-        let check = xembody::sim::limits::check(&traj, ball).unwrap();
-        let checked = Episode::run_checked(&traj, ball, &options, &check).unwrap();
+        let commands = xembody::sim::CheckedCommands::new(&traj, ball).unwrap();
+        assert_eq!(
+            commands.report(),
+            &xembody::sim::limits::check(&traj, ball).unwrap()
+        );
+        let checked = Episode::run_checked(&traj, ball, &options, &commands).unwrap();
         assert_eq!(
             state_hash(&checked),
             state_hash(&out),

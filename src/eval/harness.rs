@@ -30,8 +30,9 @@ use super::metrics::{
 use crate::data::{Embodiment, Trajectory};
 use crate::error::{Error, Result};
 use crate::platform::PlatformRecord;
-use crate::sim::limits;
-use crate::sim::{Ball, Episode, EpisodeOptions, Failure, LimitReport, LimitViolation, Panda};
+use crate::sim::{
+    Ball, CheckedCommands, Episode, EpisodeOptions, Failure, LimitReport, LimitViolation, Panda,
+};
 use rayon::prelude::*;
 
 /// Why a method produced no trajectory for a trial (a planner that finds no path): the
@@ -260,17 +261,13 @@ impl MethodEvaluation {
     }
 }
 
-/// What is known of a generated trajectory before it runs: its limit check (None when the
-/// method produced none) and, on a paired trial, its joint RMSE and hand error against the
-/// expert.
-type TrajectoryChecks = (Option<LimitReport>, Option<(f64, f64)>);
-
 /// Runs one trajectory through the simulator under `execution` and records the outcome.
-/// `check` is the trajectory's `limits::check`, when it has a trajectory.
+/// `check` is the trajectory's 1 kHz commands with their limit check, when it has a
+/// trajectory.
 fn run_trial(
     index: usize,
     trajectory: &std::result::Result<Trajectory, GenerationFailed>,
-    check: Option<&LimitReport>,
+    check: Option<&CheckedCommands>,
     ball: Ball,
     execution: Execution,
     options: &EpisodeOptions,
@@ -470,21 +467,25 @@ pub fn run_trials(
         ));
     }
     let panda = Panda::shipped()?;
-    // Limit check and paired errors are properties of the generated trajectory itself.
-    // The check is kept: the episodes of the trajectory reuse it.
-    let checks: Vec<TrajectoryChecks> = inputs[range.clone()]
-        .par_iter()
-        .map(|input| {
-            let Ok(trajectory) = &input.trajectory else {
-                return Ok((None, None));
+    // One task per trial: its 1 kHz commands and their limit check are made once and
+    // every execution's episode starts from them (they are 0.7 MB a trajectory, so they
+    // live only as long as the trial's task).
+    let trials: Vec<(TrajectoryFacts, Vec<TrialRecord>)> = range
+        .into_par_iter()
+        .map(|i| {
+            let input = &inputs[i];
+            let commands = match &input.trajectory {
+                Err(_) => None,
+                Ok(trajectory) => Some(match &input.limit_check {
+                    Some((made_for, report)) if *made_for == ball => {
+                        CheckedCommands::with_report(trajectory, ball, report.clone())?
+                    }
+                    _ => CheckedCommands::new(trajectory, ball)?,
+                }),
             };
-            let check = match &input.limit_check {
-                Some((made_for, report)) if *made_for == ball => report.clone(),
-                _ => limits::check(trajectory, ball)?,
-            };
-            let paired = match &input.expert {
-                None => None,
-                Some(expert) => {
+            // Paired errors are properties of the generated trajectory itself.
+            let paired = match (&input.trajectory, &input.expert) {
+                (Ok(trajectory), Some(expert)) => {
                     let rmse = joint_rmse(trajectory, expert)?;
                     let hand = mean_position_error(
                         &palm_path(panda, trajectory)?,
@@ -492,41 +493,29 @@ pub fn run_trials(
                     )?;
                     Some((rmse, hand))
                 }
+                _ => None,
             };
-            Ok((Some(check), paired))
+            let facts = TrajectoryFacts {
+                gen_seconds: input.gen_seconds,
+                passes_limits: commands.as_ref().is_some_and(|c| c.report().ok()),
+                paired,
+            };
+            let records = executions
+                .iter()
+                .map(|&e| run_trial(i, &input.trajectory, commands.as_ref(), ball, e, options))
+                .collect::<Result<Vec<_>>>()?;
+            Ok((facts, records))
         })
         .collect::<Result<_>>()?;
-    let facts = inputs[range.clone()]
-        .iter()
-        .zip(&checks)
-        .map(|(input, (check, paired))| TrajectoryFacts {
-            gen_seconds: input.gen_seconds,
-            passes_limits: check.as_ref().is_some_and(LimitReport::ok),
-            paired: *paired,
-        })
-        .collect();
-
-    let jobs: Vec<(usize, Execution)> = range
-        .clone()
-        .flat_map(|i| executions.iter().map(move |e| (i, *e)))
-        .collect();
-    let mut runs: Vec<Option<TrialRecord>> = jobs
-        .par_iter()
-        .map(|&(i, execution)| {
-            let check = checks[i - range.start].0.as_ref();
-            run_trial(i, &inputs[i].trajectory, check, ball, execution, options).map(Some)
-        })
-        .collect::<Result<_>>()?;
-    // Job k * executions.len() + c is trial range.start + k under execution c.
-    let records = (0..executions.len())
-        .map(|c| {
-            runs.iter_mut()
-                .skip(c)
-                .step_by(executions.len())
-                .filter_map(Option::take)
-                .collect()
-        })
-        .collect();
+    let mut records: Vec<Vec<TrialRecord>> =
+        vec![Vec::with_capacity(trials.len()); executions.len()];
+    let mut facts = Vec::with_capacity(trials.len());
+    for (trial_facts, trial_records) in trials {
+        facts.push(trial_facts);
+        for (per_execution, record) in records.iter_mut().zip(trial_records) {
+            per_execution.push(record);
+        }
+    }
     Ok(TrialPart { facts, records })
 }
 

@@ -28,6 +28,7 @@
 //! 7. it is still held, having touched nothing else, at the end, after
 //!    [`EpisodeOptions::hold_after`] s of holding the last frame ([`Failure::Dropped`]).
 
+use super::checked_commands::CheckedCommands;
 use super::hand::{capture_center, within_grasp, GraspEvent, GraspLatch};
 use super::interpolate::{validate_robot, ControlSamples, CONTROL_RATE_HZ};
 use super::limits::{check_samples, LimitKind, LimitReport, LimitViolation};
@@ -236,18 +237,28 @@ impl Episode {
         Self::run_inner(panda, traj, ball, options, None)
     }
 
-    /// [`Self::run`] of a trajectory whose limit check is known: `check` must be
-    /// `limits::check(traj, ball)` (the shipped model at [`CONTROL_RATE_HZ`]). The
-    /// evaluation checks every trajectory once and runs it several ways; an episode whose
-    /// commands are those samples (no rate limiter, the 1 kHz rate) then skips its own
-    /// check, which is a tenth of its time. The outcome is the one of [`Self::run`].
+    /// [`Self::run`] of a trajectory whose 1 kHz commands and their limit check are
+    /// known: `commands` must be `CheckedCommands::new(traj, ball)` (or carry that
+    /// report). The evaluation makes them once per trajectory and runs it several ways;
+    /// an episode at [`CONTROL_RATE_HZ`] starts from those samples instead of
+    /// interpolating again, and without the rate limiter also skips its own check, a
+    /// tenth of its time. The outcome is the one of [`Self::run`].
     pub fn run_checked(
         traj: &Trajectory,
         ball: Ball,
         options: &EpisodeOptions,
-        check: &LimitReport,
+        commands: &CheckedCommands,
     ) -> Result<EpisodeOutcome> {
-        Self::run_inner(Panda::shipped()?, traj, ball, options, Some(check))
+        if commands.ball() != ball {
+            return Err(Error::invalid(
+                "Episode::run_checked",
+                format!(
+                    "commands checked for the {:?} ball, episode with the {ball:?} ball",
+                    commands.ball()
+                ),
+            ));
+        }
+        Self::run_inner(Panda::shipped()?, traj, ball, options, Some(commands))
     }
 
     fn run_inner(
@@ -255,7 +266,7 @@ impl Episode {
         traj: &Trajectory,
         ball: Ball,
         options: &EpisodeOptions,
-        known_check: Option<&LimitReport>,
+        known: Option<&CheckedCommands>,
     ) -> Result<EpisodeOutcome> {
         validate_robot(traj, "Episode::run")?;
         if !(options.control_rate_hz >= 100.0 && options.control_rate_hz.is_finite()) {
@@ -264,7 +275,12 @@ impl Episode {
                 "control rate must be >= 100 Hz",
             ));
         }
-        let mut samples = ControlSamples::from_trajectory(traj, options.control_rate_hz)?;
+        // Known commands are the 1 kHz samples: at another rate the episode makes its own.
+        let known = known.filter(|_| options.control_rate_hz == CONTROL_RATE_HZ);
+        let mut samples = match known {
+            Some(commands) => commands.samples().clone(),
+            None => ControlSamples::from_trajectory(traj, options.control_rate_hz)?,
+        };
         if options.rate_limiter {
             samples = limit_rate(&samples);
         }
@@ -274,11 +290,9 @@ impl Episode {
                 "the adaptive catch re-plans the command itself; run it without the rate limiter",
             ));
         }
-        let limits = match known_check {
+        let limits = match known {
             // The known check is of the unlimited 1 kHz samples.
-            Some(report) if !options.rate_limiter && options.control_rate_hz == CONTROL_RATE_HZ => {
-                report.clone()
-            }
+            Some(commands) if !options.rate_limiter => commands.report().clone(),
             _ => check_samples(panda, &samples, ball),
         };
         let mut aborted = limits.first().cloned();

@@ -1,6 +1,7 @@
 //! Simulation: the Panda arm with a two-synergy hand in rapier, and the toss-and-catch task.
 
 pub mod cartesian_limits;
+pub mod checked_commands;
 pub mod cholesky;
 pub mod display_urdf;
 pub mod dynamics;
@@ -25,6 +26,7 @@ pub mod toss_line;
 pub mod world;
 
 pub use crate::task::Ball;
+pub use checked_commands::CheckedCommands;
 pub use episode::{Episode, EpisodeOptions, EpisodeOutcome, Failure};
 pub use episode_replay::{outcome_json, write_episode_replay};
 pub use limits::{LimitKind, LimitReport, LimitViolation};
