@@ -468,7 +468,7 @@ pub fn run_trials(
     }
     let panda = Panda::shipped()?;
     // One task per trial: its 1 kHz commands and their limit check are made once and
-    // every execution's episode starts from them (they are 0.7 MB a trajectory, so they
+    // every execution's episode starts from them (about 0.6 MB a trajectory, so they
     // live only as long as the trial's task).
     let trials: Vec<(TrajectoryFacts, Vec<TrialRecord>)> = range
         .into_par_iter()

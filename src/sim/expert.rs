@@ -255,7 +255,8 @@ pub fn expert_line(panda: &Panda) -> Result<&'static TossLine> {
 pub fn plan(panda: &Panda, task: &TaskParams) -> Result<ExpertPlan> {
     check_task(task)?;
     // The stroke depends on the release speed alone: found once, not at every release
-    // position the search below tries (it was a third of planning).
+    // position the search below tries (its bisections were 9 % of the data stage, all of
+    // planning 21 %).
     let stroke = stroke_for_speed(task.release_speed)?;
     // The golden-section search below meets some release positions again, bit for bit
     // (about a quarter of its points): each is planned once. Only identical inputs are

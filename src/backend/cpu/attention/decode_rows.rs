@@ -5,9 +5,11 @@
 //!
 //! Rows of [`GROUP`] heads that see the same number of keys go through one kernel
 //! together where the CPU has AVX-512: a row's weighted sum is one chain of additions per
-//! output register, whose latency bound a single row (measured: about 20 ns per visible
-//! key at batch 1); the group's chains are interleaved so each hides the others'. Every
-//! row's operations and their order are a single row's, so the bits are the same.
+//! output register, bound by the addition's latency, and the group's chains are
+//! interleaved so each hides the others' (generating 1,000 demonstrations on a Zen 5
+//! EPYC: the weighted sums went from about 8 % to 4 % of the samples; the scores, which
+//! wait on the cache's loads, are most of the rest). Every row's operations and their
+//! order are a single row's, so the bits are the same.
 
 use super::super::fast_math;
 use super::super::rows::sum_contiguous;
