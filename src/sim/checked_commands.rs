@@ -22,8 +22,8 @@ pub struct CheckedCommands {
 }
 
 impl CheckedCommands {
-    /// `traj` interpolated at [`CONTROL_RATE_HZ`] and checked for `ball`: the report is
-    /// `limits::check(traj, ball)`.
+    /// `traj` interpolated at [`CONTROL_RATE_HZ`] and checked for `ball` (what
+    /// [`limits::check`](super::limits::check) returns is this report).
     pub fn new(traj: &Trajectory, ball: Ball) -> Result<CheckedCommands> {
         let samples = Self::samples_of(traj)?;
         let report = check_samples(Panda::shipped()?, &samples, ball);
@@ -44,7 +44,7 @@ impl CheckedCommands {
         })
     }
 
-    /// The interpolation [`limits::check`](super::limits::check) makes.
+    /// The 1 kHz interpolation of a robot trajectory.
     fn samples_of(traj: &Trajectory) -> Result<ControlSamples> {
         validate_robot(traj, "limits::check")?;
         ControlSamples::from_trajectory(traj, CONTROL_RATE_HZ)
@@ -58,6 +58,11 @@ impl CheckedCommands {
     /// Their limit check.
     pub fn report(&self) -> &LimitReport {
         &self.report
+    }
+
+    /// The report alone.
+    pub fn into_report(self) -> LimitReport {
+        self.report
     }
 
     /// The ball the check was made for (the payload in the torques).

@@ -341,11 +341,8 @@ fn plan_with_release_at(
 ) -> Result<ExpertPlan> {
     let duration = (STEPS - 1) as f64 * FRAME_DT;
     let line = expert_line(panda)?;
-    let Stroke {
-        pieces: stroke,
-        separation: sep_in_stroke,
-    } = stroke.clone();
-    let stroke_law = TimeLaw::new(0.0, 0.0, &stroke);
+    let sep_in_stroke = stroke.separation;
+    let stroke_law = TimeLaw::new(0.0, 0.0, &stroke.pieces);
     let rise_to_release = stroke_law.eval(sep_in_stroke)[0];
     // Positions on the line (m of cup travel from the anchor).
     let stroke_start = release_above_anchor - rise_to_release;
@@ -376,7 +373,7 @@ fn plan_with_release_at(
     let a_dip = (stroke_start - hold) / unit;
     let mut pieces: Vec<Piece> = dip(a_dip).to_vec();
     pieces.push(Piece::new(FRAME_DT, 0.0, 0.0));
-    pieces.extend(stroke);
+    pieces.extend_from_slice(&stroke.pieces);
     let law = TimeLaw::new(t_dip, hold, &pieces);
     if law.end_time() > duration - 0.3 {
         return Err(Error::invalid(
@@ -396,23 +393,23 @@ fn plan_with_release_at(
 
     // The ball: separates at t_r with the cup point's velocity, then flies ballistically.
     let tool = cup_tool(panda, task.ball);
-    let cup_at = |t: f64| -> (Vector3<f64>, Vector3<f64>) {
-        let [s, v, a, _] = law.eval(t);
-        let [q, qd, _] = line.state(s, v, a);
-        let p = (panda.forward_kinematics(&q) * tool).translation.vector;
-        let jac = panda.jacobian(&q, &tool);
-        let qd = nalgebra::SVector::<f64, DOF>::from_column_slice(&qd);
-        (p, (jac * qd).fixed_rows::<3>(0).into_owned())
-    };
-    // The position alone (the landing search's hundreds of calls need no velocity and so
-    // no Jacobian): the same operations as cup_at's, so the same point.
+    // The cup point's position (the landing search calls it hundreds of times, so no
+    // Jacobian here; the release below adds the velocity once).
     let cup_point_at = |t: f64| -> Vector3<f64> {
         (panda.forward_kinematics(&line.at(law.eval(t)[0])) * tool)
             .translation
             .vector
     };
     let t_r = t_stroke + sep_in_stroke;
-    let (release_point, release_velocity) = cup_at(t_r);
+    let release_point = cup_point_at(t_r);
+    let release_velocity = {
+        let [s, v, a, _] = law.eval(t_r);
+        let [q, qd, _] = line.state(s, v, a);
+        let qd = nalgebra::SVector::<f64, DOF>::from_column_slice(&qd);
+        (panda.jacobian(&q, &tool) * qd)
+            .fixed_rows::<3>(0)
+            .into_owned()
+    };
     let ball_at = |t: f64| super::episode::ballistic(&release_point, &release_velocity, t - t_r);
     // Landing: the first time after the apex at which the ball is back at the cup point's
     // height (1 ms steps, then bisection).

@@ -10,8 +10,9 @@
 //! step there, which the check counts as the acceleration (and an acceleration step as
 //! the jerk) of a one-tick step.
 
+use super::checked_commands::CheckedCommands;
 use super::hand::capture_center;
-use super::interpolate::{validate_robot, ControlSamples, CONTROL_RATE_HZ};
+use super::interpolate::ControlSamples;
 use super::panda::{Panda, DOF};
 use crate::data::channels::ROBOT_CHANNELS;
 use crate::data::Trajectory;
@@ -187,9 +188,7 @@ impl fmt::Display for LimitReport {
 /// Checks a robot trajectory tossing `ball` against the Panda's position, velocity,
 /// acceleration, jerk, torque and torque-rate limits after cubic interpolation to 1 kHz.
 pub fn check(traj: &Trajectory, ball: Ball) -> Result<LimitReport> {
-    validate_robot(traj, "limits::check")?;
-    let samples = ControlSamples::from_trajectory(traj, CONTROL_RATE_HZ)?;
-    Ok(check_samples(Panda::shipped()?, &samples, ball))
+    CheckedCommands::new(traj, ball).map(CheckedCommands::into_report)
 }
 
 /// Joint torques (Nm) the commanded motion needs at every tick: the arm's inverse dynamics,

@@ -15,7 +15,7 @@ use super::super::fast_math;
 use super::super::rows::sum_contiguous;
 use super::super::simd::{has_avx2, has_avx512};
 use super::{dot, row_max, SharedOut, LANES};
-use crate::backend::fused::{AttentionLayout, AttentionSpec};
+use crate::backend::fused::{AttentionLayout, AttentionSpec, HeadRows};
 use rayon::prelude::*;
 
 /// Heads whose rows the grouped kernel computes together.
@@ -130,6 +130,34 @@ fn grouped_kernel_applies(d: usize) -> bool {
     cfg!(target_arch = "x86_64") && d.is_multiple_of(16) && d > 0 && has_avx512()
 }
 
+/// Row `j < keys` of head `bh` at `rows` in `data`, as a closure: the bounds are
+/// checked once here, for the last row, instead of at every row (with the head's
+/// index arithmetic, which divides by the head count).
+#[inline(always)]
+fn head_rows<'a>(
+    data: &'a [f32],
+    rows: &HeadRows,
+    bh: usize,
+    keys: usize,
+    d: usize,
+) -> impl Fn(usize) -> &'a [f32] + Copy {
+    let first = rows.at(bh, 0);
+    let stride = rows.row_stride;
+    if keys > 0 {
+        assert!(
+            rows.at(bh, keys - 1) + d <= data.len(),
+            "attention rows past their buffer"
+        );
+    }
+    move |j: usize| {
+        // One predictable comparison per row keeps the closure sound for any j.
+        assert!(j < keys, "row {j} of a head's first {keys}");
+        // SAFETY: j < keys (asserted), and row keys - 1 ends inside `data` (asserted
+        // above); rows are `d` long and `stride` apart, so every earlier row does too.
+        unsafe { std::slice::from_raw_parts(data.as_ptr().add(first + j * stride), d) }
+    }
+}
+
 /// One query row of [`forward_rows_into`]: its values, head and number of visible keys.
 #[derive(Clone, Copy)]
 struct RowQuery<'a> {
@@ -199,8 +227,9 @@ fn attend_row_body(
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::LANES;
-    use super::{fast_math, row_max, sum_contiguous, AttentionLayout, AttentionSpec, RowQuery};
-    use crate::backend::fused::HeadRows;
+    use super::{
+        fast_math, head_rows, row_max, sum_contiguous, AttentionLayout, AttentionSpec, RowQuery,
+    };
     use std::arch::x86_64::*;
 
     /// The lanes of `acc` summed as [`super::dot`] sums its accumulators.
@@ -286,33 +315,6 @@ mod avx2 {
             // SAFETY: c < row.len(), so the address lies inside the row; a prefetch reads
             // nothing into the program's values in any case.
             unsafe { _mm_prefetch::<_MM_HINT_T0>(row.as_ptr().add(c).cast()) };
-        }
-    }
-
-    /// Row `j < keys` of head `bh` at `rows` in `data`, as a closure: the bounds are
-    /// checked once here, for the last row, instead of at every row (with the head's
-    /// index arithmetic, which divides by the head count).
-    #[inline(always)]
-    fn head_rows<'a>(
-        data: &'a [f32],
-        rows: &HeadRows,
-        bh: usize,
-        keys: usize,
-        d: usize,
-    ) -> impl Fn(usize) -> &'a [f32] + Copy {
-        let first = rows.at(bh, 0);
-        let stride = rows.row_stride;
-        if keys > 0 {
-            assert!(
-                rows.at(bh, keys - 1) + d <= data.len(),
-                "attention rows past their buffer"
-            );
-        }
-        move |j: usize| {
-            debug_assert!(j < keys);
-            // SAFETY: j < keys, and row keys - 1 ends inside `data` (asserted above);
-            // rows are `d` long and `stride` apart, so every earlier row does too.
-            unsafe { std::slice::from_raw_parts(data.as_ptr().add(first + j * stride), d) }
         }
     }
 
@@ -436,7 +438,7 @@ mod avx2 {
 /// them, then their weighted sums of value rows interleaved in 16-lane registers.
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::{avx2, AttentionLayout, AttentionSpec, RowQuery, GROUP};
+    use super::{avx2, head_rows, AttentionLayout, AttentionSpec, RowQuery, GROUP};
     use std::arch::x86_64::*;
 
     /// Lanes of one AVX-512 register of f32.
@@ -475,16 +477,8 @@ mod avx512 {
             *st = avx2::row_weights(*row, (k, v), layout, spec, s);
         }
         let weights = &scores[..GROUP * keys];
-        // Start of each row's first value row; value row j of row r is `row_stride`
-        // further per key. Checked once here so the loop below reads raw pointers.
-        let stride = layout.v.row_stride;
-        let base: [*const f32; GROUP] = std::array::from_fn(|r| {
-            if keys > 0 {
-                let last = layout.v.at(rows[r].bh, keys - 1);
-                assert!(last + d <= v.len(), "value row past the cache");
-            }
-            v.as_ptr().wrapping_add(layout.v.at(rows[r].bh, 0))
-        });
+        let value: [_; GROUP] =
+            std::array::from_fn(|r| head_rows(v, &layout.v, rows[r].bh, keys, d));
         let out = &mut outs[..GROUP * d];
         let mut c = 0;
         while c < d {
@@ -493,9 +487,8 @@ mod avx512 {
                 for j in 0..keys {
                     for (r, a) in acc.iter_mut().enumerate() {
                         let p = _mm512_set1_ps(weights[r * keys + j]);
-                        // SAFETY: key j < keys of row r's head lies inside `v` (checked
-                        // above for the last key; rows are head_dim long, c + 32 <= d).
-                        let x = base[r].add(j * stride + c);
+                        // SAFETY: c + 32 <= d, the length of a value row.
+                        let x = value[r](j).as_ptr().add(c);
                         a[0] = _mm512_add_ps(a[0], _mm512_mul_ps(p, _mm512_loadu_ps(x)));
                         a[1] = _mm512_add_ps(a[1], _mm512_mul_ps(p, _mm512_loadu_ps(x.add(WIDE))));
                     }
@@ -512,8 +505,8 @@ mod avx512 {
                 for j in 0..keys {
                     for (r, a) in acc.iter_mut().enumerate() {
                         let p = _mm512_set1_ps(weights[r * keys + j]);
-                        // SAFETY: as above, with c + 16 <= d.
-                        let x = base[r].add(j * stride + c);
+                        // SAFETY: c + 16 <= d, the length of a value row.
+                        let x = value[r](j).as_ptr().add(c);
                         *a = _mm512_add_ps(*a, _mm512_mul_ps(p, _mm512_loadu_ps(x)));
                     }
                 }
