@@ -800,3 +800,38 @@ fn wide_models_generate_each_demonstration_as_it_would_alone() {
         }
     }
 }
+
+/// One demonstration alone (the fused single-sequence rollout) has the bits it has in a
+/// batch (the tensor path), for prefixes whose attention runs row by row (1 and 4 frames)
+/// and in tiles (6), for heads of 16 (the grouped AVX-512 kernel) and of 8, filling the
+/// whole context.
+#[test]
+fn a_demonstration_alone_has_its_batch_bits_for_every_prefix_length() {
+    let dev = Device::cpu();
+    for (d_model, heads) in [(64, 4), (24, 3)] {
+        let config = BehaviorConfig {
+            d_model,
+            layers: 2,
+            heads,
+            mlp_width: 48,
+            context: 10,
+        };
+        let model = BehaviorTransformer::new(config, some_stats(), 9, &dev).unwrap();
+        for p in [1usize, 4, 6] {
+            let pre = prefixes(5, p, 20 + p as u64);
+            let steps = 11 - p;
+            for sampling in [Sampling::Mean, Sampling::Temperature(0.9)] {
+                let all = model.generate(&pre, steps, sampling, 3).unwrap();
+                for i in [0usize, 4] {
+                    let alone = model
+                        .generate_items(&pre[i..i + 1], steps, sampling, 3, i)
+                        .unwrap();
+                    assert_eq!(
+                        alone[0], all[i],
+                        "width {d_model}, {heads} heads, prefix {p}, {sampling:?}: demo {i}"
+                    );
+                }
+            }
+        }
+    }
+}

@@ -11,6 +11,7 @@
 //! kernels-tests). Operands on different devices give [`Error::DeviceMismatch`].
 
 pub mod cpu;
+pub mod decode;
 pub mod fused;
 pub mod gpu;
 pub(crate) mod op_table;

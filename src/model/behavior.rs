@@ -13,6 +13,11 @@
 //! so no extrapolation to unseen positions is needed, and a learned table can encode the
 //! task's phase (hold, toss, flight, catch) by absolute time.
 
+use crate::backend::decode::{
+    BlockWeights, DecoderShape, DecoderWeights, FrameDraw, LinearWeights, LogVarBound, NormWeights,
+    RolloutSpec,
+};
+use crate::backend::Storage;
 use crate::checkpoint::Checkpoint;
 use crate::data::channels::{Embodiment, HUMAN_DIM, STEPS};
 use crate::data::normalize::NormStats;
@@ -508,6 +513,13 @@ impl BehaviorTransformer {
             values.extend_from_slice(&pre.values);
         }
         self.stats.normalize_in_place(&mut values)?;
+        if cached && chunk.len() == 1 {
+            // One sequence: the whole rollout as one backend op (same bits, see
+            // backend::decode), without a tensor per op of every step.
+            let mut values = self.rollout_one(&values, steps, sampling, (seed, first_item))?;
+            self.stats.denormalize_in_place(&mut values)?;
+            return Ok(vec![Trajectory::new(Embodiment::Human, dt, values)?]);
+        }
         // no_grad and row_independent per chunk: the flags are per thread, and chunks may
         // run on worker threads. row_independent: a demonstration's bits must not depend
         // on how many share its chunk, also for layers deeper than gemm's single block.
@@ -543,6 +555,107 @@ impl BehaviorTransformer {
             .chunks_exact((p + steps) * HUMAN_DIM)
             .map(|demo| Trajectory::new(Embodiment::Human, dt, demo.to_vec()))
             .collect()
+    }
+
+    /// One sequence's normalised prefix then `steps` sampled frames, through
+    /// [`Storage::decode_rollout`]: the frames [`rollout_cached`](Self::rollout_cached)
+    /// gives the same sequence, bit for bit.
+    fn rollout_one(
+        &self,
+        prefix: &[f32],
+        steps: usize,
+        sampling: Sampling,
+        noise: (u64, usize),
+    ) -> Result<Vec<f32>> {
+        self.with_decoder(steps, sampling, noise, |weights, spec| {
+            Storage::decode_rollout(weights, spec, prefix)
+        })
+    }
+
+    /// Calls `run` with the model's weights and the spec of a rollout of `steps` frames
+    /// drawn with `sampling`, noise keyed by `(seed, item)` as in
+    /// [`generate_items`](Self::generate_items).
+    fn with_decoder<R>(
+        &self,
+        steps: usize,
+        sampling: Sampling,
+        (seed, item): (u64, usize),
+        run: impl FnOnce(&DecoderWeights, &RolloutSpec) -> Result<R>,
+    ) -> Result<R> {
+        // The parameters' current tensors, held while the op borrows their storage.
+        let linear = |l: &Linear| [l.weight.get(), l.bias.get()];
+        let norm = |n: &LayerNorm| [n.weight.get(), n.bias.get()];
+        let held: Vec<[[Tensor; 2]; 6]> = self
+            .blocks
+            .iter()
+            .map(|b| {
+                [
+                    norm(&b.ln1),
+                    linear(&b.attn.qkv),
+                    linear(&b.attn.proj),
+                    norm(&b.ln2),
+                    linear(&b.mlp.layers[0]),
+                    linear(&b.mlp.layers[1]),
+                ]
+            })
+            .collect();
+        let (input, head) = (linear(&self.input), linear(&self.head));
+        let (position, final_norm) = (self.position.get(), norm(&self.final_norm));
+        fn lw([w, b]: &[Tensor; 2]) -> LinearWeights<'_> {
+            LinearWeights {
+                weight: w.storage(),
+                bias: b.storage(),
+            }
+        }
+        fn nw([w, b]: &[Tensor; 2], eps: f32) -> NormWeights<'_> {
+            NormWeights {
+                weight: w.storage(),
+                bias: b.storage(),
+                eps,
+            }
+        }
+        let weights = DecoderWeights {
+            input: lw(&input),
+            position: position.storage(),
+            blocks: held
+                .iter()
+                .zip(&self.blocks)
+                .map(|(t, b)| BlockWeights {
+                    ln1: nw(&t[0], b.ln1.eps),
+                    qkv: lw(&t[1]),
+                    proj: lw(&t[2]),
+                    ln2: nw(&t[3], b.ln2.eps),
+                    fc1: lw(&t[4]),
+                    fc2: lw(&t[5]),
+                })
+                .collect(),
+            final_norm: nw(&final_norm, self.final_norm.eps),
+            head: lw(&head),
+        };
+        let draw = match sampling {
+            Sampling::Mean => FrameDraw::Mean,
+            Sampling::Temperature(temperature) => FrameDraw::Temperature {
+                temperature,
+                seed,
+                start: (item * HUMAN_DIM) as u64,
+            },
+        };
+        let spec = RolloutSpec {
+            shape: DecoderShape {
+                frame: HUMAN_DIM,
+                width: self.config.d_model,
+                heads: self.config.heads,
+                mlp_width: self.config.mlp_width,
+                context: self.config.context,
+            },
+            logvar: LogVarBound {
+                half_range: LOGVAR_HALF_RANGE,
+                center: LOGVAR_CENTER,
+            },
+            draw,
+            steps,
+        };
+        run(&weights, &spec)
     }
 
     /// Prefix then `steps` sampled frames, `[n, p + steps, 31]`, feeding one new frame per
@@ -610,5 +723,101 @@ impl BehaviorTransformer {
     /// (its `checkpoint.safetensors`).
     pub fn load(path: &Path, device: &Device) -> Result<BehaviorTransformer> {
         Checkpoint::load_model(path, |ck| BehaviorTransformer::from_checkpoint(ck, device))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::backend::decode::generic_rollout;
+
+    fn bits(v: &[f32]) -> Vec<u32> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    /// The CPU's fused rollout has the bits of the same rollout composed of the device's
+    /// separate kernels (the GPU's path), for prefixes the attention takes row by row (1,
+    /// 4) and in tiles (6), heads of the grouped kernel (16 wide) and of the single-row
+    /// one, an MLP deeper than one gemm block, and both draws; and bad inputs are named.
+    #[test]
+    fn the_fused_cpu_rollout_has_the_bits_of_the_composed_one() {
+        let stats = NormStats {
+            embodiment: Embodiment::Human,
+            mean: vec![0.1; HUMAN_DIM],
+            std: vec![2.0; HUMAN_DIM],
+        };
+        for (d_model, heads, mlp_width) in [(64, 4, 96), (24, 3, 40), (16, 2, 600)] {
+            let config = BehaviorConfig {
+                d_model,
+                layers: 2,
+                heads,
+                mlp_width,
+                context: 12,
+            };
+            let model = BehaviorTransformer::new(config, stats.clone(), 3, &Device::cpu()).unwrap();
+            for p in [1, 4, 6] {
+                let prefix: Vec<f32> = (0..p * HUMAN_DIM)
+                    .map(|i| (i as f32 * 0.37).sin())
+                    .collect();
+                // The last generated frame but one fills the context.
+                let steps = 13 - p;
+                for sampling in [Sampling::Mean, Sampling::Temperature(0.7)] {
+                    let run = |composed: bool| {
+                        model
+                            .with_decoder(steps, sampling, (5, 2), |w, s| {
+                                if composed {
+                                    // Generation's mode: without it the CPU's gemm sums
+                                    // the 600-deep MLP in its own blocks.
+                                    row_independent(|| generic_rollout(w, s, &prefix))
+                                } else {
+                                    Storage::decode_rollout(w, s, &prefix)
+                                }
+                            })
+                            .unwrap()
+                    };
+                    let (fused, composed) = (run(false), run(true));
+                    assert_eq!(fused.len(), (p + steps) * HUMAN_DIM);
+                    assert_eq!(&fused[..p * HUMAN_DIM], &prefix[..]);
+                    assert_eq!(
+                        bits(&fused),
+                        bits(&composed),
+                        "width {d_model}, {heads} heads, MLP {mlp_width}, prefix {p}, {sampling:?}"
+                    );
+                }
+            }
+        }
+        let model = BehaviorTransformer::new(
+            BehaviorConfig {
+                d_model: 16,
+                layers: 1,
+                heads: 2,
+                mlp_width: 8,
+                context: 4,
+            },
+            stats,
+            3,
+            &Device::cpu(),
+        )
+        .unwrap();
+        let wrong = Storage::from_vec(vec![0.0; 5], &Device::cpu()).unwrap();
+        let frame = vec![0.0f32; HUMAN_DIM];
+        let err = |steps: usize, prefix: &[f32], bad_bias: bool| {
+            model
+                .with_decoder(steps, Sampling::Mean, (0, 0), |w, s| {
+                    let mut w = w.clone();
+                    if bad_bias {
+                        w.blocks[0].fc2.bias = &wrong;
+                    }
+                    Storage::decode_rollout(&w, s, prefix)
+                })
+                .unwrap_err()
+                .to_string()
+        };
+        let e = err(2, &frame, true);
+        assert!(e.contains("block 0 fc2 bias holds 5 values"), "{e}");
+        let e = err(5, &frame, false);
+        assert!(e.contains("the context is 4"), "{e}");
+        let e = err(2, &frame[..30], false);
+        assert!(e.contains("not whole frames of 31"), "{e}");
     }
 }

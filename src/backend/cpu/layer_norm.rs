@@ -81,7 +81,7 @@ unsafe fn forward_rows_avx512(src: &[f32], w: &[f32], b: &[f32], eps: f32, dst: 
 }
 
 /// [`forward_rows`] through the AVX-512 copy when the CPU has it.
-fn forward_rows_dispatch(src: &[f32], w: &[f32], b: &[f32], eps: f32, dst: &mut [f32]) {
+pub(super) fn forward_rows_dispatch(src: &[f32], w: &[f32], b: &[f32], eps: f32, dst: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if has_avx512() {
         // SAFETY: the CPU supports every feature the copy was compiled for.

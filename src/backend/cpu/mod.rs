@@ -6,6 +6,7 @@
 
 mod adam;
 mod attention;
+pub(crate) mod decode;
 mod eigh;
 mod elementwise;
 #[cfg(test)]

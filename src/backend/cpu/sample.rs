@@ -9,7 +9,7 @@ use rayon::prelude::*;
 const BLOCKS_PER_TASK: usize = 1024;
 
 /// Fills `out` with elements `start..start + out.len()` of the normal stream `sample`.
-fn fill_normals(out: &mut [f32], sample: SampleSpec) {
+pub(super) fn fill_normals(out: &mut [f32], sample: SampleSpec) {
     let fill = |(task, chunk): (usize, &mut [f32])| {
         // Stream element of chunk[0], and the Philox block and lane it sits in.
         let first = sample.start + (task * 4 * BLOCKS_PER_TASK) as u64;
