@@ -56,4 +56,30 @@ fn gpu_generation_gives_a_demonstration_the_same_bits_alone_and_in_a_batch() {
             assert!(d < 1e-3, "MLP {mlp_width}: GPU against CPU by {d}");
         }
     }
+    // A prefix of six frames (attended in one pass of six query rows), four heads: the
+    // single-sequence rollout against the same sequences in a batch.
+    let config = BehaviorConfig {
+        d_model: 32,
+        layers: 2,
+        heads: 4,
+        mlp_width: 24,
+        context: 9,
+    };
+    let model = BehaviorTransformer::new(config, stats, 5, &gpu).unwrap();
+    let long: Vec<Trajectory> = (0..3)
+        .map(|i| {
+            let frames = (0..6 * HUMAN_DIM)
+                .map(|c| ((i * 7 + c) as f32 * 0.21).cos())
+                .collect();
+            Trajectory::new(Embodiment::Human, DT, frames).unwrap()
+        })
+        .collect();
+    let sampling = Sampling::Temperature(0.8);
+    let all = model.generate(&long, 4, sampling, 2).unwrap();
+    for i in 0..3 {
+        let alone = model
+            .generate_items(&long[i..i + 1], 4, sampling, 2, i)
+            .unwrap();
+        assert_eq!(alone[0], all[i], "six-frame prefix: demonstration {i}");
+    }
 }

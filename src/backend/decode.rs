@@ -308,8 +308,19 @@ pub(crate) fn generic_rollout(
             Storage::full(heads * cap * d, 0.0, &device)?,
         ));
     }
-    let mut frames = prefix.to_vec();
+    // Every frame stays on the device until the end: one read back, not one per step.
+    let mut frames = Storage::full((p + spec.steps) * f, 0.0, &device)?;
     let mut x = Storage::from_vec(prefix.to_vec(), &device)?;
+    let frame_rows = |count: usize, at: usize| BlockCopy {
+        rows: 1,
+        cols: count * f,
+        src_offset: 0,
+        src_stride: count * f,
+        dst_offset: at * f,
+        dst_stride: count * f,
+        add: false,
+    };
+    frames.copy_block_into(&x, &frame_rows(p, 0))?;
     let mut rows = p;
     let mut len = 0;
     for j in 0..spec.steps {
@@ -425,9 +436,9 @@ pub(crate) fn generic_rollout(
                 dense(&scaled, &mean, BinaryOp::Add, f)?
             }
         };
-        frames.extend(next.to_vec()?);
+        frames.copy_block_into(&next, &frame_rows(1, p + j))?;
         x = next;
         rows = 1;
     }
-    Ok(frames)
+    frames.to_vec()
 }

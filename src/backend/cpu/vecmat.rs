@@ -178,7 +178,48 @@ mod avx512 {
                 columns::<1>(x, w, w_rs, bias, out, j0);
                 j0 += WIDE;
             }
-            super::avx2::vecmat_from(x, w, w_rs, bias, out, j0);
+            if j0 < n {
+                tail_columns(x, w, w_rs, bias, out, j0);
+            }
+        }
+    }
+
+    /// The last `out.len() - j0 < 16` columns in one masked register: lanes past the
+    /// end are neither loaded nor stored (a masked load does not fault), and every
+    /// column's chain is the full-register one. Before it, the tail went through the
+    /// AVX2 copy and then `f32::mul_add` per value, a libm call without FMA enabled
+    /// there (a 62-column head spent 3 % of a batch-1 rollout in it).
+    ///
+    /// # Safety
+    /// As for `vecmat`, with `out.len() - 16 < j0 < out.len()`.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[inline]
+    unsafe fn tail_columns(
+        x: &[f32],
+        w: &[f32],
+        w_rs: usize,
+        bias: Option<&[f32]>,
+        out: &mut [f32],
+        j0: usize,
+    ) {
+        let lanes = out.len() - j0;
+        let mask: __mmask16 = ((1u32 << lanes) - 1) as __mmask16;
+        let mut acc = _mm512_setzero_ps();
+        let wp = w.as_ptr();
+        // SAFETY: the caller's extent covers rows p < x.len(), columns j0..out.len();
+        // the mask keeps every access inside those columns.
+        unsafe {
+            for (p, &xp) in x.iter().enumerate() {
+                let row = _mm512_maskz_loadu_ps(mask, wp.add(p * w_rs + j0));
+                acc = _mm512_fmadd_ps(_mm512_set1_ps(xp), row, acc);
+            }
+            let y = match bias {
+                Some(bias) => {
+                    _mm512_add_ps(acc, _mm512_maskz_loadu_ps(mask, bias.as_ptr().add(j0)))
+                }
+                None => acc,
+            };
+            _mm512_mask_storeu_ps(out.as_mut_ptr().add(j0), mask, y);
         }
     }
 
