@@ -8,7 +8,7 @@ use super::fast_math;
 use super::layer_norm::forward_rows_dispatch;
 use super::row_independent::matmul_bias_by_depth_slices;
 use super::sample::fill_normals;
-use super::simd::{apply_serial, map2_serial};
+use super::simd::{apply_serial, map2_serial, update1_serial};
 use super::vecmat::{vecmat, SINGLE_BLOCK_DEPTH};
 use crate::backend::decode::{
     DecoderShape, DecoderWeights, FrameDraw, LinearWeights, NormWeights, RolloutSpec,
@@ -27,7 +27,7 @@ fn host(s: &Storage) -> &[f32] {
 
 /// A linear layer's host values and sizes.
 #[derive(Clone, Copy)]
-pub(super) struct Linear<'a> {
+struct Linear<'a> {
     w: &'a [f32],
     b: &'a [f32],
     inputs: usize,
@@ -48,7 +48,7 @@ impl<'a> Linear<'a> {
     /// `out`'s rows: the arithmetic of the tensor path's linear layer for any number of
     /// rows (one FMA chain per output up to gemm's single block; depth slices summed in
     /// order beyond, as in row-independent mode, which generation runs in).
-    pub(super) fn rows_into(&self, x: &[f32], cols: Range<usize>, out: &mut [f32]) {
+    fn rows_into(&self, x: &[f32], cols: Range<usize>, out: &mut [f32]) {
         let (k, n) = (self.inputs, self.outputs);
         for (row, dst) in x.chunks_exact(k).zip(out.chunks_exact_mut(n)) {
             let (w, b, dst) = (
@@ -110,7 +110,7 @@ struct Scratch {
 
 /// `acc[i] = acc[i] + a[i]`: the tensor path's residual addition.
 fn add_into(acc: &mut [f32], a: &[f32]) {
-    super::simd::update1_serial(acc, a, |x, y| x + y);
+    update1_serial(acc, a, |x, y| x + y);
 }
 
 /// The rollout of [`Storage::decode_rollout`] on host weights (already checked).
@@ -155,6 +155,7 @@ pub(crate) fn rollout(weights: &DecoderWeights, spec: &RolloutSpec, prefix: &[f3
     let mut h = vec![0.0f32; p * w];
     let mut out = vec![0.0f32; 2 * f];
     let mut noise = vec![0.0f32; f];
+    let mut next = vec![0.0f32; f];
     let mut frames = Vec::with_capacity((p + spec.steps) * f);
     frames.extend_from_slice(prefix);
     let (mut first, mut rows, mut len) = (0, p, 0);
@@ -177,7 +178,6 @@ pub(crate) fn rollout(weights: &DecoderWeights, spec: &RolloutSpec, prefix: &[f3
         let (inv, half, center) = (1.0 / bound.half_range, bound.half_range, bound.center);
         // The log-variance, each op rounded as the tensor path's separate element-wise ops.
         apply_serial(raw, |r| fast_math::tanh(r * inv) * half + center);
-        let mut next = vec![0.0f32; f];
         map2_serial(&mut next, last, delta, |x, dx| x + dx);
         if let FrameDraw::Temperature {
             temperature,
