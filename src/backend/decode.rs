@@ -5,7 +5,7 @@
 //! for shape checks, graph bookkeeping and a pooled buffer, about a quarter of a 128-step
 //! rollout on the CPU (perf, 2026-12-21). Here the whole rollout is one call: the CPU
 //! runs it over preallocated buffers ([`super::cpu`]'s `decode`); other devices compose
-//! their own kernels ([`generic_rollout`]). Both compute every value with the ops and
+//! their own kernels (`generic_rollout`). Both compute every value with the ops and
 //! the order of the tensor path (`BehaviorTransformer::forward_cached` then the sample),
 //! so a sequence decoded here has the bits it has in a batch.
 
