@@ -370,14 +370,15 @@ fn forward_into(
 /// Attention of `rows` new positions `len..len + rows` of one sequence, their queries
 /// read in place from the fused projection rows `qkv` (`[rows, 3 * heads * d]`), over
 /// the `len + rows` keys and values cached per head at `[heads, cap, d]`; writes the
-/// heads' outputs side by side into `out` (`[rows, heads * d]`). The kernels (and bits)
-/// of the tensor path's attention over a key/value cache.
+/// heads' outputs side by side into `out` (`[rows, heads * d]`) and their log-sum-exps
+/// into `lse` (`[heads, rows]`). The kernels (and bits) of the tensor path's attention
+/// over a key/value cache.
 pub(super) fn decode_attention(
     qkv: &[f32],
     (keys, values, cap): (&[f32], &[f32], usize),
     (rows, len, heads, d): (usize, usize, usize, usize),
     scale: f32,
-    out: &mut [f32],
+    (out, lse): (&mut [f32], &mut [f32]),
 ) {
     let spec = AttentionSpec {
         batch_heads: heads,
@@ -395,8 +396,13 @@ pub(super) fn decode_attention(
         v: cache,
         out: HeadRows::packed(1, 0, heads, rows, d),
     };
-    let mut lse = vec![0.0f32; heads * rows];
-    forward_into((qkv, keys, values), &layout, &spec, out, &mut lse);
+    forward_into(
+        (qkv, keys, values),
+        &layout,
+        &spec,
+        out,
+        &mut lse[..heads * rows],
+    );
 }
 
 /// Causal attention backward with operands at `layout`: writes dq, dk, dv at the q, k

@@ -106,6 +106,8 @@ struct Scratch {
     attended: Vec<f32>,
     branch: Vec<f32>,
     hidden: Vec<f32>,
+    /// The attention's log-sum-exps `[heads, rows]` (not needed without gradients).
+    lse: Vec<f32>,
 }
 
 /// `acc[i] = acc[i] + a[i]`: the tensor path's residual addition.
@@ -151,6 +153,7 @@ pub(crate) fn rollout(weights: &DecoderWeights, spec: &RolloutSpec, prefix: &[f3
         attended: vec![0.0; p * w],
         branch: vec![0.0; p * w],
         hidden: vec![0.0; p * m],
+        lse: vec![0.0; heads * p],
     };
     let mut h = vec![0.0f32; p * w];
     let mut out = vec![0.0f32; 2 * f];
@@ -233,7 +236,7 @@ fn block_rows(
         (&b.keys, &b.values, cap),
         (rows, len, heads, d),
         shape.scale(),
-        attended,
+        (attended, &mut s.lse),
     );
     let branch = &mut s.branch[..rows * w];
     b.proj.rows_into(attended, 0..w, branch);

@@ -17,6 +17,7 @@ use super::super::simd::{has_avx2, has_avx512};
 use super::{dot, row_max, SharedOut, LANES};
 use crate::backend::fused::{AttentionLayout, AttentionSpec, HeadRows};
 use rayon::prelude::*;
+use std::cell::RefCell;
 
 /// Heads whose rows the grouped kernel computes together.
 const GROUP: usize = 4;
@@ -41,14 +42,21 @@ pub(super) fn forward_rows_into(
     const HEADS_PER_TASK: usize = 16;
     let shared = SharedOut::new(out);
     let grouped = grouped_kernel_applies(d);
-    let run = |(task, l_heads): (usize, &mut [f32])| {
+    let run_task = |scratch: &mut TaskScratch, (task, l_heads): (usize, &mut [f32])| {
         let heads = l_heads.len() / q_len;
         let first = task * HEADS_PER_TASK;
-        let mut scores = vec![0.0f32; GROUP * kv_len];
-        let mut row_out = vec![0.0f32; GROUP * d];
+        let TaskScratch {
+            scores,
+            row_out,
+            calls,
+        } = scratch;
+        scores.clear();
+        scores.resize(GROUP * kv_len, 0.0);
+        row_out.clear();
+        row_out.resize(GROUP * d, 0.0);
         // (first head, heads, row) of every kernel call, in order: each row's hint names
         // the row computed after it.
-        let mut calls = Vec::with_capacity(heads * q_len);
+        calls.clear();
         let mut h = 0;
         while h < heads {
             let n = if grouped && heads - h >= GROUP {
@@ -80,13 +88,13 @@ pub(super) fn forward_rows_into(
             };
             if n == GROUP {
                 let rows = [row(0), row(1), row(2), row(3)];
-                let lses = attend_group(&rows, (k, v), layout, spec, &mut scores, &mut row_out);
+                let lses = attend_group(&rows, (k, v), layout, spec, scores, row_out);
                 for (r, l) in lses.into_iter().enumerate() {
                     l_heads[(bh0 - first + r) * q_len + i] = l;
                 }
             } else {
                 l_heads[(bh0 - first) * q_len + i] =
-                    attend_row(row(0), (k, v), layout, spec, &mut scores, &mut row_out);
+                    attend_row(row(0), (k, v), layout, spec, scores, row_out);
             }
             for r in 0..n {
                 // SAFETY: row i of head bh0 + r belongs to this task alone (tasks own
@@ -95,12 +103,39 @@ pub(super) fn forward_rows_into(
             }
         }
     };
+    let run = |(task, l_heads): (usize, &mut [f32])| {
+        with_scratch(|scratch| run_task(scratch, (task, l_heads)))
+    };
     let per_task = HEADS_PER_TASK * q_len;
     if spec.batch_heads > HEADS_PER_TASK && spec.batch_heads * q_len * kv_len * d >= 1 << 16 {
         lse.par_chunks_mut(per_task).enumerate().for_each(run);
     } else {
         lse.chunks_mut(per_task).enumerate().for_each(run);
     }
+}
+
+/// One task's score, output-row and call buffers. A decode step calls the row kernels
+/// once per block (a batch-1 rollout about 2,000 times), and allocating the three per
+/// call was about 1 % of the rollout, so each thread keeps one set.
+#[derive(Default)]
+struct TaskScratch {
+    scores: Vec<f32>,
+    row_out: Vec<f32>,
+    calls: Vec<(usize, usize, usize)>,
+}
+
+thread_local! {
+    static SCRATCH: RefCell<TaskScratch> = RefCell::new(TaskScratch::default());
+}
+
+/// Runs `f` with this thread's [`TaskScratch`] (a fresh one if it is in use: a task
+/// never runs inside another on one thread, as the kernels call no rayon, but a fresh
+/// set is correct either way).
+fn with_scratch<R>(f: impl FnOnce(&mut TaskScratch) -> R) -> R {
+    SCRATCH.with(|cell| match cell.try_borrow_mut() {
+        Ok(mut scratch) => f(&mut scratch),
+        Err(_) => f(&mut TaskScratch::default()),
+    })
 }
 
 /// Attention of `rows` (the same row of [`GROUP`] heads, so the same keys) into `outs`
