@@ -240,26 +240,27 @@ fn check(weights: &DecoderWeights, spec: &RolloutSpec, prefix: &[f32]) -> Result
     linear("head", &weights.head, (width, 2 * frame))
 }
 
+/// One untransposed `[rows, inputs] @ [inputs, outputs]` product.
+fn product(rows: usize, inputs: usize, outputs: usize) -> MatmulSpec {
+    MatmulSpec {
+        batch: 1,
+        m: rows,
+        n: outputs,
+        k: inputs,
+        lhs_batch_stride: 0,
+        rhs_batch_stride: 0,
+        lhs_transposed: false,
+        rhs_transposed: false,
+    }
+}
+
 /// `x @ w + b` for `rows` rows.
 fn linear(
     x: &Storage,
     l: &LinearWeights,
     (rows, inputs, outputs): (usize, usize, usize),
 ) -> Result<Storage> {
-    x.matmul_bias(
-        l.weight,
-        l.bias,
-        &MatmulSpec {
-            batch: 1,
-            m: rows,
-            n: outputs,
-            k: inputs,
-            lhs_batch_stride: 0,
-            rhs_batch_stride: 0,
-            lhs_transposed: false,
-            rhs_transposed: false,
-        },
-    )
+    x.matmul_bias(l.weight, l.bias, &product(rows, inputs, outputs))
 }
 
 /// Element-wise `a op b` of two dense operands of `len` values.
@@ -335,16 +336,7 @@ pub(crate) fn generic_rollout(
         for (b, (kc, vc)) in weights.blocks.iter().zip(caches.iter_mut()) {
             let n1 = h.layer_norm(b.ln1.weight, b.ln1.bias, rows, w, b.ln1.eps)?;
             let third = |i: usize| -> Result<Storage> {
-                let spec = MatmulSpec {
-                    batch: 1,
-                    m: rows,
-                    n: w,
-                    k: w,
-                    lhs_batch_stride: 0,
-                    rhs_batch_stride: 0,
-                    lhs_transposed: false,
-                    rhs_transposed: false,
-                };
+                let spec = product(rows, w, w);
                 let part =
                     n1.matmul_bias_columns(b.qkv.weight, b.qkv.bias, &spec, (i * w, 3 * w))?;
                 // [rows, heads, d] -> [heads, rows, d].
