@@ -30,6 +30,17 @@ pub const TOUCH_DISTANCE: f64 = 1e-3;
 /// than 4 (docs/solver-convergence.md).
 pub const SOLVER_ITERATIONS: usize = 1;
 
+/// Distance from a joint's position limit, rad, beyond which rapier's limit constraint of
+/// that joint is switched off for a step (plus the distance the motor's target velocity
+/// covers in the step).
+///
+/// rapier builds a limit constraint for every limited axis on every step, and each costs
+/// a solve with the multibody's mass matrix; but a joint inside its limits gets impulse
+/// bounds [0, 0] from it (no impulse at all), and the motor clamps its target velocity to
+/// the limits only within one step's travel of them. Away from the limits the constraint
+/// therefore changes nothing, and the step is the same without it.
+const LIMIT_GUARD: f64 = 0.02;
+
 /// The links on fixed joints that the simulator folds into link 7 (see `fold_fixed`).
 const FOLDED_LINKS: [&str; 2] = ["panda_link8", PALM_LINK];
 
@@ -66,6 +77,10 @@ pub struct SimWorld {
     joints: [MultibodyJointHandle; DOF],
     /// Multibody link id of each arm joint's child link.
     link_ids: [usize; DOF],
+    /// Each arm joint's position limits as rapier holds them (from the URDF), rad.
+    joint_limits: [[Real; 2]; DOF],
+    /// [`LIMIT_GUARD`] (a test sets it to infinity: the limits always on, rapier's way).
+    limit_guard: f64,
     /// Rigid body of panda_link0..8 and the palm, in that order, and the link's pose in
     /// that body (the flange and the palm are folded into link 7's body).
     links: Vec<(RigidBodyHandle, Isometry3<f64>)>,
@@ -253,10 +268,23 @@ impl SimWorld {
             }
         }
 
+        let mut joint_limits = [[0.0; 2]; DOF];
+        for (i, (limits, h)) in joint_limits.iter_mut().zip(&joints).enumerate() {
+            let l = world
+                .multibody_joints
+                .get(*h)
+                .and_then(|(mb, id)| mb.link(id))
+                .and_then(|link| link.joint.data.limits(JointAxis::AngX))
+                .ok_or_else(|| Error::Robot(format!("panda_joint{} has no limits", i + 1)))?;
+            *limits = [l.min, l.max];
+        }
+
         let mut sim = SimWorld {
             world,
             joints,
             link_ids,
+            joint_limits,
+            limit_guard: LIMIT_GUARD,
             links,
             arm_colliders,
             palm_body,
@@ -271,7 +299,8 @@ impl SimWorld {
         };
         sim.set_configuration(q0)?;
         for i in 0..DOF {
-            sim.with_joint(i, |data| {
+            sim.with_joint(i, |joint| {
+                let data = &mut joint.data;
                 data.set_motor_model(JointAxis::AngX, MotorModel::ForceBased);
                 data.set_motor_max_force(JointAxis::AngX, panda.limits()[i].effort as f32);
             })?;
@@ -279,13 +308,13 @@ impl SimWorld {
         Ok(sim)
     }
 
-    fn with_joint(&mut self, i: usize, f: impl FnOnce(&mut GenericJoint)) -> Result<()> {
+    fn with_joint(&mut self, i: usize, f: impl FnOnce(&mut MultibodyJoint)) -> Result<()> {
         let link_id = self.link_ids[i];
         let link = self
             .multibody_mut()?
             .link_mut(link_id)
             .ok_or_else(|| Error::Sim(format!("panda_joint{} has no multibody link", i + 1)))?;
-        f(&mut link.joint.data);
+        f(&mut link.joint);
         Ok(())
     }
 
@@ -359,15 +388,28 @@ impl SimWorld {
     ///
     /// rapier's ForceBased motor computes kp (target - q) + kd (vel - qd); the feedforward
     /// is folded into the target as q_ref + tau_ff / kp so that the clamp applies to the sum.
+    /// Each joint's limit constraint is on for the step only near its limits (see
+    /// [`LIMIT_GUARD`]).
     pub fn command(
         &mut self,
         q_ref: &[f64; DOF],
         qd_ref: &[f64; DOF],
         tau_ff: &[f64; DOF],
     ) -> Result<()> {
+        let dt = self.world.integration_parameters.dt as f64;
         for i in 0..DOF {
             let target = q_ref[i] + tau_ff[i] / KP[i];
-            self.with_joint(i, |data| {
+            let [lower, upper] = self.joint_limits[i];
+            let guard = self.limit_guard + qd_ref[i].abs() * dt;
+            self.with_joint(i, |joint| {
+                // A revolute joint's angle is its angular X coordinate (index 3 of 6).
+                let q = joint.coords()[3] as f64;
+                let data = &mut joint.data;
+                if q - (lower as f64) < guard || (upper as f64) - q < guard {
+                    data.set_limits(JointAxis::AngX, [lower, upper]);
+                } else {
+                    data.limit_axes.remove(JointAxesMask::ANG_X);
+                }
                 data.set_motor(
                     JointAxis::AngX,
                     target as Real,
@@ -520,5 +562,65 @@ impl SimWorld {
             }
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Joint angles and velocities, bit for bit.
+    fn state_bits(sim: &SimWorld) -> Vec<u64> {
+        let (q, qd) = sim.joint_state().expect("the arm has its joints");
+        q.iter().chain(&qd).map(|v| v.to_bits()).collect()
+    }
+
+    #[test]
+    fn limits_switched_off_away_from_them_leave_every_step_unchanged() {
+        let panda = Panda::shipped().expect("the shipped model loads");
+        // Joint 4 starts 0.1 rad inside its upper limit, is pushed through it for 0.3 s
+        // (the limit constraint stops it), then pulled back well inside.
+        let upper = panda.limits()[3].upper;
+        let q0 = [0.0, -0.3, 0.0, upper - 0.1, 0.0, 1.6, 0.8];
+        let dt = 1e-3;
+        let mut gated = SimWorld::new(&panda, Ball::Tennis, &q0, dt).expect("world");
+        let mut always = SimWorld::new(&panda, Ball::Tennis, &q0, dt).expect("world");
+        always.limit_guard = f64::INFINITY;
+        let (mut highest, mut switched_on, mut switched_off) = (f64::NEG_INFINITY, 0, 0);
+        for k in 0..700 {
+            // A target velocity into the limit too: the motor clamps it near the limit.
+            let (mut q_ref, mut qd_ref) = (q0, [0.0; DOF]);
+            (q_ref[3], qd_ref[3]) = if k < 300 {
+                (upper + 0.03, 1.0)
+            } else {
+                (upper - 0.3, -1.0)
+            };
+            let g = panda.gravity_torques(&q_ref, None);
+            for sim in [&mut gated, &mut always] {
+                sim.command(&q_ref, &qd_ref, &g).expect("command");
+                sim.step();
+            }
+            assert_eq!(state_bits(&gated), state_bits(&always), "step {k}");
+            let on = gated
+                .multibody()
+                .ok()
+                .and_then(|mb| mb.link(gated.link_ids[3]))
+                .is_some_and(|l| l.joint.data.limits(JointAxis::AngX).is_some());
+            if on {
+                switched_on += 1;
+            } else {
+                switched_off += 1;
+            }
+            highest = highest.max(gated.joint_state().expect("state").0[3]);
+        }
+        // The run reached the limit and was held there; the gate was both on and off.
+        assert!(
+            highest > upper - 2e-3 && highest < upper + 5e-3,
+            "{highest} vs {upper}"
+        );
+        assert!(
+            switched_on > 100 && switched_off > 100,
+            "{switched_on} / {switched_off}"
+        );
     }
 }
