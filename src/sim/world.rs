@@ -583,8 +583,8 @@ mod tests {
         let upper = panda.limits()[3].upper;
         let q0 = [0.0, -0.3, 0.0, upper - 0.1, 0.0, 1.6, 0.8];
         let dt = 1e-3;
-        let mut gated = SimWorld::new(&panda, Ball::Tennis, &q0, dt).expect("world");
-        let mut always = SimWorld::new(&panda, Ball::Tennis, &q0, dt).expect("world");
+        let mut gated = SimWorld::new(panda, Ball::Tennis, &q0, dt).expect("world");
+        let mut always = SimWorld::new(panda, Ball::Tennis, &q0, dt).expect("world");
         always.limit_guard = f64::INFINITY;
         let (mut highest, mut switched_on, mut switched_off) = (f64::NEG_INFINITY, 0, 0);
         for k in 0..700 {
