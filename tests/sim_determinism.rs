@@ -26,127 +26,130 @@ type Pin = (&'static str, &'static str, u64);
 /// last bits; with that value left out of the hash, all 24 hashes were unchanged. All 24
 /// were re-recorded when the flange and the hand were folded into link 7's rigid body
 /// (`sim::fold_fixed`: the same rigid assembly in fewer multibody links, so rounding
-/// moved every state's bits); every outcome stayed the one recorded here.
+/// moved every state's bits); every outcome stayed the one recorded here. All 24 again
+/// when the feedforward became the recursive Newton-Euler sum (`feedforward_torques`): the
+/// peak torque fractions moved in their last bits; with them left out of the hash, all 24
+/// hashes were unchanged, so every executed state kept its bits.
 const PINNED: [Pin; 24] = [
     (
         "light task0 as planned, open loop",
         "success",
-        0x035b7c7a22b4ba84,
+        0x59c35c3c868b3db3,
     ),
     (
         "light task1 as planned, open loop",
         "success",
-        0x15175539174af45d,
+        0xa4941f95b4430d2e,
     ),
     (
         "light task2 as planned, open loop",
         "success",
-        0x5c26a7d085c06394,
+        0x7abaa831159e9c23,
     ),
     (
         "light task0 25-frame moving average, open loop",
         "limit",
-        0x9f44cadfb4f9631c,
+        0xbd8402b519867df5,
     ),
     (
         "light task0 +0.12 rad on every joint, open loop",
         "touched something else",
-        0x744b1565df339d41,
+        0x11bb0e123e8167bc,
     ),
     (
         "light task0 10-frame delay, open loop",
         "success",
-        0xf2cf3bdeba948d5d,
+        0xedc624ecba06c0b9,
     ),
     (
         "light task0 +0.5 rad on every joint, open loop",
         "touched something else",
-        0x8801c3f2df85aa5f,
+        0x67f493c294ae6157,
     ),
     (
         "light task2 hand never opens, open loop",
         "not released",
-        0xcb55f3a006da3fb8,
+        0x4e3bb02f56e61b1a,
     ),
     (
         "light task2 hand never closes again, open loop",
         "touched something else",
-        0x4050b0752103f707,
+        0xffff65d479c96dbc,
     ),
     (
         "light task1 as planned, rate limiter",
         "success",
-        0x613dcaf7db6da899,
+        0x4133cf6efcddf208,
     ),
     (
         "light task0 as planned, adaptive catch",
         "success",
-        0x265164f14c7e3311,
+        0x45b552c77500e813,
     ),
     (
         "light task0 10-frame delay, adaptive catch",
         "success",
-        0x58b99418c790114a,
+        0x96b14dc4bcdd0213,
     ),
     (
         "tennis task0 as planned, open loop",
         "success",
-        0x7c69ff729c6a81f7,
+        0x61092f26d209a06e,
     ),
     (
         "tennis task1 as planned, open loop",
         "success",
-        0x4c5c8e3551317a8c,
+        0xa46c38f742fd51a4,
     ),
     (
         "tennis task2 as planned, open loop",
         "success",
-        0x3c4ab1f9562f39f3,
+        0xfb2f307a7288600a,
     ),
     (
         "tennis task0 25-frame moving average, open loop",
         "limit",
-        0x15c0b7a985518095,
+        0x152437b5c4893914,
     ),
     (
         "tennis task0 +0.12 rad on every joint, open loop",
         "success",
-        0x3ee723a11c32b7a8,
+        0xf5360fe2c603d8bc,
     ),
     (
         "tennis task0 10-frame delay, open loop",
         "success",
-        0x1c28a1dcbc656dca,
+        0x921732dfbc095926,
     ),
     (
         "tennis task0 +0.5 rad on every joint, open loop",
         "touched something else",
-        0x0485d0c37be9aa1a,
+        0x98511998b2c50d2b,
     ),
     (
         "tennis task2 hand never opens, open loop",
         "not released",
-        0xf4e7e6e0ff71aa98,
+        0x0f4f64d9c3a52d9e,
     ),
     (
         "tennis task2 hand never closes again, open loop",
         "touched something else",
-        0x65d66b6b4bf0bd87,
+        0x3e3f294fb56077d9,
     ),
     (
         "tennis task1 as planned, rate limiter",
         "success",
-        0xd4d5bb5742f33d93,
+        0xc5b6c8748ae1f160,
     ),
     (
         "tennis task0 as planned, adaptive catch",
         "success",
-        0x5991ddee4744aba1,
+        0xde815ea9efa0b6e1,
     ),
     (
         "tennis task0 10-frame delay, adaptive catch",
         "success",
-        0xea8ab405583d229b,
+        0x9b887168d2527279,
     ),
 ];
 

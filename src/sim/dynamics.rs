@@ -14,6 +14,15 @@ use nalgebra::{Matrix3, Point3, SVector, Vector3};
 /// A point mass carried by the hand: (kg, position in the palm frame, m).
 pub type Payload = Option<(f64, Vector3<f64>)>;
 
+/// What of a payload the Newton-Euler sums count.
+#[derive(Clone, Copy)]
+enum PayloadLoad {
+    /// Its mass under gravity and the motion (the torque the arm must give).
+    Inertial,
+    /// Its weight alone (what the feedforward knows of it).
+    WeightOnly,
+}
+
 /// One rigid part at one configuration: its Jacobian at the centre of mass, its mass and
 /// its inertia about the centre of mass in world axes.
 struct PartState {
@@ -68,6 +77,34 @@ impl Panda {
         qdd: &[f64; DOF],
         payload: Payload,
     ) -> [f64; DOF] {
+        self.newton_euler(q, qd, qdd, payload, PayloadLoad::Inertial)
+    }
+
+    /// The episode's computed-torque feedforward: M(q) qdd + g(q) of the arm and hand,
+    /// plus the weight of `payload` but not its inertia (the controller knows a held
+    /// ball's weight from the grasp, as Franka's load model does, and nothing of its
+    /// motion). The same torque as the Jacobian sums `gravity_torques(q, payload) +
+    /// mass_matrix(q) qdd`, by the recursive algorithm at zero joint speed: a third of
+    /// their work at every 1 kHz tick.
+    pub fn feedforward_torques(
+        &self,
+        q: &[f64; DOF],
+        qdd: &[f64; DOF],
+        payload: Payload,
+    ) -> [f64; DOF] {
+        self.newton_euler(q, &[0.0; DOF], qdd, payload, PayloadLoad::WeightOnly)
+    }
+
+    /// Recursive Newton-Euler (see [`Self::inverse_dynamics`]); `load` says what of the
+    /// payload counts.
+    fn newton_euler(
+        &self,
+        q: &[f64; DOF],
+        qd: &[f64; DOF],
+        qdd: &[f64; DOF],
+        payload: Payload,
+        load: PayloadLoad,
+    ) -> [f64; DOF] {
         let frames = self.frames(q);
         let axes = self.axes(&frames);
         // Outward: link k (1..=7) turns with joint k - 1 (0-based) about axis z through o.
@@ -110,7 +147,15 @@ impl Panda {
         }
         if let Some((mass, point)) = payload {
             let c = (frames[9] * Point3::from(point)).coords;
-            add(DOF - 1, mass, c, None);
+            match load {
+                PayloadLoad::Inertial => add(DOF - 1, mass, c, None),
+                PayloadLoad::WeightOnly => {
+                    // The force that holds the mass up against gravity, at its point.
+                    let f = Vector3::new(0.0, 0.0, mass * GRAVITY);
+                    force[DOF - 1] += f;
+                    moment[DOF - 1] += (c - axes[DOF - 1].1).cross(&f);
+                }
+            }
         }
         // Inward: the subtree's wrench moves from joint origin k + 1 to k.
         let mut out = [0.0; DOF];
@@ -283,6 +328,38 @@ mod tests {
                 tau[j],
                 expected[j] + g[j]
             );
+        }
+    }
+
+    #[test]
+    fn the_feedforward_is_mass_matrix_times_acceleration_plus_gravity_with_the_payload_weight() {
+        // What the episode computed before by the Jacobian sums, at several states.
+        let panda = Panda::load().unwrap();
+        let payload = Some((0.058, Vector3::new(0.0, 0.0, 0.0335)));
+        for (k, (q, qdd)) in [
+            (Q, [1.0, -2.0, 0.5, 3.0, -1.0, 2.0, 4.0]),
+            ([0.0; DOF], [0.0; DOF]),
+            (
+                [-1.2, 0.9, -0.4, -1.1, 1.9, 3.0, -2.1],
+                [-9.0, 12.0, -4.0, 7.0, 15.0, -20.0, 18.0],
+            ),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            for load in [None, payload] {
+                let got = panda.feedforward_torques(&q, &qdd, load);
+                let inertial = panda.mass_matrix(&q) * SVector::<f64, DOF>::from_column_slice(&qdd);
+                let g = panda.gravity_torques(&q, load);
+                for j in 0..DOF {
+                    let want = g[j] + inertial[j];
+                    assert!(
+                        (got[j] - want).abs() <= 1e-10 * (1.0 + want.abs()),
+                        "state {k}, payload {load:?}, joint {j}: {} vs {want}",
+                        got[j]
+                    );
+                }
+            }
         }
     }
 

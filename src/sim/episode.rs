@@ -40,7 +40,7 @@ use crate::data::Trajectory;
 use crate::error::{Error, Result};
 use crate::platform::{AdaptiveCatch, ClosedLoop, PlatformRecord};
 use crate::task::Ball;
-use nalgebra::{Point3, SVector, Vector3};
+use nalgebra::{Point3, Vector3};
 
 /// Settings of an episode.
 #[derive(Clone, Debug)]
@@ -412,11 +412,8 @@ impl Episode {
 
             // Computed-torque feedforward at the reference, plus the held ball's weight.
             let payload = sim.grasped().then_some((ball.mass(), cup));
-            let (g, m) = panda.gravity_and_mass_matrix(&q_ref, payload);
-            let inertial = m * SVector::<f64, DOF>::from_column_slice(&qdd_ref);
-            let mut tau_ff = [0.0; DOF];
+            let tau_ff = panda.feedforward_torques(&q_ref, &qdd_ref, payload);
             for j in 0..DOF {
-                tau_ff[j] = g[j] + inertial[j];
                 let cmd = KP[j] * (q_ref[j] - q[j]) + KD[j] * (qd_ref[j] - qd[j]) + tau_ff[j];
                 let limit = panda.limits()[j].effort;
                 peak_tau[j] = peak_tau[j].max((cmd.abs() / limit).min(1.0));

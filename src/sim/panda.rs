@@ -306,21 +306,6 @@ impl Panda {
         self.gravity_torques_at(&frames, &self.axes(&frames), payload)
     }
 
-    /// [`Self::gravity_torques`] and [`Self::mass_matrix`] at one configuration, computing
-    /// its frames once (the episode's feedforward needs both at every tick).
-    pub fn gravity_and_mass_matrix(
-        &self,
-        q: &[f64; DOF],
-        payload: Option<(f64, Vector3<f64>)>,
-    ) -> ([f64; DOF], SMatrix<f64, DOF, DOF>) {
-        let frames = self.frames(q);
-        let axes = self.axes(&frames);
-        (
-            self.gravity_torques_at(&frames, &axes, payload),
-            self.mass_matrix_at(&frames, &axes),
-        )
-    }
-
     fn gravity_torques_at(
         &self,
         frames: &[Isometry3<f64>; 10],
