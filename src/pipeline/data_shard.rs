@@ -5,11 +5,11 @@
 //!
 //! Exactness rests on every item depending only on `(seed, index)`: human demo `i` draws
 //! from `Rng::for_item(seed + 1, i)`, expert attempt `j` from `Rng::for_item(seed, j)`.
-//! The unsharded expert keeps the first `robot` accepted attempts of its first batch
-//! ([`crate::sim::expert::first_batch`]); the shards split that batch, and the merge keeps the first
-//! `robot` accepted in attempt order. Were fewer accepted (an acceptance below 80 %), the
-//! unsharded run would continue with more attempts, so the merge refuses instead of
-//! writing something else. The paired evaluation set is small and is made by the merge.
+//! The unsharded expert keeps the first `robot` accepted attempts in attempt order; the
+//! shards split the attempts of [`crate::sim::expert::first_batch`], and the merge keeps
+//! the first `robot` accepted of them in attempt order. Were fewer accepted (an
+//! acceptance below 80 %), the unsharded run would have gone on attempting, so the merge
+//! refuses instead of writing something else. The paired evaluation set is small and is made by the merge.
 
 use super::datasets::{robot_dataset, DatasetSizes, Datasets, PairedSet};
 use super::expert_shard::{accepted_part, first_accepted, read_part};

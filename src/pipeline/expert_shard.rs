@@ -1,12 +1,14 @@
 //! The scripted expert split across processes: shard `i` of `n` makes a contiguous part of
-//! the attempts of the expert's first batch, and the merge keeps the first `count`
+//! the expert's first [`expert::first_batch`] attempts, and the merge keeps the first `count`
 //! accepted, in attempt order: exactly the trajectories (and MCAP bytes) of the unsharded
 //! `expert::generate`.
 //!
 //! Exactness rests on attempt `j` drawing only from `Rng::for_item(seed, j)`. The
-//! unsharded expert keeps the first `count` accepted attempts of its first batch
-//! ([`expert::first_batch`]) and only goes on attempting when fewer were accepted (an
-//! acceptance below 80 %); the merge refuses that case instead of writing something else.
+//! unsharded expert keeps the first `count` accepted attempts in attempt order, however it
+//! batches them; the shards split the attempts of [`expert::first_batch`], and when fewer
+//! than `count` of those were accepted (an acceptance below 80 %) the unsharded run would
+//! have gone on attempting, so the merge refuses that case instead of writing something
+//! else.
 //! Used by `expert-generate --shard` and by the data stage's robot part.
 
 use super::datasets::robot_dataset;

@@ -593,8 +593,23 @@ pub fn attempt_range(
         .collect()
 }
 
-/// The first batch of attempts a run of `n` trajectories makes: a little more than `n`,
-/// so that at an acceptance above 80 % one batch suffices.
+/// The next batch of attempts [`generate`] makes when `missing` trajectories are still
+/// missing: what the acceptance seen so far (`None`: nothing attempted yet, taken as all)
+/// needs on average, at least one attempt per thread.
+///
+/// The result is the first `n` accepted attempts in attempt order however the attempts
+/// are batched; a batch larger than needed only simulates episodes that are thrown away
+/// (a quarter more than `n`, as [`first_batch`] makes, was a fifth of the data stage at
+/// the expert's 100 % acceptance).
+fn next_batch(missing: usize, acceptance: Option<f64>, threads: usize) -> u64 {
+    // Floored so that a run that has accepted nothing yet still grows its batches boundedly.
+    let rate = acceptance.unwrap_or(1.0).max(0.05);
+    ((missing as f64 / rate).ceil() as usize).max(threads.max(1)) as u64
+}
+
+/// The first batch of attempts a sharded expert run splits between its shards for `n`
+/// trajectories: a little more than `n`, so that at an acceptance above 80 % it holds
+/// the `n` trajectories the unsharded run keeps (the merge refuses otherwise).
 pub fn first_batch(n: usize) -> u64 {
     (n + n / 4 + 4) as u64
 }
@@ -624,9 +639,10 @@ pub fn generate(n: usize, ball_mix: &[Ball], seed: u64) -> Result<(Vec<ExpertIte
     let mut accepted = Vec::with_capacity(n);
     let mut next = 0u64;
     while accepted.len() < n {
-        // Batches a little larger than what is still missing; results stay in attempt order.
         let missing = n - accepted.len();
-        let batch = first_batch(missing);
+        let acceptance =
+            (stats.attempted.values().sum::<usize>() > 0).then(|| stats.overall_acceptance());
+        let batch = next_batch(missing, acceptance, stats.threads);
         let results = attempt_range(panda, next..next + batch, ball_mix, seed, &options, &bar);
         next += batch;
         for (index, task, result) in results? {
@@ -664,4 +680,21 @@ pub fn generate(n: usize, ball_mix: &[Ball], seed: u64) -> Result<(Vec<ExpertIte
     bar.finish();
     stats.seconds = start.elapsed().as_secs_f64();
     Ok((accepted, stats))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_batch_is_what_the_acceptance_so_far_needs_and_at_least_one_per_thread() {
+        assert_eq!(next_batch(200, None, 2), 200);
+        assert_eq!(next_batch(200, Some(1.0), 2), 200);
+        // 20 / 0.9 = 22.2.
+        assert_eq!(next_batch(20, Some(0.9), 2), 23);
+        assert_eq!(next_batch(1, Some(1.0), 2), 2);
+        assert_eq!(next_batch(1, Some(1.0), 0), 1);
+        // Nothing accepted yet: twenty times what is missing, not unbounded.
+        assert_eq!(next_batch(10, Some(0.0), 2), 200);
+    }
 }
