@@ -223,6 +223,20 @@ impl SimWorld {
             .flat_map(|l| l.colliders.iter().map(|c| c.handle))
             .filter(|h| *h != palm_collider)
             .collect();
+        // The arm's self-collision is not simulated (DISABLE_SELF_CONTACTS above); with the
+        // robot's colliders in one collision group that excludes itself, the broad phase
+        // does not even pair them (rapier would pair the overlapping capsules at every step
+        // and filter the pair in its narrow phase).
+        let robot_group = InteractionGroups::new(
+            Group::GROUP_1,
+            Group::ALL.difference(Group::GROUP_1),
+            InteractionTestMode::And,
+        );
+        for h in arm_colliders.iter().chain([&palm_collider]) {
+            if let Some(c) = world.colliders.get_mut(*h) {
+                c.set_collision_groups(robot_group);
+            }
+        }
         // The palm is soft: restitution 0 and the Min rule, so a ball does not bounce off it.
         if let Some(c) = world.colliders.get_mut(palm_collider) {
             c.set_restitution(0.0);
@@ -573,6 +587,38 @@ mod tests {
     fn state_bits(sim: &SimWorld) -> Vec<u64> {
         let (q, qd) = sim.joint_state().expect("the arm has its joints");
         q.iter().chain(&qd).map(|v| v.to_bits()).collect()
+    }
+
+    #[test]
+    fn the_robot_is_never_paired_with_itself_but_still_with_the_ball() {
+        let panda = Panda::shipped().expect("the shipped model loads");
+        let q0 = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8];
+        let mut sim = SimWorld::new(panda, Ball::Tennis, &q0, 1e-3).expect("world");
+        sim.grasp();
+        for _ in 0..5 {
+            sim.step();
+        }
+        let robot: Vec<ColliderHandle> = sim
+            .arm_colliders
+            .iter()
+            .copied()
+            .chain([sim.palm_collider])
+            .collect();
+        let mut ball_pairs = 0;
+        for pair in sim.world.narrow_phase.contact_pairs() {
+            let (a, b) = (pair.collider1, pair.collider2);
+            assert!(
+                !(robot.contains(&a) && robot.contains(&b)),
+                "robot colliders {a:?} and {b:?} were paired"
+            );
+            ball_pairs += usize::from(a == sim.ball_collider || b == sim.ball_collider);
+        }
+        // The ball sits in the palm, beside link 7's other shapes.
+        assert!(ball_pairs >= 1, "the ball was paired with nothing");
+        assert!(
+            sim.ball_contacts().palm,
+            "the ball in the palm does not touch it"
+        );
     }
 
     #[test]
