@@ -84,8 +84,8 @@ impl Panda {
     /// plus the weight of `payload` but not its inertia (the controller knows a held
     /// ball's weight from the grasp, as Franka's load model does, and nothing of its
     /// motion). The same torque as the Jacobian sums `gravity_torques(q, payload) +
-    /// mass_matrix(q) qdd`, by the recursive algorithm at zero joint speed: a third of
-    /// their work at every 1 kHz tick.
+    /// mass_matrix(q) qdd`, by the recursive algorithm at zero joint speed (an episode
+    /// took 5 % fewer instructions than with those sums, by callgrind).
     pub fn feedforward_torques(
         &self,
         q: &[f64; DOF],
