@@ -81,9 +81,8 @@ impl Panda {
     }
 
     /// The episode's computed-torque feedforward: M(q) qdd + g(q) of the arm and hand,
-    /// plus the weight of `payload` but not its inertia (the controller knows a held
-    /// ball's weight from the grasp, as Franka's load model does, and nothing of its
-    /// motion). The same torque as the Jacobian sums `gravity_torques(q, payload) +
+    /// plus the weight of `payload` but not its inertia (the controller is told a held
+    /// ball's weight at the grasp, and nothing of its motion). The same torque as the Jacobian sums `gravity_torques(q, payload) +
     /// mass_matrix(q) qdd`, by the recursive algorithm at zero joint speed (an episode
     /// took 5 % fewer instructions than with those sums, by callgrind).
     pub fn feedforward_torques(

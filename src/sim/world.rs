@@ -69,6 +69,11 @@ pub fn to_pose(p: &Isometry3<f64>) -> Pose {
     )
 }
 
+/// Angle of a revolute multibody joint, rad: its angular X coordinate (index 3 of 6).
+fn revolute_angle(joint: &MultibodyJoint) -> f64 {
+    joint.coords()[3] as f64
+}
+
 /// Everything simulated in one episode.
 pub struct SimWorld {
     /// The rapier state (public so tests can look inside).
@@ -390,8 +395,7 @@ impl SimWorld {
             let link = mb
                 .link(self.link_ids[i])
                 .ok_or_else(|| Error::Sim(format!("panda_joint{} has no multibody link", i + 1)))?;
-            // A revolute joint's angle is its angular X coordinate (index 3 of 6).
-            q[i] = link.joint.coords()[3] as f64;
+            q[i] = revolute_angle(&link.joint);
             qd[i] = mb.joint_velocity(link)[0] as f64;
         }
         Ok((q, qd))
@@ -416,8 +420,7 @@ impl SimWorld {
             let [lower, upper] = self.joint_limits[i];
             let guard = self.limit_guard + qd_ref[i].abs() * dt;
             self.with_joint(i, |joint| {
-                // A revolute joint's angle is its angular X coordinate (index 3 of 6).
-                let q = joint.coords()[3] as f64;
+                let q = revolute_angle(joint);
                 let data = &mut joint.data;
                 if q - (lower as f64) < guard || (upper as f64) - q < guard {
                     data.set_limits(JointAxis::AngX, [lower, upper]);
