@@ -4,7 +4,8 @@
 //! (128-step demonstrations per second at batch 1 and 1,000, time of one demonstration).
 //!
 //! cargo bench --bench behavior [-- --quick] [--train-only | --generate-only]  (XEMBODY_BENCH_DEVICES=cpu: CPU only;
-//! XEMBODY_BENCH_REPS=N: N timed training steps, for a steady-state profile)
+//! XEMBODY_BENCH_REPS=N: N timed training steps, for a steady-state profile;
+//! XEMBODY_BENCH_BATCH_1_ONLY=1: no batch-1,000 run, for profiling the one-sequence rollout)
 
 use std::time::Instant;
 use xembody::data::{Embodiment, NormStats, Trajectory, DT, HUMAN_DIM, STEPS};
@@ -112,6 +113,118 @@ fn generation_s(device: &Device, n: usize, reps: usize) -> Result<(f64, u64)> {
     Ok((median(times), hash))
 }
 
+/// The weight matrices of `model` as host values: what each decode step of one sequence
+/// reads once (the biases, norms and the one position row it uses are a few KiB more).
+fn matrix_values(model: &BehaviorTransformer) -> Result<Vec<Vec<f32>>> {
+    model
+        .params()
+        .iter()
+        .filter(|p| p.shape().len() == 2 && p.name() != "behavior.position")
+        .map(|p| p.get().to_vec())
+        .collect()
+}
+
+/// The wrapping sum of the values' bits: a read of every value that no arithmetic
+/// limits (integer lanes, independent accumulators), so its time is the read's.
+#[inline(always)]
+fn bits_sum(values: &[f32]) -> u32 {
+    values.iter().fold(0u32, |a, v| a.wrapping_add(v.to_bits()))
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn bits_sum_avx512(values: &[f32]) -> u32 {
+    bits_sum(values)
+}
+
+/// Seconds one thread takes to read every matrix `passes` times, in the order a decode
+/// step uses them: the least time a one-thread rollout of `passes` steps can take while
+/// its weights do not fit in the core's cache and arrive from farther out.
+fn weight_read_s(matrices: &[Vec<f32>], passes: usize) -> f64 {
+    let start = Instant::now();
+    let mut sum = 0u32;
+    for _ in 0..passes {
+        for m in matrices {
+            sum = sum.wrapping_add(read_bits(std::hint::black_box(m)));
+        }
+    }
+    std::hint::black_box(sum);
+    start.elapsed().as_secs_f64()
+}
+
+/// [`bits_sum`] in the widest registers the CPU has.
+fn read_bits(values: &[f32]) -> u32 {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F.
+        return unsafe { bits_sum_avx512(values) };
+    }
+    bits_sum(values)
+}
+
+/// Seconds two threads take to read every matrix `passes` times, each its contiguous
+/// half of each matrix, without waiting for each other between passes: the floor of a
+/// rollout that split every product between the two cores.
+fn weight_read_two_threads_s(matrices: &[Vec<f32>], passes: usize) -> f64 {
+    let halves = |first: bool| -> Vec<&[f32]> {
+        matrices
+            .iter()
+            .map(|m| {
+                let (a, b) = m.split_at(m.len() / 2);
+                if first {
+                    a
+                } else {
+                    b
+                }
+            })
+            .collect()
+    };
+    let start = Instant::now();
+    std::thread::scope(|scope| {
+        for first in [true, false] {
+            let mine = halves(first);
+            scope.spawn(move || {
+                let mut sum = 0u32;
+                for _ in 0..passes {
+                    for m in &mine {
+                        sum = sum.wrapping_add(read_bits(std::hint::black_box(m)));
+                    }
+                }
+                std::hint::black_box(sum);
+            });
+        }
+    });
+    start.elapsed().as_secs_f64()
+}
+
+/// Median seconds of one batch-1 demonstration and of one thread reading the model's
+/// matrices once per generated frame, timed alternately so both see the same load.
+/// Also the median of [`weight_read_two_threads_s`], and the matrices' bytes.
+fn batch_1_against_weight_read(device: &Device, reps: usize) -> Result<(f64, f64, f64, f64)> {
+    let model = BehaviorTransformer::new(BehaviorConfig::default(), unit_stats(), 0, device)?;
+    let matrices = matrix_values(&model)?;
+    let bytes: usize = matrices.iter().map(|m| m.len() * 4).sum();
+    let prefix = [Trajectory::new(
+        Embodiment::Human,
+        DT,
+        randn(HUMAN_DIM, 10),
+    )?];
+    let (mut demo, mut read, mut read2) = (Vec::new(), Vec::new(), Vec::new());
+    for rep in 0..=reps {
+        let start = Instant::now();
+        model.generate(&prefix, STEPS - 1, Sampling::Temperature(1.0), rep as u64)?;
+        let demo_s = start.elapsed().as_secs_f64();
+        let read_s = weight_read_s(&matrices, STEPS - 1);
+        let read2_s = weight_read_two_threads_s(&matrices, STEPS - 1);
+        if rep > 0 {
+            demo.push(demo_s);
+            read.push(read_s);
+            read2.push(read2_s);
+        }
+    }
+    Ok((median(demo), median(read), median(read2), bytes as f64))
+}
+
 /// Prints the training step and generation figures on `device`; `software` (a CPU-backed
 /// Vulkan device, tens of seconds per step) times one step and one batch-1 demo only.
 fn report(device: &Device, quick: bool, only: Only, software: bool) -> Result<()> {
@@ -142,7 +255,24 @@ fn report(device: &Device, quick: bool, only: Only, software: bool) -> Result<()
         one * 1e3,
         1.0 / one
     );
-    if software {
+    if !software && !quick {
+        let runs = batch_1_reps.max(20);
+        let (demo, read, read2, bytes) = batch_1_against_weight_read(device, runs)?;
+        let rate = |s: f64| bytes * (STEPS - 1) as f64 / s / 1e9;
+        println!(
+            "generation, batch 1, beside reading the {:.2} MiB of matrices {} times (once per step; medians of {runs} alternating runs): demo {:.2} ms; one thread reads them in {:.2} ms ({:.0} GB/s), demo / read {:.2}; two threads, half each, in {:.2} ms ({:.0} GB/s)",
+            bytes / (1 << 20) as f64,
+            STEPS - 1,
+            demo * 1e3,
+            read * 1e3,
+            rate(read),
+            demo / read,
+            read2 * 1e3,
+            rate(read2),
+        );
+    }
+    // XEMBODY_BENCH_BATCH_1_ONLY: stop here, for profiling the batch-1 rollout.
+    if software || std::env::var_os("XEMBODY_BENCH_BATCH_1_ONLY").is_some() {
         return Ok(());
     }
     let n = 1000;
