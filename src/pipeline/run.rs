@@ -74,6 +74,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<()> {
             &data.paired_robot,
             &options,
             &Execution::ALL,
+            &mut |line| println!("{line}"),
         )?;
         let trials = evaluation_dir(&cfg.out).join(TRIALS_FILE);
         write_atomic(&trials, trial_table(&evaluations).as_bytes())?;
