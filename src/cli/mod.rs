@@ -9,6 +9,7 @@ pub mod expert_generate;
 pub mod export_lerobot;
 pub mod generate_data;
 pub mod generate_demos;
+mod headless_vulkan;
 pub mod import_human;
 pub mod pipeline;
 pub mod simulate;
@@ -90,6 +91,7 @@ impl Run for Command {
 
 /// The `xembody` binary: parses the process arguments and runs the subcommand.
 pub fn main() -> ExitCode {
+    headless_vulkan::quiet_device_select_without_display();
     let cli = Cli::parse();
     finish("xembody", cli.command.run())
 }
@@ -97,6 +99,7 @@ pub fn main() -> ExitCode {
 /// An example's `main`: parses the process arguments as the command `A` (its usage named
 /// `name`) and runs it.
 pub fn main_of<A: Parser + Run>(name: &'static str) -> ExitCode {
+    headless_vulkan::quiet_device_select_without_display();
     let matches = A::command().name(name).bin_name(name).get_matches();
     let args = A::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     finish(name, args.run())
