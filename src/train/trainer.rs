@@ -13,6 +13,7 @@ use crate::error::{Error, Result};
 use crate::fsutil::remove_stale_temps;
 use crate::nn::{Optimizer, Param};
 use crate::tensor::{Device, Tensor};
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -193,6 +194,20 @@ fn resume_from(
     Ok((step, ck.meta(FINE_TUNED_FROM).map(str::to_string)))
 }
 
+/// Seconds between two progress lines of a run whose output is not a terminal.
+const LOG_LINE_SECONDS: f64 = 10.0;
+
+/// `   step 400 of 1000: loss 0.1234 (validation 0.1301), 12 s, about 18 s left`: steps
+/// `(first of this run, done, all)`, losses `(training, validation)`, seconds so far.
+fn progress_line(
+    (first, done, all): (usize, usize, usize),
+    (train, val): (f32, f32),
+    seconds: f64,
+) -> String {
+    let left = seconds / (done - first).max(1) as f64 * (all - done) as f64;
+    format!("   step {done} of {all}: loss {train:.4} (validation {val:.4}), {seconds:.0} s, about {left:.0} s left")
+}
+
 /// Trains `task` with `opt` as `cfg` says.
 pub fn train(
     task: &mut dyn TrainTask,
@@ -254,6 +269,10 @@ pub fn train(
     );
     bar.set_position(start_step as u64);
     let started = Instant::now();
+    // The bar draws only on a terminal; into a log file, a line at a validation when
+    // LOG_LINE_SECONDS have passed since the last one, so a long run still shows progress.
+    let log_lines = cfg.progress && !std::io::stderr().is_terminal();
+    let mut last_line = started;
     let mut last_val = Vec::new();
     for step in start_step..cfg.steps {
         let lr = cfg.schedule.at(step);
@@ -303,6 +322,15 @@ pub fn train(
             train_log.flush()?;
             val_log.flush()?;
             save(task, opt, done)?;
+            if log_lines && last_line.elapsed().as_secs_f64() >= LOG_LINE_SECONDS {
+                last_line = Instant::now();
+                let steps = (start_step, done, cfg.steps);
+                let losses = (values[0], last_val.first().copied().unwrap_or(f32::NAN));
+                println!(
+                    "{}",
+                    progress_line(steps, losses, started.elapsed().as_secs_f64())
+                );
+            }
         }
     }
     bar.finish_and_clear();
@@ -324,4 +352,21 @@ pub fn train(
         seconds: started.elapsed().as_secs_f64(),
         checkpoint: ck_path,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::progress_line;
+
+    #[test]
+    fn the_progress_line_estimates_what_is_left_from_this_runs_own_steps() {
+        assert_eq!(
+            progress_line((0, 400, 1000), (0.12341, 0.13009), 12.0),
+            "   step 400 of 1000: loss 0.1234 (validation 0.1301), 12 s, about 18 s left"
+        );
+        // Resumed at step 200: 200 steps in 10 s, so 600 more take about 30 s.
+        assert!(
+            progress_line((200, 400, 1000), (1.0, 1.0), 10.0).ends_with("10 s, about 30 s left")
+        );
+    }
 }
