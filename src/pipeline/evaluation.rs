@@ -46,12 +46,11 @@ pub fn evaluate_methods(
         .filter(|(_, tasks)| !tasks.is_empty())
         .collect();
     let (total, mut done) = (balls.len() * methods.len(), 0);
-    for (ball, tasks) in &balls {
-        let ball = *ball;
+    for (ball, tasks) in balls {
         for method in methods {
             let id = method.id();
             let started = Instant::now();
-            let trials = method.generate(tasks)?;
+            let trials = method.generate(&tasks)?;
             let evaluation = evaluate_method(
                 id.label(),
                 ball,
