@@ -166,23 +166,11 @@ fn read_bits(values: &[f32]) -> u32 {
 /// half of each matrix, without waiting for each other between passes: the floor of a
 /// rollout that split every product between the two cores.
 fn weight_read_two_threads_s(matrices: &[Vec<f32>], passes: usize) -> f64 {
-    let halves = |first: bool| -> Vec<&[f32]> {
-        matrices
-            .iter()
-            .map(|m| {
-                let (a, b) = m.split_at(m.len() / 2);
-                if first {
-                    a
-                } else {
-                    b
-                }
-            })
-            .collect()
-    };
+    let (firsts, seconds): (Vec<&[f32]>, Vec<&[f32]>) =
+        matrices.iter().map(|m| m.split_at(m.len() / 2)).unzip();
     let start = Instant::now();
     std::thread::scope(|scope| {
-        for first in [true, false] {
-            let mine = halves(first);
+        for mine in [firsts, seconds] {
             scope.spawn(move || {
                 let mut sum = 0u32;
                 for _ in 0..passes {

@@ -33,18 +33,13 @@ pub fn evaluate_methods(
     progress: &mut dyn FnMut(String),
 ) -> Result<Vec<Evaluated>> {
     let mut evaluations = Vec::new();
-    let balls: Vec<(Ball, PairedTasks)> = Ball::ALL
-        .into_iter()
-        .map(|ball| {
-            Ok((
-                ball,
-                PairedTasks::of_ball(paired_human, paired_robot, ball)?,
-            ))
-        })
-        .collect::<Result<Vec<_>>>()?
-        .into_iter()
-        .filter(|(_, tasks)| !tasks.is_empty())
-        .collect();
+    let mut balls = Vec::new();
+    for ball in Ball::ALL {
+        let tasks = PairedTasks::of_ball(paired_human, paired_robot, ball)?;
+        if !tasks.is_empty() {
+            balls.push((ball, tasks));
+        }
+    }
     let (total, mut done) = (balls.len() * methods.len(), 0);
     for (ball, tasks) in balls {
         for method in methods {
