@@ -152,8 +152,8 @@ mod avx512 {
     /// Columns per block: eight 16-lane accumulators held across the whole depth.
     const WIDE_BLOCK: usize = 128;
 
-    /// Blocks of 128 columns, then of 16, in registers; the last `n % 16` columns by the
-    /// AVX2 copy.
+    /// Blocks of 128 columns, then one each of 64, 32 and 16 as they fit, in registers;
+    /// the last `n % 16` columns in one masked register.
     ///
     /// # Safety
     /// AVX-512F, AVX2 and FMA; `w` holds `(x.len() - 1) * w_rs + out.len()` values, a
@@ -174,7 +174,18 @@ mod avx512 {
                 columns::<{ WIDE_BLOCK / WIDE }>(x, w, w_rs, bias, out, j0);
                 j0 += WIDE_BLOCK;
             }
-            while j0 + WIDE <= n {
+            // Narrower blocks keep several independent chains per depth step (a single
+            // accumulator waits on the FMA's latency at every row): a column range of
+            // a product split between threads is often 64 or 32 wide.
+            if j0 + 4 * WIDE <= n {
+                columns::<4>(x, w, w_rs, bias, out, j0);
+                j0 += 4 * WIDE;
+            }
+            if j0 + 2 * WIDE <= n {
+                columns::<2>(x, w, w_rs, bias, out, j0);
+                j0 += 2 * WIDE;
+            }
+            if j0 + WIDE <= n {
                 columns::<1>(x, w, w_rs, bias, out, j0);
                 j0 += WIDE;
             }
