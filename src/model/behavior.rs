@@ -480,20 +480,23 @@ impl BehaviorTransformer {
         };
         // Chunks are independent: on the CPU they run side by side, one per thread, so
         // every op of a decode step stays on one thread (a chunk's products are too small
-        // to split across threads without the hand-off costing more than it saves).
-        let chunks: Vec<Vec<Trajectory>> = if self.device.decode_streams() > 1 {
-            prefixes
-                .par_chunks(per_batch)
-                .enumerate()
-                .map(run)
-                .collect::<Result<_>>()?
-        } else {
-            prefixes
-                .chunks(per_batch)
-                .enumerate()
-                .map(run)
-                .collect::<Result<_>>()?
-        };
+        // to split across threads without the hand-off costing more than it saves). One
+        // chunk runs on the calling thread, where a single sequence's rollout may split
+        // its steps across threads itself (`backend::cpu::decode`).
+        let chunks: Vec<Vec<Trajectory>> =
+            if self.device.decode_streams() > 1 && prefixes.len() > per_batch {
+                prefixes
+                    .par_chunks(per_batch)
+                    .enumerate()
+                    .map(run)
+                    .collect::<Result<_>>()?
+            } else {
+                prefixes
+                    .chunks(per_batch)
+                    .enumerate()
+                    .map(run)
+                    .collect::<Result<_>>()?
+            };
         Ok(chunks.into_iter().flatten().collect())
     }
 

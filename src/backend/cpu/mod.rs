@@ -13,6 +13,7 @@ mod elementwise;
 mod elementwise_bits;
 pub(crate) mod fast_math;
 mod layer_norm;
+mod lockstep;
 mod matmul;
 pub(crate) mod pool;
 mod row_independent;
