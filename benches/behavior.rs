@@ -213,6 +213,29 @@ fn batch_1_against_weight_read(device: &Device, reps: usize) -> Result<(f64, f64
     Ok((median(demo), median(read), median(read2), bytes as f64))
 }
 
+/// Milliseconds of `runs` batch-1 demonstrations generated one after another (after one
+/// warm-up): the 10th, 50th, 90th and 99th percentiles and the slowest, so a rollout
+/// whose threads wait on each other shows in the tail.
+fn batch_1_spread_ms(device: &Device, runs: usize) -> Result<[f64; 5]> {
+    let model = BehaviorTransformer::new(BehaviorConfig::default(), unit_stats(), 0, device)?;
+    let prefix = [Trajectory::new(
+        Embodiment::Human,
+        DT,
+        randn(HUMAN_DIM, 11),
+    )?];
+    let mut ms = Vec::with_capacity(runs);
+    for rep in 0..=runs {
+        let start = Instant::now();
+        model.generate(&prefix, STEPS - 1, Sampling::Temperature(1.0), rep as u64)?;
+        if rep > 0 {
+            ms.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    ms.sort_by(f64::total_cmp);
+    let at = |q: f64| ms[((ms.len() - 1) as f64 * q).round() as usize];
+    Ok([at(0.1), at(0.5), at(0.9), at(0.99), ms[ms.len() - 1]])
+}
+
 /// Prints the training step and generation figures on `device`; `software` (a CPU-backed
 /// Vulkan device, tens of seconds per step) times one step and one batch-1 demo only.
 fn report(device: &Device, quick: bool, only: Only, software: bool) -> Result<()> {
@@ -257,6 +280,14 @@ fn report(device: &Device, quick: bool, only: Only, software: bool) -> Result<()
             demo / read,
             read2 * 1e3,
             rate(read2),
+        );
+    }
+    if !software && !quick {
+        let runs = 300;
+        let spread = batch_1_spread_ms(device, runs)?;
+        println!(
+            "generation, batch 1, {runs} demos one after another: p10 {:.2}, p50 {:.2}, p90 {:.2}, p99 {:.2}, max {:.2} ms ({name})",
+            spread[0], spread[1], spread[2], spread[3], spread[4]
         );
     }
     // XEMBODY_BENCH_BATCH_1_ONLY: stop here, for profiling the batch-1 rollout.
