@@ -193,7 +193,9 @@ pub(crate) fn run<R: Send>(
         });
         leader = Some(match member(0, clock) {
             Ok(r) => Ok(r),
-            // Alone while the others wind down, so a descheduled one costs nothing.
+            // Alone while the others wind down: a descheduled partner costs nothing
+            // meanwhile. (A partner whose job has not reached a worker yet is still
+            // waited for when the scope ends, as any job on a busy pool would be.)
             Err(Abandoned) => Err(alone()),
         });
     });
