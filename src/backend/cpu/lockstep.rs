@@ -150,8 +150,9 @@ pub(crate) enum Finish<R> {
 /// the others are jobs on rayon's pool (call it from outside the pool: a worker waiting
 /// for a job queued behind itself would wait for nothing). When the leader gives up on
 /// the team (see [`Member::wait`]; `allowance` is usually [`WAIT_ALLOWANCE`]) it runs
-/// `alone` instead, while the others stop at their next barrier. Returns once every
-/// member has stopped; a panic in any member reaches the caller.
+/// `alone` instead, while the others stop at their next barrier. `work` must pass on the
+/// error of a failed wait at once (with `?`). Returns once every member has stopped; a
+/// panic in any member reaches the caller.
 pub(crate) fn run<R: Send>(
     count: usize,
     allowance: Duration,
