@@ -10,6 +10,7 @@ use super::lockstep::{self, Abandoned, Finish, Member, PhaseBuffer};
 use super::row_independent::matmul_bias_by_depth_slices;
 use super::sample::fill_normals;
 use super::simd::{apply_serial, map2_serial, update1_serial};
+use super::team_backoff::Backoff;
 use super::vecmat::{vecmat, SINGLE_BLOCK_DEPTH};
 use crate::backend::decode::{
     DecoderShape, DecoderWeights, FrameDraw, LinearWeights, NormWeights, RolloutSpec,
@@ -193,22 +194,21 @@ fn team_size(heads: usize) -> usize {
 
 /// The rollout of [`Storage::decode_rollout`] on host weights (already checked).
 pub(crate) fn rollout(weights: &DecoderWeights, spec: &RolloutSpec, prefix: &[f32]) -> Vec<f32> {
-    let threads = team_size(spec.shape.heads);
-    if threads > 1 && TEAM_BACKOFF.try_team() {
-        let (frames, together) =
-            rollout_on(weights, spec, prefix, threads, lockstep::WAIT_ALLOWANCE);
+    let wanted = team_size(spec.shape.heads);
+    let team = wanted > 1 && TEAM_BACKOFF.try_team();
+    let threads = if team { wanted } else { 1 };
+    let (frames, together) = rollout_on(weights, spec, prefix, threads, lockstep::WAIT_ALLOWANCE);
+    if team {
         TEAM_BACKOFF.record(together);
-        frames
-    } else {
-        rollout_on(weights, spec, prefix, 1, lockstep::WAIT_ALLOWANCE).0
     }
+    frames
 }
 
 /// When batch-1 rollouts try two threads again after a partner stalled: under load that
 /// keeps partners from their cores, trying at every rollout costs many of them a false
 /// start (with another process spinning on one of two cores, 300 rollouts' max fell from
 /// 24-48 ms to 16-22 ms with this backoff; see README, Benchmarks).
-static TEAM_BACKOFF: lockstep::Backoff = lockstep::Backoff::new();
+static TEAM_BACKOFF: Backoff = Backoff::new();
 
 /// [`rollout`] on `threads` threads (at most the model's heads), the calling one going on
 /// alone when it has waited for the others `allowance` longer than it worked; the frames

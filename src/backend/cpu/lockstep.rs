@@ -1,6 +1,6 @@
 //! A few threads running the same loop in lock step, meeting at spinning barriers, and
-//! the buffer they share between barriers. The batch-1 rollout (`decode.rs`) splits each
-//! product's columns between two such threads: its steps are a few microseconds of work
+//! the buffer they share between barriers. The batch-1 rollout (`decode.rs`) splits its
+//! heads and each product's columns between two such threads: its steps are a few microseconds of work
 //! between hand-offs, far below what waking a sleeping thread costs, so the members spin.
 //! Spinning only pays while every member has a core: on a busy two-core host a partner
 //! is at times descheduled, or placed on the caller's core, and the caller would spin
@@ -8,7 +8,7 @@
 //! waited longer than it has worked it gives up on the team and does the job alone.
 
 use std::cell::UnsafeCell;
-use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 /// Spins before a waiting member starts yielding its core (a partner that was descheduled
@@ -35,6 +35,19 @@ struct Team {
     failed: AtomicBool,
     /// Set when the leader gave up on the team, so the others stop too.
     abandoned: AtomicBool,
+}
+
+impl Team {
+    /// `count >= 1` members, none at a barrier yet.
+    fn new(count: usize) -> Self {
+        Team {
+            epochs: (0..count.max(1))
+                .map(|_| Epoch(AtomicU64::new(0)))
+                .collect(),
+            failed: AtomicBool::new(false),
+            abandoned: AtomicBool::new(false),
+        }
+    }
 }
 
 /// The leader stopped waiting for a stalled partner: a partner was descheduled, shares
@@ -159,13 +172,7 @@ pub(crate) fn run<R: Send>(
     work: impl Fn(Member) -> Result<R, Abandoned> + Sync,
     alone: impl FnOnce() -> R,
 ) -> Finish<R> {
-    let team = Team {
-        epochs: (0..count.max(1))
-            .map(|_| Epoch(AtomicU64::new(0)))
-            .collect(),
-        failed: AtomicBool::new(false),
-        abandoned: AtomicBool::new(false),
-    };
+    let team = Team::new(count);
     let member = |index, clock| {
         let _flag = PanicFlag(&team.failed);
         if team.abandoned.load(Ordering::Relaxed) {
@@ -219,11 +226,7 @@ pub(crate) fn run<R: Send>(
 
 /// Runs `work` as a team of one on the calling thread (its waits return at once).
 pub(crate) fn solo<R>(work: impl FnOnce(Member) -> Result<R, Abandoned>) -> R {
-    let team = Team {
-        epochs: vec![Epoch(AtomicU64::new(0))],
-        failed: AtomicBool::new(false),
-        abandoned: AtomicBool::new(false),
-    };
+    let team = Team::new(1);
     let member = Member {
         team: &team,
         index: 0,
@@ -233,52 +236,6 @@ pub(crate) fn solo<R>(work: impl FnOnce(Member) -> Result<R, Abandoned>) -> R {
     };
     // Invariant: a lone member has no partner to stall, so nobody abandons.
     work(member).unwrap_or_else(|Abandoned| unreachable!("a team of one gave up"))
-}
-
-/// Longest run of jobs done alone after teams kept giving up.
-const MOST_SOLO_JOBS: u32 = 64;
-
-/// When to try a team again after one gave up: while other work holds the cores, teams
-/// keep stalling and each stall costs a wasted start, so after a give-up the next job
-/// runs alone, after two in a row the next two, then four, up to [`MOST_SOLO_JOBS`]; a
-/// team that finishes together ends the streak. Shared by all callers (it tracks the
-/// machine's load, not a caller's), so its counts are only approximate under races.
-pub(crate) struct Backoff {
-    /// Jobs still to run alone.
-    solo_left: AtomicU32,
-    /// Jobs to run alone after the next give-up.
-    next_streak: AtomicU32,
-}
-
-impl Backoff {
-    /// No give-ups yet.
-    pub(crate) const fn new() -> Self {
-        Backoff {
-            solo_left: AtomicU32::new(0),
-            next_streak: AtomicU32::new(1),
-        }
-    }
-
-    /// Whether the next job may try a team (if not, it counts as one run alone).
-    pub(crate) fn try_team(&self) -> bool {
-        self.solo_left
-            .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |left| {
-                left.checked_sub(1)
-            })
-            .is_err()
-    }
-
-    /// Records how a team's job ended.
-    pub(crate) fn record(&self, together: bool) {
-        if together {
-            self.next_streak.store(1, Ordering::Relaxed);
-        } else {
-            let streak = self.next_streak.load(Ordering::Relaxed);
-            self.solo_left.store(streak, Ordering::Relaxed);
-            self.next_streak
-                .store((streak * 2).min(MOST_SOLO_JOBS), Ordering::Relaxed);
-        }
-    }
 }
 
 /// A buffer the members write in disjoint parts between two barriers and read whole
@@ -395,23 +352,6 @@ mod tests {
         );
         assert_eq!(finish, Finish::Alone("alone"));
         assert!(!partner_went_on.load(Ordering::Relaxed));
-    }
-
-    #[test]
-    fn teams_are_tried_again_after_doubling_runs_alone_and_at_once_after_success() {
-        let backoff = Backoff::new();
-        let alone_before_next_try = |b: &Backoff| (0..).take_while(|_| !b.try_team()).count();
-        assert_eq!(alone_before_next_try(&backoff), 0);
-        let mut streaks = Vec::new();
-        for _ in 0..9 {
-            backoff.record(false);
-            streaks.push(alone_before_next_try(&backoff));
-        }
-        assert_eq!(streaks, [1, 2, 4, 8, 16, 32, 64, 64, 64]);
-        backoff.record(true);
-        assert_eq!(alone_before_next_try(&backoff), 0);
-        backoff.record(false);
-        assert_eq!(alone_before_next_try(&backoff), 1);
     }
 
     #[test]

@@ -20,6 +20,7 @@ mod row_independent;
 mod rows;
 mod sample;
 pub(crate) mod simd;
+mod team_backoff;
 mod vecmat;
 
 pub use adam::adam_element;
