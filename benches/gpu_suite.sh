@@ -12,7 +12,9 @@
 # GFLOP/s at 1024, 2048 and 4096 and on the CycleVAE and behavior shapes against the
 # adapter's fp32 peak, fused attention forward and backward at time 128 and 1024, one
 # CycleVAE and one behavior training step beside 2 CPU threads, and the generation of
-# 1,000 demonstrations. Without --prebuilt it first packs into target/gpu-suite (the
+# 1,000 demonstrations; at full sizes, in the time left, the tile sweep of
+# benches/gpu_matmul.rs (GFLOP/s of each tile configuration, to tune the shape rule in
+# src/backend/gpu/matmul.rs). Without --prebuilt it first packs into target/gpu-suite (the
 # build is not counted in the suite's time), so both ways run the same programs. The
 # suite itself is meant to finish within 8 minutes on an H100-class GPU, and is stopped
 # at 9.
@@ -49,7 +51,7 @@ if [[ -z $prebuilt ]]; then
     prebuilt=target/gpu-suite
     bash benches/gpu_suite_pack.sh "$prebuilt"
 fi
-for program in kernels gpu_suite; do
+for program in kernels gpu_suite gpu_matmul; do
     if [[ ! -x $prebuilt/$program ]]; then
         echo "gpu suite: no program $prebuilt/$program; run bash benches/gpu_suite_pack.sh $prebuilt first" >&2
         exit 2
@@ -84,6 +86,11 @@ if command -v nvidia-smi >/dev/null; then
 fi
 
 start=$(date +%s)
+# Seconds of the suite's 9 minutes left, at least 1 (`timeout 0` would never stop).
+seconds_left() {
+    local left=$((540 - ($(date +%s) - start)))
+    echo $((left > 1 ? left : 1))
+}
 echo "== kernel tests on the adapter (XEMBODY_DEVICE=$device XEMBODY_REQUIRE_GPU=1)"
 log=$(mktemp)
 status=0
@@ -96,5 +103,14 @@ if [[ $status != 0 ]]; then
 fi
 
 echo "== figures"
-timeout $((540 - ($(date +%s) - start))) "$prebuilt/gpu_suite" $shrink
+timeout "$(seconds_left)" "$prebuilt/gpu_suite" $shrink
+if [[ -z $shrink ]]; then
+    # Optional: stopped without failing the suite when the 9 minutes run out.
+    echo "== tile sweep (benches/gpu_matmul.rs)"
+    if (($(seconds_left) < 30)); then
+        echo "tile sweep skipped: $(seconds_left) s of the 9 minutes left"
+    else
+        timeout "$(seconds_left)" "$prebuilt/gpu_matmul" || echo "tile sweep stopped (status $?)"
+    fi
+fi
 echo "== suite: $(($(date +%s) - start)) s (build excluded)"

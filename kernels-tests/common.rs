@@ -73,12 +73,22 @@ pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
         .fold(0.0, f32::max)
 }
 
-/// The wgpu device a file's GPU cases run on (`Device::gpu_soft()`: a hardware adapter,
-/// else a software one such as lavapipe), or `None` to skip them. The adapter, or why
-/// there is none, is printed once per `note` under `label`; with `XEMBODY_REQUIRE_GPU=1`
-/// a missing adapter panics instead of skipping.
+/// The adapter the GPU cases run on: a hardware one, else a software one such as lavapipe
+/// (`Device::gpu_soft()`); only a hardware one when `XEMBODY_DEVICE=gpu`, so a run meant
+/// for a hardware GPU (benches/gpu_suite.sh) can't pass on lavapipe instead.
+fn open_test_gpu() -> xembody::Result<Device> {
+    if std::env::var("XEMBODY_DEVICE").as_deref() == Ok("gpu") {
+        Device::gpu()
+    } else {
+        Device::gpu_soft()
+    }
+}
+
+/// The wgpu device a file's GPU cases run on ([`open_test_gpu`]), or `None` to skip
+/// them. The adapter, or why there is none, is printed once per `note` under `label`;
+/// with `XEMBODY_REQUIRE_GPU=1` a missing adapter panics instead of skipping.
 pub fn gpu_device(label: &str, note: &std::sync::Once) -> Option<Device> {
-    match Device::gpu_soft() {
+    match open_test_gpu() {
         Ok(d) => {
             note.call_once(|| println!("{label} GPU cases on {}", d.describe()));
             Some(d)
@@ -151,11 +161,10 @@ pub fn check_gradients(
     }
 }
 
-/// The GPU the kernel cases run on (hardware, else software such as lavapipe), or
-/// `None` after printing one line, unless `XEMBODY_REQUIRE_GPU=1`, which makes a missing
-/// adapter a failure.
+/// The GPU the kernel cases run on ([`open_test_gpu`]), or `None` after printing one
+/// line, unless `XEMBODY_REQUIRE_GPU=1`, which makes a missing adapter a failure.
 pub fn gpu_or_skip(suite: &str) -> Option<Device> {
-    match Device::gpu_soft() {
+    match open_test_gpu() {
         Ok(d) => Some(d),
         Err(e) => {
             if std::env::var("XEMBODY_REQUIRE_GPU").as_deref() == Ok("1") {

@@ -4,8 +4,9 @@
 //! (KV-cache appends, concatenation, gradient sums), layer-norm backward, attention over
 //! a cache with spare rows, and a KV-cached decode that crosses the cache's regrowth.
 //!
-//! They run on whatever adapter `Device::gpu_soft()` opens (lavapipe included). With none
-//! they print one line and pass, unless `XEMBODY_REQUIRE_GPU=1`, which fails.
+//! They run on whatever adapter `Device::gpu_soft()` opens (lavapipe included; hardware
+//! only with `XEMBODY_DEVICE=gpu`). With none they print one line and pass, unless
+//! `XEMBODY_REQUIRE_GPU=1`, which fails.
 
 use crate::common::{assert_close, gpu_device, random_vec};
 use std::sync::Once;

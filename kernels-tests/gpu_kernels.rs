@@ -1,8 +1,9 @@
 //! The model kernels on the wgpu device against the CPU reference: attention (forward,
 //! backward, KV cache), Philox draws (bit-identical), reparameterisation, eigh, Adam.
 //!
-//! They run on whatever adapter `Device::gpu_soft()` opens (lavapipe included). With none
-//! they print one line and pass, unless `XEMBODY_REQUIRE_GPU=1`, which fails.
+//! They run on whatever adapter `Device::gpu_soft()` opens (lavapipe included; hardware
+//! only with `XEMBODY_DEVICE=gpu`). With none they print one line and pass, unless
+//! `XEMBODY_REQUIRE_GPU=1`, which fails.
 
 use crate::attention::naive_attention;
 use crate::common::{assert_close, gpu_device, max_abs_diff, random_vec};
