@@ -1,7 +1,8 @@
-//! The GPU suite's figures, in one process on one adapter: matmul GFLOP/s against the
-//! adapter's fp32 peak, fused attention forward and backward, one CycleVAE and one
-//! behavior-transformer training step (each beside the same step on 2 CPU threads, run
-//! in this process), and the generation of 1,000 demonstrations.
+//! The GPU suite's figures, in one process on one adapter: the fp32 throughput of an FMA
+//! loop, matmul GFLOP/s against it and against the adapter's published fp32 peak, fused
+//! attention forward and backward, one CycleVAE and one behavior-transformer training step
+//! (each beside the same step on 2 CPU threads, run in this process), and the generation
+//! of 1,000 demonstrations.
 //!
 //! Run through `benches/gpu_suite.sh`, which first runs the kernel tests on the adapter.
 //! Directly: `XEMBODY_DEVICE=gpu cargo bench --bench gpu_suite` (hardware), or with
@@ -12,6 +13,7 @@
 //! reading one value back (so the queue has drained), and printed with its device.
 
 use std::time::Instant;
+use xembody::backend::gpu::measured_fp32_gflops;
 use xembody::data::normalize::NormStats;
 use xembody::data::{Embodiment, Trajectory, DT, HUMAN_DIM, ROBOT_DIM, STEPS};
 use xembody::model::{
@@ -41,6 +43,10 @@ const KNOWN_PEAKS: [(&str, f64); 12] = [
 
 /// The sizes of one run: full, or shrunk for a software adapter.
 struct Sizes {
+    /// Threads of the FMA loop (a full size fills any current GPU several times over).
+    fma_threads: usize,
+    /// Least seconds of one timed FMA-loop run.
+    fma_seconds: f64,
     square: Vec<usize>,
     attention_times: Vec<usize>,
     cyclevae_batch: usize,
@@ -57,6 +63,8 @@ impl Sizes {
     fn new(shrink: bool) -> Sizes {
         if shrink {
             Sizes {
+                fma_threads: 16 * 1024,
+                fma_seconds: 0.01,
                 square: vec![64, 128, 256],
                 attention_times: vec![16, 64],
                 cyclevae_batch: 8,
@@ -69,6 +77,8 @@ impl Sizes {
             }
         } else {
             Sizes {
+                fma_threads: 1 << 20,
+                fma_seconds: 0.05,
                 square: vec![1024, 2048, 4096],
                 attention_times: vec![128, 1024],
                 cyclevae_batch: 128,
@@ -155,11 +165,33 @@ fn matmul_gflops(dev: &Device, (m, k, n): (usize, usize, usize), sizes: &Sizes) 
     Ok(2.0 * (m * n * k * PER_RUN) as f64 / s / 1e9)
 }
 
-fn matmuls(dev: &Device, sizes: &Sizes, peak: Option<f64>) -> Result<()> {
-    let percent = |g: f64| match peak {
-        Some(p) => format!(", {:.1} % of the {p} TFLOP/s fp32 peak", g / (p * 10.0)),
-        None => String::new(),
-    };
+/// The fp32 peaks a matmul figure is put against, TFLOP/s.
+struct Peaks {
+    /// The data sheet's, when the adapter is in [`KNOWN_PEAKS`].
+    published: Option<f64>,
+    /// The FMA loop's on this adapter (`measured_fp32_gflops`).
+    measured: f64,
+}
+
+impl Peaks {
+    /// ", x % of the published peak, y % of the measured" for `gflops`.
+    fn shares(&self, gflops: f64) -> String {
+        let published = self.published.map_or(String::new(), |p| {
+            format!(
+                ", {:.1} % of the {p} TFLOP/s fp32 peak",
+                gflops / (p * 10.0)
+            )
+        });
+        format!(
+            "{published}, {:.1} % of the measured {} TFLOP/s",
+            gflops / (self.measured * 10.0),
+            three_digits(self.measured)
+        )
+    }
+}
+
+fn matmuls(dev: &Device, sizes: &Sizes, peaks: &Peaks) -> Result<()> {
+    let percent = |g: f64| peaks.shares(g);
     for &n in &sizes.square {
         let g = matmul_gflops(dev, (n, n, n), sizes)?;
         println!("matmul {n}^3: {} GFLOP/s{}", three_digits(g), percent(g));
@@ -339,7 +371,21 @@ fn main() -> Result<()> {
         );
     }
     let start = Instant::now();
-    matmuls(&dev, &sizes, peak)?;
+    let measured = measured_fp32_gflops(ctx, sizes.fma_threads, sizes.fma_seconds)? / 1e3;
+    println!(
+        "fp32 FMA loop ({} threads, shaders/fma_peak.wgsl): {} TFLOP/s{}",
+        sizes.fma_threads,
+        three_digits(measured),
+        peak.map_or(String::new(), |p| format!(
+            ", {:.1} % of the published peak",
+            measured / p * 100.0
+        ))
+    );
+    let peaks = Peaks {
+        published: peak,
+        measured,
+    };
+    matmuls(&dev, &sizes, &peaks)?;
     attention(&dev, &sizes)?;
 
     let b = sizes.cyclevae_batch;

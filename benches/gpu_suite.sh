@@ -8,16 +8,16 @@
 #                                                   # benches/gpu_suite_pack.sh into DIR
 #
 # Prints the adapter; runs the kernel tests on it (XEMBODY_REQUIRE_GPU=1, so a missing
-# adapter fails instead of skipping); then the figures of benches/gpu_suite.rs: matmul
-# GFLOP/s at 1024, 2048 and 4096 and on the CycleVAE and behavior shapes against the
-# adapter's fp32 peak, fused attention forward and backward at time 128 and 1024, one
-# CycleVAE and one behavior training step beside 2 CPU threads, and the generation of
-# 1,000 demonstrations; at full sizes, in the time left, the tile sweep of
-# benches/gpu_matmul.rs (GFLOP/s of each tile configuration, to tune the shape rule in
-# src/backend/gpu/matmul.rs). Without --prebuilt it first packs into target/gpu-suite (the
-# build is not counted in the suite's time), so both ways run the same programs. The
-# suite itself is meant to finish within 8 minutes on an H100-class GPU, and is stopped
-# at 9.
+# adapter fails instead of skipping); then the figures of benches/gpu_suite.rs: the fp32
+# throughput of an FMA loop, matmul GFLOP/s at 1024, 2048 and 4096 and on the CycleVAE
+# and behavior shapes against it and against the adapter's published fp32 peak, fused
+# attention forward and backward at time 128 and 1024, one CycleVAE and one behavior
+# training step beside 2 CPU threads, and the generation of 1,000 demonstrations; at
+# full sizes, in the time left, the tile sweep of benches/gpu_matmul.rs (GFLOP/s of each
+# tile configuration, to tune the shape rule in src/backend/gpu/matmul.rs). Without
+# --prebuilt it first packs into target/gpu-suite (the build is not counted in the
+# suite's time), so both ways run the same programs. The suite itself is meant to finish
+# within 8 minutes on an H100-class GPU, and is stopped at 9.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 

@@ -5,6 +5,7 @@ mod adam;
 mod attention;
 mod common;
 mod eigh;
+mod fma_peak;
 mod fused_ops;
 mod generation;
 mod gpu_kernels;

@@ -10,6 +10,7 @@ mod context;
 mod copy;
 mod eigh;
 mod elementwise;
+mod fma_peak;
 mod matmul;
 mod op_wgsl;
 mod params;
@@ -25,5 +26,6 @@ mod storage;
 mod tests;
 
 pub use context::GpuContext;
+pub use fma_peak::{measured_fp32_gflops, FMAS_PER_ROUND};
 pub use matmul::TileConfig;
 pub use storage::GpuStorage;

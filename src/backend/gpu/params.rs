@@ -190,6 +190,10 @@ uniforms! {
         lr: f32, beta1: f32, beta2: f32, eps: f32,
         weight_decay: f32, bias_correction1: f32, bias_correction2: f32, pad2: f32,
     }
+    /// `fma_peak`: `threads` threads of `rounds` rounds of `x = fma(x, a, b)`.
+    FmaPeakParams in FmaPeak {
+        threads: u32, rounds: u32, a: f32, b: f32,
+    }
 }
 
 #[cfg(test)]

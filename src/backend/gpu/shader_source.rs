@@ -84,6 +84,8 @@ shader_registry! {
     Eigh => "eigh.wgsl",
     /// The fused Adam update.
     Adam => "adam.wgsl",
+    /// A loop of independent FMAs: the adapter's measured fp32 throughput.
+    FmaPeak => "fma_peak.wgsl",
 }
 
 /// Compile-time parameters of one kernel variant: `u32` constants and boolean flags.
