@@ -162,6 +162,25 @@ fn per_op_overhead(ctx: &std::sync::Arc<GpuContext>) {
     }
     let synced = start.elapsed().as_secs_f64() * 1e6 / ops as f64;
     println!("add of {n} floats: {batched:.1} us/op batched, {synced:.1} us/op with a readback after each");
+    // The host's share alone: recording a batch of adds, fewer than one submit holds, so
+    // the time is the op's own work (output buffer, bind group, recorded pass), the same
+    // on any adapter; the batch then runs untimed.
+    let per_batch = 100;
+    let mut recording = Vec::with_capacity(200);
+    for _ in 0..200 {
+        ctx.synchronize().expect("sync");
+        let start = Instant::now();
+        for _ in 0..per_batch {
+            acc = acc.binary(&x, BinaryOp::Add, &layout).expect("add");
+        }
+        recording.push(start.elapsed().as_secs_f64() * 1e6 / per_batch as f64);
+    }
+    ctx.synchronize().expect("sync");
+    recording.sort_by(f64::total_cmp);
+    println!(
+        "add of {n} floats, recording only (batches of {per_batch}, median of 200): {:.2} us/op on the host",
+        recording[recording.len() / 2]
+    );
     let (created, cached) = ctx.pool_stats().expect("pool stats");
     println!(
         "pool: {created} buffers created in total, {:.1} MiB idle; {} pipelines compiled",

@@ -1,9 +1,10 @@
 //! The wgpu context: adapter, device, queue, buffer pool, pipeline cache and the batch of
 //! recorded-but-unsubmitted dispatches.
 //!
-//! Launchers call [`GpuContext::dispatch`], which records a compute pass into the one
-//! pending command encoder; the encoder is submitted when [`MAX_BATCH`] dispatches are
-//! pending or a value is read back. The host blocks only in [`GpuContext::read`].
+//! Launchers call [`GpuContext::dispatch`], which records into the one open compute pass
+//! of the one pending command encoder (a copy ends the pass); the encoder is submitted
+//! when [`MAX_BATCH`] dispatches are pending or a value is read back. The host blocks
+//! only in [`GpuContext::read`].
 
 use super::params::Uniform;
 use super::pipelines::{KernelKey, PipelineCache};
@@ -27,11 +28,46 @@ pub const MAX_GROUPS_PER_DIM: u32 = 65_535;
 
 /// The recording state behind one lock.
 struct Batch {
+    /// The compute pass open on `encoder`, shared by consecutive dispatches (a pass per
+    /// dispatch took about 1.3x the host time per op, `benches/gpu_matmul.rs`); ended
+    /// before a copy is recorded and before the submit. Declared first so it also ends
+    /// first on drop.
+    pass: Option<wgpu::ComputePass<'static>>,
     encoder: Option<wgpu::CommandEncoder>,
     dispatches: usize,
     /// Host image of this batch's parameter slots, uploaded once at submit.
     params: Vec<u8>,
     in_flight: VecDeque<wgpu::SubmissionIndex>,
+}
+
+impl Batch {
+    /// The pending encoder (begun if none is) with no pass open, for recording a copy.
+    fn encoder(&mut self, device: &wgpu::Device) -> &mut wgpu::CommandEncoder {
+        // Dropping the pass ends it: the encoder takes commands again.
+        self.pass = None;
+        self.encoder.get_or_insert_with(|| {
+            device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None })
+        })
+    }
+
+    /// The open compute pass, begun on the pending encoder if none is. WebGPU makes each
+    /// dispatch its own usage scope, so wgpu still puts a barrier between a dispatch that
+    /// writes a buffer and a later one that reads or writes it, as between passes.
+    fn pass(&mut self, device: &wgpu::Device) -> &mut wgpu::ComputePass<'static> {
+        let pass = match self.pass.take() {
+            Some(pass) => pass,
+            None => self
+                .encoder(device)
+                .begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: None,
+                    timestamp_writes: None,
+                })
+                // The encoder stays beside the pass in this struct; `encoder()` and the
+                // submit end the pass before they use the encoder again.
+                .forget_lifetime(),
+        };
+        self.pass.insert(pass)
+    }
 }
 
 /// An open wgpu device with its pool, pipeline cache and pending batch.
@@ -152,6 +188,7 @@ impl GpuContext {
             pool: Mutex::new(BufferPool::default()),
             pipelines: PipelineCache::default(),
             batch: Mutex::new(Batch {
+                pass: None,
                 encoder: None,
                 dispatches: 0,
                 params: Vec::new(),
@@ -335,19 +372,10 @@ impl GpuContext {
             layout: &kernel.layout,
             entries: &entries,
         });
-        let encoder = batch.encoder.get_or_insert_with(|| {
-            self.device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None })
-        });
-        {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: None,
-                timestamp_writes: None,
-            });
-            pass.set_pipeline(&kernel.pipeline);
-            pass.set_bind_group(0, &bind_group, &[]);
-            pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
-        }
+        let pass = batch.pass(&self.device);
+        pass.set_pipeline(&kernel.pipeline);
+        pass.set_bind_group(0, &bind_group, &[]);
+        pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
         batch.dispatches += 1;
         Ok(())
     }
@@ -365,11 +393,7 @@ impl GpuContext {
             return Ok(());
         }
         let mut batch = lock(&self.batch, "batch")?;
-        let encoder = batch.encoder.get_or_insert_with(|| {
-            self.device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None })
-        });
-        encoder.copy_buffer_to_buffer(
+        batch.encoder(&self.device).copy_buffer_to_buffer(
             src,
             src_offset as u64 * 4,
             dst,
@@ -388,6 +412,8 @@ impl GpuContext {
     /// Submits the pending encoder; the batch lock is held throughout so no command can be
     /// recorded between the submit and the pool's pending-to-free move (see pool.rs).
     fn submit_locked(&self, batch: &mut Batch) -> Result<()> {
+        // The open pass ends before its encoder finishes.
+        batch.pass = None;
         let Some(encoder) = batch.encoder.take() else {
             return Ok(());
         };
@@ -423,11 +449,9 @@ impl GpuContext {
         let staging = self.alloc_kind(BufferKind::Readback, len, FirstWrite::Command)?;
         {
             let mut batch = lock(&self.batch, "batch")?;
-            let encoder = batch.encoder.get_or_insert_with(|| {
-                self.device
-                    .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None })
-            });
-            encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, bytes);
+            batch
+                .encoder(&self.device)
+                .copy_buffer_to_buffer(buffer, 0, &staging, 0, bytes);
             self.submit_locked(&mut batch)?;
             batch.in_flight.clear();
         }
