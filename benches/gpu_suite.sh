@@ -62,7 +62,9 @@ cat "$prebuilt/BUILD" 2>/dev/null || true
 
 # The Vulkan loader: a machine with NVIDIA's driver may lack it; a pack made with
 # --loaders carries it as packages, unpacked here only when none is installed.
-if ! ldconfig -p | grep -q 'libvulkan\.so\.1'; then
+# (The list is read whole: with pipefail, `grep -q` stopping early could fail the pipe
+# through a SIGPIPE to ldconfig on a long list and read as "no loader".)
+if [[ $(ldconfig -p) != *libvulkan.so.1* ]]; then
     if compgen -G "$prebuilt/debs/*.deb" >/dev/null && [[ $(id -u) == 0 ]]; then
         echo "== no libvulkan.so.1 installed: unpacking the loader packages from $prebuilt/debs"
         for f in "$prebuilt"/debs/*.deb; do dpkg -x "$f" /; done
